@@ -1,6 +1,9 @@
 """The ``dexgen`` command: a table of contents of what the package runs.
 
-    dexgen quality FILE.json | -     every quality measure of one grasp or a list of grasps
+    dexgen quality FILE.json | -              every quality measure of one grasp or a list of grasps
+    dexgen meshes import SRC_DIR OUT_DIR      clean, scale and pose a folder of mesh files
+    dexgen meshes generate OUT_DIR -n N -s S  procedural objects (the built-in data)
+    dexgen show-state CONFIG --seed S --out F a sampled state's depth image and mask
 """
 
 from __future__ import annotations
@@ -42,6 +45,43 @@ def _cmd_quality(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mesh_config(args: argparse.Namespace):
+    from .config import MeshConfig
+
+    extent = None if args.keep_scale else args.min_extent
+    return MeshConfig(target_min_extent=extent, min_stable_probability=args.min_probability,
+                      max_hole_edges=args.max_hole_edges)
+
+
+def _report_meshes(manifest: dict, out_dir: str) -> int:
+    n_ok, bad = len(manifest["meshes"]), manifest["rejected"]
+    sys.stderr.write(f"{n_ok} meshes written to {out_dir}, {len(bad)} rejected\n")
+    for r in bad:
+        sys.stderr.write(f"  rejected {r['source']}: {r['reason']}\n")
+    return 0 if n_ok else 1
+
+
+def _cmd_meshes_import(args: argparse.Namespace) -> int:
+    from .meshes import import_meshes
+
+    try:
+        manifest = import_meshes(args.src_dir, args.out_dir, _mesh_config(args), args.workers)
+    except FileNotFoundError as exc:
+        return _fail(str(exc))
+    return _report_meshes(manifest, args.out_dir)
+
+
+def _cmd_meshes_generate(args: argparse.Namespace) -> int:
+    from .procedural import generate_meshes
+
+    try:
+        manifest = generate_meshes(args.out_dir, args.count, args.seed, args.complexity,
+                                   args.family, _mesh_config(args), args.workers)
+    except ValueError as exc:
+        return _fail(str(exc))
+    return _report_meshes(manifest, args.out_dir)
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"dexgen: error: {message}\n")
     return 2
@@ -57,6 +97,30 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--workers", type=int, default=None, help="processes for hulls (default: all)")
     q.add_argument("--indent", type=int, default=None, help="indent the JSON output")
     q.set_defaults(func=_cmd_quality)
+
+    meshes = sub.add_parser("meshes", help="mesh intake").add_subparsers(dest="action",
+                                                                          required=True)
+    imp = meshes.add_parser("import", help="import a folder of OBJ/STL/PLY/OFF/GLB files")
+    imp.add_argument("src_dir")
+    imp.add_argument("out_dir")
+    gen = meshes.add_parser("generate", help="make procedural objects")
+    gen.add_argument("out_dir")
+    gen.add_argument("-n", "--count", type=int, required=True)
+    gen.add_argument("-s", "--seed", type=int, required=True)
+    gen.add_argument("--complexity", type=int, default=2, help="1 (simple) to 5 (detailed)")
+    gen.add_argument("--family", default=None,
+                     help="convex, superquadric, union or extrusion (default: all, in turn)")
+    for p in (imp, gen):
+        p.add_argument("--min-extent", type=float, default=0.04,
+                       help="scale the smallest extent to this (m); default 0.04 as Dex-Net")
+        p.add_argument("--keep-scale", action="store_true", help="keep the file's scale")
+        p.add_argument("--min-probability", type=float, default=0.01,
+                       help="drop stable poses less likely than this")
+        p.add_argument("--max-hole-edges", type=int, default=64,
+                       help="fill holes up to this many boundary edges")
+        p.add_argument("--workers", type=int, default=1)
+    imp.set_defaults(func=_cmd_meshes_import)
+    gen.set_defaults(func=_cmd_meshes_generate)
     return parser
 
 

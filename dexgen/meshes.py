@@ -1,0 +1,312 @@
+"""Mesh intake: read, clean, canonicalise, scale, compute stable poses, write with a manifest.
+
+A cleaned mesh is a single closed (watertight, consistently wound, outward) triangle mesh in its
+object frame ``O``: the origin at the centre of mass and the axes along the principal axes of
+inertia (largest extent first). Its stable poses ``X_WO`` (trimesh's quasi-static method) put it
+at rest on the table z = 0.
+
+One bad file never stops an import: :func:`import_meshes` records it with the reason and goes on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from . import __version__
+from .config import MeshConfig, to_dict
+
+log = logging.getLogger(__name__)
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+MANIFEST = "manifest.json"
+MIN_EXTENT = 1e-6
+
+
+class MeshError(ValueError):
+    """A mesh cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class MeshEntry:
+    """One cleaned mesh of a mesh folder's manifest."""
+
+    id: str
+    file: str
+    source: str
+    source_sha256: str
+    sha256: str
+    scale: float
+    volume: float
+    extents: tuple[float, float, float]
+    stable_poses: np.ndarray  # (P, 4, 4) X_WO resting poses
+    stable_probabilities: np.ndarray  # (P,)
+
+    def to_json(self) -> dict:
+        return {"id": self.id, "file": self.file, "source": self.source,
+                "source_sha256": self.source_sha256, "sha256": self.sha256, "scale": self.scale,
+                "volume": self.volume, "extents": list(self.extents),
+                "num_stable_poses": len(self.stable_probabilities),
+                "stable_probabilities": self.stable_probabilities.tolist(),
+                "stable_poses": self.stable_poses.tolist()}
+
+    @classmethod
+    def from_json(cls, d: dict) -> MeshEntry:
+        return cls(d["id"], d["file"], d["source"], d["source_sha256"], d["sha256"],
+                   float(d["scale"]), float(d["volume"]), tuple(d["extents"]),
+                   np.asarray(d["stable_poses"], dtype=np.float64).reshape(-1, 4, 4),
+                   np.asarray(d["stable_probabilities"], dtype=np.float64))
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
+    """Read any trimesh-supported file into one mesh, merging all bodies of a multi-body file."""
+    path = Path(path)
+    if path.stat().st_size == 0:
+        raise MeshError("empty file")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types on bad files
+        raise MeshError(f"not a readable mesh ({type(exc).__name__}: {exc})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError("no triangles in the file (not a mesh)")
+    return loaded
+
+
+def _union_bodies(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Union of the watertight bodies of a multi-body mesh (manifold3d), or the mesh as it is."""
+    bodies = mesh.split(only_watertight=False)
+    if len(bodies) <= 1 or not all(b.is_watertight for b in bodies):
+        return mesh
+    try:
+        merged = trimesh.boolean.union(bodies, engine="manifold")
+    except Exception as exc:  # noqa: BLE001 - a failed Boolean keeps the concatenation
+        log.debug("union of %d bodies failed: %s", len(bodies), exc)
+        return mesh
+    return merged if merged.is_watertight and merged.volume > 0 else mesh
+
+
+def clean_mesh(mesh: trimesh.Trimesh, max_hole_edges: int = 64) -> trimesh.Trimesh:
+    """Repair a mesh into one closed, outward-wound solid, or raise :class:`MeshError`.
+
+    Merges duplicate vertices, drops degenerate and duplicate faces, fills holes of at most
+    ``max_hole_edges`` boundary edges, fixes the winding and the normals, unions overlapping bodies.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    if len(v) == 0:
+        raise MeshError("no vertices")
+    if not np.all(np.isfinite(v)):
+        raise MeshError(f"{int((~np.isfinite(v)).any(axis=1).sum())} vertices are NaN or infinite")
+    m = trimesh.Trimesh(vertices=v, faces=np.asarray(mesh.faces), process=True, validate=True)
+    m.update_faces(m.unique_faces())
+    m.update_faces(m.nondegenerate_faces())
+    m.remove_unreferenced_vertices()
+    if len(m.faces) < 4:
+        raise MeshError(f"degenerate: {len(m.faces)} non-degenerate faces")
+    if float(m.extents.min()) < MIN_EXTENT * max(float(m.extents.max()), 1e-300):
+        raise MeshError(f"degenerate: flat, extents {np.round(m.extents, 9).tolist()}")
+    if not m.is_watertight:
+        _fill_small_holes(m, max_hole_edges)
+    trimesh.repair.fix_winding(m)
+    trimesh.repair.fix_inversion(m)
+    if not m.is_watertight:
+        raise MeshError("open surface: holes larger than max_hole_edges or non-manifold edges, "
+                        "cannot be closed for ray casting and stable poses")
+    m = _union_bodies(m)
+    if m.volume <= 0:
+        raise MeshError(f"degenerate: non-positive volume {m.volume:.3g}")
+    return m
+
+
+def _fill_small_holes(m: trimesh.Trimesh, max_hole_edges: int) -> None:
+    """Fill boundary loops of at most ``max_hole_edges`` edges (in place), else raise."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    unique, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    if len(boundary) == 0:
+        return
+    n = len(m.vertices)
+    adj = coo_matrix((np.ones(len(boundary)), (boundary[:, 0], boundary[:, 1])), shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    sizes = np.bincount(labels[boundary[:, 0]])
+    if sizes.max() > max_hole_edges:
+        raise MeshError(f"open surface: a hole with {int(sizes.max())} boundary edges "
+                        f"(limit {max_hole_edges}) cannot be closed")
+    trimesh.repair.fill_holes(m)
+
+
+def canonicalize(
+    mesh: trimesh.Trimesh, target_min_extent: float | None
+) -> tuple[trimesh.Trimesh, float]:
+    """Centre at the centre of mass, align to the principal axes, scale. Returns (mesh, scale)."""
+    m = mesh.copy()
+    m.apply_transform(m.principal_inertia_transform)
+    m.apply_translation(-m.center_mass)
+    # Order the axes by extent, largest first, keeping a right-handed frame.
+    order = np.argsort(-m.extents)
+    R = np.eye(3)[order]
+    if np.linalg.det(R) < 0:
+        R[2] *= -1
+    X = np.eye(4)
+    X[:3, :3] = R
+    m.apply_transform(X)
+    scale = 1.0
+    if target_min_extent is not None:
+        scale = float(target_min_extent / m.extents.min())
+        m.apply_scale(scale)
+    return m, scale
+
+
+def stable_poses(mesh: trimesh.Trimesh, min_probability: float) -> tuple[np.ndarray, np.ndarray]:
+    """Resting poses X_WO (P, 4, 4) on the table z = 0 and their probabilities (P,), the poses
+    below ``min_probability`` dropped and the rest sorted by probability."""
+    transforms, probs = mesh.compute_stable_poses(center_mass=mesh.center_mass, sigma=0.0,
+                                                  n_samples=1, threshold=0.0)
+    keep = probs >= min_probability
+    order = np.argsort(-probs[keep], kind="stable")
+    return np.asarray(transforms)[keep][order], np.asarray(probs)[keep][order]
+
+
+def process_mesh(mesh: trimesh.Trimesh, cfg: MeshConfig) -> tuple[trimesh.Trimesh, float,
+                                                                 np.ndarray, np.ndarray]:
+    """Clean, canonicalise and scale a mesh and compute its stable poses."""
+    clean = clean_mesh(mesh, cfg.max_hole_edges)
+    canon, scale = canonicalize(clean, cfg.target_min_extent)
+    # Meshes are stored as float32 PLY: compute everything from exactly what will be stored.
+    canon = trimesh.Trimesh(canon.vertices.astype(np.float32).astype(np.float64), canon.faces,
+                            process=False)
+    poses, probs = stable_poses(canon, cfg.min_stable_probability)
+    if len(poses) == 0:
+        raise MeshError(f"no stable pose with probability >= {cfg.min_stable_probability}")
+    return canon, scale, poses, probs
+
+
+def write_entry(mesh_id: str, mesh: trimesh.Trimesh, out_dir: Path, source: str,
+                source_sha: str, scale: float, poses: np.ndarray, probs: np.ndarray) -> MeshEntry:
+    """Write ``mesh_id.ply`` atomically and return its manifest entry."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = f"{mesh_id}.ply"
+    tmp = out_dir / f".{name}.tmp"
+    tmp.write_bytes(mesh.export(file_type="ply"))
+    os.replace(tmp, out_dir / name)
+    return MeshEntry(mesh_id, name, source, source_sha, sha256_file(out_dir / name), scale,
+                     float(mesh.volume), tuple(float(e) for e in mesh.extents), poses, probs)
+
+
+def _import_one(args: tuple[str, str, str, MeshConfig]) -> tuple[dict | None, dict | None]:
+    src, mesh_id, out_dir, cfg = args
+    try:
+        mesh = load_mesh_file(src)
+        canon, scale, poses, probs = process_mesh(mesh, cfg)
+        entry = write_entry(mesh_id, canon, Path(out_dir), src, sha256_file(src), scale,
+                            poses, probs)
+        return entry.to_json(), None
+    except MeshError as exc:
+        return None, {"source": src, "reason": str(exc)}
+    except Exception as exc:  # noqa: BLE001 - one bad mesh never stops a run of thousands
+        return None, {"source": src, "reason": f"unexpected {type(exc).__name__}: {exc}"}
+
+
+def find_mesh_files(src_dir: str | Path) -> list[Path]:
+    """All mesh files under ``src_dir`` (recursively), sorted."""
+    src = Path(src_dir)
+    if not src.is_dir():
+        raise FileNotFoundError(f"{src}: not a directory")
+    return sorted(p for p in src.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+
+
+def mesh_id_for(path: Path, root: Path) -> str:
+    """A file-system-safe id from the path relative to the import root."""
+    rel = path.relative_to(root).with_suffix("")
+    return "-".join(rel.parts).replace(" ", "_")
+
+
+def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg: MeshConfig,
+               workers: int = 1, extra: dict | None = None, desc: str = "meshes",
+               job=None) -> dict:
+    """Run mesh jobs in a pool and write the manifest; ``job`` maps one job to
+    ``(entry dict, None)`` or ``(None, rejection dict)`` (default: import a file)."""
+    job = job or _import_one
+    from tqdm import tqdm
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries, rejected = [], []
+    t0 = time.perf_counter()
+    with tqdm(total=len(jobs), desc=desc, unit="mesh", disable=None) as bar:
+        if workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                results = pool.map(job, jobs, chunksize=1)
+                for ok, bad in results:
+                    (entries.append(ok) if ok else rejected.append(bad))
+                    bar.update()
+        else:
+            for args in jobs:
+                ok, bad = job(args)
+                (entries.append(ok) if ok else rejected.append(bad))
+                bar.update()
+    for bad in rejected:
+        log.info("rejected %s: %s", bad["source"], bad["reason"])
+    manifest = {"kind": "dexgen-meshes", "version": __version__, "config": to_dict(cfg),
+                "meshes": sorted(entries, key=lambda e: e["id"]), "rejected": rejected,
+                **(extra or {})}
+    write_json_atomic(out_dir / MANIFEST, manifest)
+    log.info("%d meshes written, %d rejected, in %.1f s", len(entries), len(rejected),
+             time.perf_counter() - t0)
+    return manifest
+
+
+def import_meshes(src_dir: str | Path, out_dir: str | Path, cfg: MeshConfig | None = None,
+                  workers: int = 1) -> dict:
+    """Import every mesh file under ``src_dir`` into ``out_dir``; returns the manifest."""
+    cfg = cfg or MeshConfig()
+    src, out = Path(src_dir), Path(out_dir)
+    files = find_mesh_files(src)
+    jobs = [(str(f), mesh_id_for(f, src), str(out), cfg) for f in files]
+    return run_import(jobs, out, cfg, workers, {"source_dir": str(src)}, desc="import")
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def read_manifest(mesh_dir: str | Path) -> list[MeshEntry]:
+    """The meshes of a folder written by ``dexgen meshes import`` or ``generate``."""
+    path = Path(mesh_dir) / MANIFEST
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise FileNotFoundError(f"{path}: cannot read the mesh manifest ({exc.strerror}); "
+                                "make one with `dexgen meshes import` or `generate`") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: corrupted manifest ({exc})") from None
+    return [MeshEntry.from_json(d) for d in data["meshes"]]
+
+
+def load_entry_mesh(
+    mesh_dir: str | Path, entry: MeshEntry, verify: bool = False
+) -> trimesh.Trimesh:
+    """Load a cleaned mesh; ``verify`` checks its sha256 against the manifest."""
+    path = Path(mesh_dir) / entry.file
+    if verify and sha256_file(path) != entry.sha256:
+        raise ValueError(f"{path}: checksum mismatch (the file changed or is corrupted)")
+    return trimesh.load(str(path), force="mesh", process=False)

@@ -1,0 +1,110 @@
+"""Mesh intake: cleaning, canonical frame, scaling, stable poses, bad files, procedural objects."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from dexgen.config import MeshConfig
+from dexgen.meshes import import_meshes, load_entry_mesh, read_manifest
+from dexgen.procedural import FAMILIES, generate_meshes, generate_object
+
+
+def write_bad_files(src):
+    (src / "empty.obj").write_bytes(b"")
+    (src / "notes.obj").write_text("this is a text file, not a mesh\n")
+    box = trimesh.creation.box()
+    v = box.vertices.copy()
+    v[3] = np.nan
+    lines = [f"v {a} {b} {c}" for a, b, c in v] + [f"f {a + 1} {b + 1} {c + 1}"
+                                                  for a, b, c in box.faces]
+    (src / "nan.obj").write_text("\n".join(lines) + "\n")
+    bowl = trimesh.creation.icosphere(3)
+    bowl.update_faces(bowl.triangles_center[:, 2] > -0.2)  # a big open hole
+    bowl.export(src / "open.ply")
+
+
+def test_import_good_and_bad_files(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    trimesh.creation.box((0.05, 0.03, 0.02)).export(src / "box.stl")
+    trimesh.creation.cylinder(0.02, 0.06, sections=24).export(src / "can.off")
+    cross = trimesh.util.concatenate([trimesh.creation.box((0.04, 0.01, 0.01)),
+                                      trimesh.creation.box((0.01, 0.04, 0.01))])
+    cross.export(src / "cross.glb")
+    holed = trimesh.creation.box((0.03, 0.03, 0.03))
+    holed.update_faces(np.arange(1, 12))  # one missing triangle: a small hole
+    holed.export(src / "holed.obj")
+    write_bad_files(src)
+    manifest = import_meshes(src, tmp_path / "out")
+    good = {m["id"] for m in manifest["meshes"]}
+    assert good == {"box", "can", "cross", "holed"}
+    reasons = {r["source"].split("/")[-1]: r["reason"] for r in manifest["rejected"]}
+    assert set(reasons) == {"empty.obj", "notes.obj", "nan.obj", "open.ply"}
+    assert "empty" in reasons["empty.obj"]
+    assert "not a mesh" in reasons["notes.obj"]
+    assert "NaN" in reasons["nan.obj"]
+    assert "open surface" in reasons["open.ply"]
+    entries = {e.id: e for e in read_manifest(tmp_path / "out")}
+    on_disk = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert on_disk["meshes"][0]["sha256"] and on_disk["meshes"][0]["source_sha256"]
+    cross_mesh = load_entry_mesh(tmp_path / "out", entries["cross"], verify=True)
+    assert cross_mesh.is_watertight and len(cross_mesh.split()) == 1  # two bodies, one solid
+    for e in entries.values():
+        m = load_entry_mesh(tmp_path / "out", e, verify=True)
+        assert m.is_watertight and m.volume > 0
+        assert min(e.extents) == pytest.approx(0.04, rel=1e-6)  # Dex-Net's default scaling
+        assert np.allclose(m.center_mass, 0, atol=1e-9)
+        inertia = m.moment_inertia
+        assert np.allclose(inertia - np.diag(np.diag(inertia)), 0, atol=1e-9 * inertia.max())
+        assert e.extents[0] >= e.extents[1] >= e.extents[2]
+        for X_WO in e.stable_poses:
+            rest = m.copy().apply_transform(X_WO)
+            assert rest.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)  # on the table
+
+
+def test_corrupted_mesh_detected(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    trimesh.creation.box((0.05, 0.03, 0.02)).export(src / "box.stl")
+    import_meshes(src, tmp_path / "out")
+    (entry,) = read_manifest(tmp_path / "out")
+    with open(tmp_path / "out" / entry.file, "ab") as fh:
+        fh.write(b"garbage")
+    with pytest.raises(ValueError, match="checksum"):
+        load_entry_mesh(tmp_path / "out", entry, verify=True)
+
+
+def test_cube_has_six_equally_likely_stable_poses(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    trimesh.creation.box((1.0, 1.0, 1.0)).export(src / "cube.stl")
+    import_meshes(src, tmp_path / "out", MeshConfig(target_min_extent=None))
+    (entry,) = read_manifest(tmp_path / "out")
+    assert entry.scale == 1.0 and len(entry.stable_poses) == 6
+    assert np.allclose(entry.stable_probabilities, 1 / 6, atol=1e-6)
+
+
+def test_procedural_families_are_watertight_and_graspable(tmp_path):
+    for i, fam in enumerate(FAMILIES):
+        _, raw = generate_object(seed=3, index=i, complexity=3, family=fam)
+        assert raw.is_watertight and raw.volume > 0, fam
+    small = generate_object(5, 0, complexity=1, family="superquadric")[1]
+    big = generate_object(5, 0, complexity=4, family="superquadric")[1]
+    assert len(big.faces) > 4 * len(small.faces)
+    m = generate_meshes(tmp_path / "a", 8, seed=1, complexity=2)
+    assert len(m["meshes"]) == 8 and not m["rejected"]
+    assert {e["id"].split("-")[-1] for e in m["meshes"]} == set(FAMILIES)
+    for e in m["meshes"]:
+        assert min(e["extents"]) == pytest.approx(0.04) and e["num_stable_poses"] >= 1
+
+
+def test_procedural_determinism_and_disjoint_seeds(tmp_path):
+    a = generate_meshes(tmp_path / "a", 6, seed=7)
+    b = generate_meshes(tmp_path / "b", 6, seed=7, workers=2)
+    c = generate_meshes(tmp_path / "c", 6, seed=8)
+    sha = lambda m: {e["sha256"] for e in m["meshes"]}  # noqa: E731
+    assert sha(a) == sha(b)
+    assert not sha(a) & sha(c)
+    assert not {e["id"] for e in a["meshes"]} & {e["id"] for e in c["meshes"]}
