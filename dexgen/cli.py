@@ -82,6 +82,17 @@ def _cmd_meshes_generate(args: argparse.Namespace) -> int:
     return _report_meshes(manifest, args.out_dir)
 
 
+def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
+    from .pybullet_set import import_pybullet
+
+    try:
+        manifests = import_pybullet(args.out_dir, _mesh_config(args), args.workers, args.limit)
+    except RuntimeError as exc:
+        return _fail(str(exc))
+    codes = [_report_meshes(m, f"{args.out_dir}/{split}") for split, m in manifests.items()]
+    return max(codes)
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"dexgen: error: {message}\n")
     return 2
@@ -110,7 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--complexity", type=int, default=2, help="1 (simple) to 5 (detailed)")
     gen.add_argument("--family", default=None,
                      help="convex, superquadric, union or extrusion (default: all, in turn)")
-    for p in (imp, gen):
+    pyb = meshes.add_parser("import-pybullet",
+                            help="pybullet_data's random objects and single objects "
+                                 "(extra [pybullet]) into OUT_DIR/train and OUT_DIR/heldout")
+    pyb.add_argument("out_dir")
+    pyb.add_argument("--limit", type=int, default=None, help="only the first N objects")
+    pyb.set_defaults(func=_cmd_meshes_import_pybullet)
+    for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,
                        help="scale the smallest extent to this (m); default 0.04 as Dex-Net")
         p.add_argument("--keep-scale", action="store_true", help="keep the file's scale")

@@ -108,3 +108,19 @@ def test_procedural_determinism_and_disjoint_seeds(tmp_path):
     assert sha(a) == sha(b)
     assert not sha(a) & sha(c)
     assert not {e["id"] for e in a["meshes"]} & {e["id"] for e in c["meshes"]}
+
+
+def test_pybullet_objects_become_single_solids(tmp_path):
+    from dexgen.pybullet_set import import_pybullet, sources
+
+    items = sources()
+    assert sum(i.startswith("pb-random-") for i, _, _ in items) >= 1000
+    assert {"pb-duck", "pb-bunny", "pb-teddy2"} <= {i for i, _, _ in items}
+    manifests = import_pybullet(tmp_path, limit=6)
+    ids = {s: {e["id"] for e in m["meshes"]} for s, m in manifests.items()}
+    assert ids["heldout"] == {"pb-random-000", "pb-random-005"}
+    assert ids["train"] == {f"pb-random-00{k}" for k in range(1, 5)}
+    for split in ("train", "heldout"):
+        for e in read_manifest(tmp_path / split):
+            m = load_entry_mesh(tmp_path / split, e, verify=True)
+            assert m.is_watertight and len(m.split(only_watertight=False)) == 1
