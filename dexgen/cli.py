@@ -93,6 +93,34 @@ def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
     return max(codes)
 
 
+def _cmd_show_state(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .config import ConfigError, SceneConfig, load_config
+    from .meshes import load_entry_mesh, read_manifest
+    from .noise import apply_depth_noise
+    from .pictures import save_state_picture
+    from .render import DepthRenderer
+    from .state import sample_state
+
+    try:
+        cfg = load_config(SceneConfig, args.config)
+        meshes = read_manifest(cfg.meshes_dir)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    rng = np.random.default_rng(args.seed)
+    state = sample_state(rng, meshes, cfg.state)
+    mesh = load_entry_mesh(cfg.meshes_dir, meshes[state.object_index], verify=True)
+    depth, mask = DepthRenderer(mesh).render(state.X_WO, state.X_WC, state.intrinsics)
+    title = f"seed {args.seed}: {state.describe()}"
+    if args.noise:
+        depth = apply_depth_noise(depth, rng)
+        title += " | Dex-Net noise"
+    save_state_picture(depth, mask, title, args.out)
+    sys.stderr.write(f"wrote {args.out}: {state.describe()}\n")
+    return 0
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"dexgen: error: {message}\n")
     return 2
@@ -127,6 +155,12 @@ def build_parser() -> argparse.ArgumentParser:
     pyb.add_argument("out_dir")
     pyb.add_argument("--limit", type=int, default=None, help="only the first N objects")
     pyb.set_defaults(func=_cmd_meshes_import_pybullet)
+    show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
+    show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
+    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--out", required=True, help="PNG file to write")
+    show.add_argument("--noise", action="store_true", help="add the Dex-Net depth noise")
+    show.set_defaults(func=_cmd_show_state)
     for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,
                        help="scale the smallest extent to this (m); default 0.04 as Dex-Net")

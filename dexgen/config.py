@@ -88,7 +88,7 @@ def _convert(value, tp, where: str, source: str):
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
             raise ConfigError(f"{source}: '{where}' must be a list of {len(args)} values, "
                               f"got {value!r}")
-        return tuple(_convert(v, a, f"{where}[{i}]", source) for i, (v, a) in
+        return tuple(_convert(v, a, f"{where}[{i}]", source) for i, (a, v) in
                      enumerate(zip(args, value)))
     if tp is bool:
         if not isinstance(value, bool):
