@@ -148,6 +148,7 @@ def primitive_wrenches(
     model: ContactModel,
     torque_origin: np.ndarray | None = None,
     torque_scaling: float = 1.0,
+    torsion: np.ndarray | None = None,
 ) -> np.ndarray:
     """Primitive wrenches of every contact.
 
@@ -155,6 +156,7 @@ def primitive_wrenches(
     mu : scalar or (B,) friction coefficients (ignored for frictionless contacts).
     torque_origin : (d,) or (B, d) torque reference point, default the origin.
     torque_scaling : the factor s = 1 / rho applied to torques.
+    torsion : soft fingers only, (B,) torsional coefficients overriding ``model.torsion``.
     Returns (B, n, k, D) (or (n, k, D) for one grasp) with k = ``model.primitives_per_contact(d)``
     and D = 3 (planar) or 6 (spatial).
     """
@@ -182,7 +184,9 @@ def primitive_wrenches(
         )
         w = np.concatenate([w_edges, w_tors], axis=2)
     else:
-        tors = (model.torsion * torque_scaling) * nr[:, :, None, :]
+        gamma = model.torsion if torsion is None else np.asarray(torsion, dtype=np.float64)
+        gamma = np.broadcast_to(gamma, (bsz,))[:, None, None, None]
+        tors = (gamma * torque_scaling) * nr[:, :, None, :]
         w = np.concatenate(
             [np.concatenate([forces, tau + tors], -1), np.concatenate([forces, tau - tors], -1)],
             axis=2,
