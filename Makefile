@@ -19,6 +19,8 @@ lint:
 
 bench:
 	$(BIN)/python -m benchmarks.bench_quality
+	$(BIN)/python -m benchmarks.bench_labels
+	$(BIN)/python -m benchmarks.bench_render
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -4,6 +4,8 @@
     dexgen meshes import SRC_DIR OUT_DIR      clean, scale and pose a folder of mesh files
     dexgen meshes generate OUT_DIR -n N -s S  procedural objects (the built-in data)
     dexgen show-state CONFIG --seed S --out F a sampled state's depth image and mask
+    dexgen show-grasps MESH --out F.png       a mesh's grasps coloured by robust epsilon
+    dexgen label-stats MESH_DIR               positive rates of the grasp labels, per object
 """
 
 from __future__ import annotations
@@ -121,6 +123,89 @@ def _cmd_show_state(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_show_grasps(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .config import MeshConfig
+    from .labels import LabelConfig, label_object
+    from .meshes import MeshError, load_mesh_file, process_mesh
+    from .pictures import save_grasps_picture
+
+    try:
+        raw = load_mesh_file(args.mesh)
+        extent = None if args.keep_scale else args.min_extent
+        mesh, _, poses, _ = process_mesh(raw, MeshConfig(target_min_extent=extent))
+    except (MeshError, OSError) as exc:
+        return _fail(f"{args.mesh}: {exc}")
+    cfg = LabelConfig()
+    labels = label_object(mesh, poses, np.random.default_rng(args.seed), cfg)
+    r = labels.robust.robust_epsilon
+    from .antipodal import close_jaws
+    from .raycast import MeshRayCaster
+
+    points, _, valid = close_jaws(MeshRayCaster(mesh), labels.grasps.centers,
+                                  labels.grasps.axes, cfg.gripper.max_width)
+    points = np.where(valid[:, None, None], points, labels.grasps.contacts)
+    rate = labels.positive_rate(cfg.threshold)
+    median = float(np.median(r)) if len(r) else 0.0
+    above = float(np.mean(r > cfg.threshold)) if len(r) else 0.0
+    title = (f"{args.mesh}: {len(r)} grasps, robust epsilon median {median:.2g}, "
+             f"{above:.0%} above delta {cfg.threshold}; "
+             f"positive rate over {len(poses)} stable poses {rate:.1%}")
+    save_grasps_picture(mesh, points, r, title, args.out)
+    sys.stderr.write(f"wrote {args.out}: {title}\n")
+    return 0
+
+
+def _label_stats_job(args):
+    import numpy as np
+
+    from .labels import LabelConfig, label_object
+    from .meshes import load_entry_mesh
+
+    mesh_dir, entry, seed = args
+    cfg = LabelConfig()
+    lab = label_object(load_entry_mesh(mesh_dir, entry, verify=True), entry.stable_poses,
+                       np.random.default_rng(np.random.SeedSequence([seed, hash_id(entry.id)])),
+                       cfg)
+    pos = int(lab.positive(cfg.threshold).sum())
+    return {"id": entry.id, "grasps": len(lab.grasps), "datapoints": int(lab.table_parallel.sum()),
+            "positives": pos, "positive_rate": lab.positive_rate(cfg.threshold),
+            "force_closure": float(lab.robust.force_closure.mean()) if len(lab.grasps) else 0.0}
+
+
+def hash_id(text: str) -> int:
+    """A stable 32-bit integer of a string (for SeedSequence entropy)."""
+    import zlib
+
+    return zlib.crc32(text.encode("utf-8"))
+
+
+def _cmd_label_stats(args: argparse.Namespace) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    from .meshes import read_manifest
+
+    try:
+        entries = read_manifest(args.mesh_dir)[: args.limit]
+    except (FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    jobs = [(args.mesh_dir, e, args.seed) for e in entries]
+    with ProcessPoolExecutor(args.workers) as pool:
+        rows = list(tqdm(pool.map(_label_stats_job, jobs), total=len(jobs), desc="label",
+                         unit="obj", disable=None))
+    n = sum(r["datapoints"] for r in rows)
+    pos = sum(r["positives"] for r in rows)
+    summary = {"objects": rows, "datapoints": n, "positives": pos,
+               "positive_rate": pos / n if n else float("nan")}
+    sys.stdout.write(json.dumps(summary, indent=1) + "\n")
+    sys.stderr.write(f"{len(rows)} objects, {n} table-parallel datapoints, positive rate "
+                     f"{summary['positive_rate']:.1%}\n")
+    return 0
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"dexgen: error: {message}\n")
     return 2
@@ -161,6 +246,20 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--out", required=True, help="PNG file to write")
     show.add_argument("--noise", action="store_true", help="add the Dex-Net depth noise")
     show.set_defaults(func=_cmd_show_state)
+    sg = sub.add_parser("show-grasps", help="draw a mesh's grasps coloured by robust epsilon")
+    sg.add_argument("mesh", help="a mesh file (scaled as an import unless --keep-scale)")
+    sg.add_argument("--out", required=True)
+    sg.add_argument("--seed", type=int, default=0)
+    sg.add_argument("--min-extent", type=float, default=0.04)
+    sg.add_argument("--keep-scale", action="store_true")
+    sg.set_defaults(func=_cmd_show_grasps)
+    ls = sub.add_parser("label-stats", help="per-object and overall positive rates of a mesh "
+                                            "folder's grasp labels (JSON on stdout)")
+    ls.add_argument("mesh_dir")
+    ls.add_argument("--limit", type=int, default=None)
+    ls.add_argument("--seed", type=int, default=0)
+    ls.add_argument("--workers", type=int, default=2)
+    ls.set_defaults(func=_cmd_label_stats)
     for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,
                        help="scale the smallest extent to this (m); default 0.04 as Dex-Net")

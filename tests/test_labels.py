@@ -1,0 +1,125 @@
+"""Grasp labels: antipodal sampling, jaw closing, robust epsilon, gripper collisions."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from dexgen.antipodal import AntipodalConfig, close_jaws, is_antipodal, sample_antipodal
+from dexgen.collision import approach_frames, collision_free
+from dexgen.gripper import GripperCollider, GripperConfig, gripper_boxes
+from dexgen.labels import LabelConfig, label_object
+from dexgen.raycast import MeshRayCaster
+from dexgen.robust import RobustConfig, contact_epsilon, robust_epsilon
+from dexgen.transforms import make_pose
+
+CUBE = trimesh.creation.box((0.04, 0.04, 0.04))
+CFG = RobustConfig()
+
+
+def eps_of(mesh, centers, axes, mu=0.5):
+    caster = MeshRayCaster(mesh)
+    c, a = np.atleast_2d(centers).astype(float), np.atleast_2d(axes).astype(float)
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    return contact_epsilon(caster, c, a, np.full(len(c), mu), 0.05, CFG)
+
+
+def test_cube_face_centres_versus_edges():
+    eps, fc = eps_of(CUBE, [0, 0, 0], [1, 0, 0])
+    gamma = 2 / 3 * 0.5 * CFG.finger_radius
+    assert fc[0] and eps[0] == pytest.approx(CFG.torque_scaling * gamma, rel=1e-6)
+    # Jaws meeting the vertical edges (axis along a face diagonal): no closure.
+    eps_edge, fc_edge = eps_of(CUBE, [0, 0, 0], [1, 1, 0])
+    assert eps_edge[0] < 0.1 * eps[0] and not fc_edge[0]
+    robust = robust_epsilon(MeshRayCaster(CUBE), np.zeros((2, 3)),
+                            np.array([[1.0, 0, 0], [1 / 2**0.5, 1 / 2**0.5, 0]]), 0.5, 0.05,
+                            np.random.default_rng(0))
+    assert robust.robust_epsilon[0] > 0.002 > robust.robust_epsilon[1]
+    assert robust.force_closure.tolist() == [True, False]
+
+
+def test_sphere_diametral_grasps_have_equal_epsilon():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.02)
+    rng = np.random.default_rng(1)
+    axes = rng.normal(size=(40, 3))
+    eps, fc = eps_of(sphere, np.zeros((40, 3)), axes)
+    assert fc.all()
+    assert eps.std() / eps.mean() < 0.01
+
+
+def test_jaws_close_on_outermost_points():
+    caster = MeshRayCaster(CUBE)
+    pts, nrm, valid = close_jaws(caster, np.array([[0.01, 0.005, 0.0]]),
+                                 np.array([[1.0, 0, 0]]), 0.05)
+    assert valid[0]
+    assert np.allclose(pts[0], [[-0.02, 0.005, 0], [0.02, 0.005, 0]], atol=1e-12)
+    assert np.allclose(nrm[0], [[1, 0, 0], [-1, 0, 0]])
+    # Wider than the opening: invalid.
+    _, _, valid = close_jaws(caster, np.zeros((1, 3)), np.array([[1.0, 0, 0]]), 0.03)
+    assert not valid[0]
+
+
+def faces_of(mesh, points):
+    """Index of the face each point lies on (brute force over all faces)."""
+    tri = mesh.triangles
+    out = []
+    for p in points:
+        bary = trimesh.triangles.points_to_barycentric(tri, np.repeat(p[None], len(tri), 0))
+        inside = np.all(bary >= -1e-6, axis=1)
+        dist = np.abs(np.einsum("ij,ij->i", mesh.face_normals, p - tri[:, 0]))
+        out.append(int(np.argmin(np.where(inside, dist, np.inf))))
+    return np.array(out)
+
+
+def test_sampler_returns_antipodal_pairs_within_opening():
+    for mesh in (CUBE, trimesh.creation.cylinder(0.015, 0.06, sections=32),
+                 trimesh.creation.capsule(0.05, 0.012)):
+        caster = MeshRayCaster(mesh)
+        g = sample_antipodal(mesh, np.random.default_rng(2), 0.05, AntipodalConfig(), caster)
+        assert 0 < len(g) <= 100
+        assert np.all(g.widths <= 0.05) and np.all(g.widths >= 0.0025)
+        # Recompute the contact normals independently: the face each contact lies on.
+        n_in = -mesh.face_normals[faces_of(mesh, g.contacts.reshape(-1, 3))].reshape(-1, 2, 3)
+        assert is_antipodal(g.axes, n_in[:, 0], n_in[:, 1], 0.6 + 1e-6).mean() > 0.97
+        assert np.allclose(np.linalg.norm(g.axes, axis=1), 1.0)
+
+
+def test_no_grasp_on_too_wide_object_gives_empty_set():
+    big = trimesh.creation.box((0.2, 0.2, 0.2))
+    g = sample_antipodal(big, np.random.default_rng(0), 0.05, AntipodalConfig(max_rounds=2))
+    assert len(g) == 0
+
+
+def test_gripper_collisions_with_table_and_object():
+    cfg = GripperConfig()
+    X_WO = make_pose(np.eye(3), [0, 0, 0.02])
+    collider = GripperCollider(cfg, CUBE, X_WO)
+    frames = approach_frames(np.array([0, 0, 0.02]), np.array([1.0, 0, 0]), (0.0,))
+    X = frames[0]
+    assert np.allclose(X[:3, 2], [0, 0, -1])  # approach straight down
+    assert not collider.collides(X)  # around the cube, fingertips above the table
+    through = X.copy()
+    through[2, 3] = -0.01
+    assert collider.collides(through)  # through the table
+    above = X.copy()
+    above[2, 3] = 0.2
+    assert not collider.collides(above)
+    closed = GripperCollider(cfg, CUBE, X_WO, opening=0.03)
+    assert closed.collides(X)  # jaws inside the cube
+    assert len(gripper_boxes(cfg)) == 3
+    par, free = collision_free(CUBE, X_WO, np.zeros((2, 3)), np.array([[1.0, 0, 0],
+                                                                       [0, 0, 1.0]]), cfg)
+    assert par.tolist() == [True, False] and free.tolist() == [True, False]
+
+
+def test_same_seed_same_grasps_and_labels():
+    mesh = trimesh.creation.cylinder(0.015, 0.05, sections=24)
+    poses, _ = mesh.compute_stable_poses()
+    cfg = LabelConfig(robust=RobustConfig(num_samples=10))
+    a = label_object(mesh, poses[:2], np.random.default_rng(5), cfg)
+    b = label_object(mesh, poses[:2], np.random.default_rng(5), cfg)
+    c = label_object(mesh, poses[:2], np.random.default_rng(6), cfg)
+    assert np.array_equal(a.grasps.centers, b.grasps.centers)
+    assert np.array_equal(a.robust.robust_epsilon, b.robust.robust_epsilon)
+    assert np.array_equal(a.collision_free, b.collision_free)
+    assert not np.array_equal(a.grasps.centers, c.grasps.centers)
+    assert a.table_parallel.any() and a.collision_free.any()
