@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test lint bench clean
+.PHONY: install test lint bench dataset clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,24 @@ bench:
 	$(BIN)/python -m benchmarks.bench_quality
 	$(BIN)/python -m benchmarks.bench_labels
 	$(BIN)/python -m benchmarks.bench_render
+	$(BIN)/python -m benchmarks.bench_dataset
+
+TRAIN_OBJECTS ?= 600
+HELDOUT_OBJECTS ?= 50
+WORKERS ?= 2
+
+data/meshes/train/manifest.json:
+	$(BIN)/dexgen meshes generate data/meshes/train -n $(TRAIN_OBJECTS) -s 0 --workers $(WORKERS)
+
+data/meshes/heldout/manifest.json:
+	$(BIN)/dexgen meshes generate data/meshes/heldout -n $(HELDOUT_OBJECTS) -s 1 --workers $(WORKERS)
+
+# The default dataset from the built-in procedural objects (no download); resumable.
+dataset: data/meshes/train/manifest.json data/meshes/heldout/manifest.json
+	$(BIN)/dexgen generate configs/default.yaml --out data/datasets/default --workers $(WORKERS)
+	$(BIN)/dexgen inspect data/datasets/default > data/datasets/default/inspect.txt
+	$(BIN)/dexgen show data/datasets/default --out data/datasets/default/datapoints.png
+	tail -n 1 data/datasets/default/inspect.txt
 
 clean:
 	rm -rf $(VENV) build *.egg-info

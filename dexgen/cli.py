@@ -6,6 +6,9 @@
     dexgen show-state CONFIG --seed S --out F a sampled state's depth image and mask
     dexgen show-grasps MESH --out F.png       a mesh's grasps coloured by robust epsilon
     dexgen label-stats MESH_DIR               positive rates of the grasp labels, per object
+    dexgen generate CONFIG --out DIR          the sharded HDF5 dataset (parallel, resumable)
+    dexgen inspect DIR                        counts, positive rates, checksums
+    dexgen show DIR --out F.png               random datapoints and one view with its grasps
 """
 
 from __future__ import annotations
@@ -206,6 +209,105 @@ def _cmd_label_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from .config import ConfigError, load_config
+    from .pipeline import DatasetConfig, generate_dataset
+
+    try:
+        cfg = load_config(DatasetConfig, args.config)
+        if args.meshes:
+            import dataclasses
+
+            cfg = dataclasses.replace(cfg, meshes_dir=args.meshes)
+        t0 = time.perf_counter()
+        manifest = generate_dataset(cfg, args.out, args.workers, args.backend, args.ray_address)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    dt = time.perf_counter() - t0
+    sys.stderr.write(f"{args.out}: {manifest['datapoints']} datapoints in "
+                     f"{len(manifest['shards'])} shards from {len(manifest['objects'])} objects, "
+                     f"positive rate {manifest['positive_rate']:.1%}, {dt:.1f} s\n")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .shards import ShardError, read_manifest, verify_dataset
+
+    try:
+        manifest = read_manifest(args.dir)
+        problems = verify_dataset(args.dir)
+    except ShardError as exc:
+        return _fail(str(exc))
+    lines = [f"dataset {args.dir}: {manifest['datapoints']} datapoints, "
+             f"{len(manifest['shards'])} shards, {len(manifest['objects'])} objects, "
+             f"{manifest['images']} images, seed {manifest['seed']}",
+             f"positives {manifest['positives']} ({manifest['positive_rate']:.1%}), split "
+             f"{len(manifest['split']['train'])} train / "
+             f"{len(manifest['split']['validation'])} validation objects",
+             f"{'object':<34}{'split':<12}{'grasps':>7}{'points':>8}{'positive':>10}"]
+    for o in manifest["objects"]:
+        rate = o["positives"] / o["datapoints"] if o["datapoints"] else float("nan")
+        lines.append(f"{o['id']:<34}{o['split']:<12}{o['grasps']:>7}{o['datapoints']:>8}"
+                     f"{rate:>10.1%}")
+    stage = manifest.get("stage_seconds", {})
+    total = sum(stage.values()) or 1.0
+    lines.append("time by stage: " + ", ".join(f"{k} {v / total:.0%}" for k, v in stage.items()))
+    sys.stdout.write("\n".join(lines) + "\n")
+    if problems:
+        for p in problems:
+            sys.stderr.write(f"dexgen: error: {p}\n")
+        return 1
+    sys.stderr.write(f"all {len(manifest['shards'])} shard checksums verified\n")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    import h5py
+    import numpy as np
+
+    from .meshes import load_entry_mesh
+    from .meshes import read_manifest as read_meshes
+    from .pictures import save_dataset_picture
+    from .render import DepthRenderer
+    from .shards import ShardError, read_manifest, read_shard
+
+    try:
+        manifest = read_manifest(args.dir)
+        shard = manifest["shards"][0]
+        data = read_shard(f"{args.dir}/{shard['file']}")
+    except (ShardError, IndexError) as exc:
+        return _fail(f"{args.dir}: {exc}")
+    cfg = manifest["config"]
+    delta = cfg["labels"]["threshold"]
+    rng = np.random.default_rng(args.seed)
+    n = len(data["hand_poses"])
+    pick = np.sort(rng.choice(n, size=min(args.count, n), replace=False))
+    q = data["robust_ferrari_canny"]
+    pos = (q > delta) & (data["collision_free"] > 0)
+    image = int(data["image_labels"][pick[0]])
+    rows = np.flatnonzero(data["image_labels"] == image)
+    with h5py.File(f"{args.dir}/{manifest['views_file']}", "r") as f:
+        k = int(np.flatnonzero(f["image_labels"][()] == image)[0])
+        X_WO, X_WC = f["X_WO"][k], f["X_WC"][k]
+        obj = int(f["obj_labels"][k])
+        stored = f["depth"][k] if "depth" in f else None
+    if stored is None:
+        from .camera import Intrinsics
+
+        entries = read_meshes(manifest["meshes_dir"])
+        ic = cfg["state"]["intrinsics"]
+        mesh = load_entry_mesh(manifest["meshes_dir"], entries[obj])
+        stored = DepthRenderer(mesh).render(X_WO, X_WC, Intrinsics(**ic))[0]
+    proj = cfg["projection"]
+    title = (f"{args.dir}: {manifest['datapoints']} datapoints, positive rate "
+             f"{manifest['positive_rate']:.1%} (robust epsilon > {delta} and collision-free)")
+    save_dataset_picture(data["depth_ims_tf_table"][pick], data["hand_poses"][pick], q[pick],
+                         pos[pick], stored, data["hand_poses"][rows], pos[rows],
+                         proj["out_size"] / proj["crop_size"], title, args.out)
+    sys.stderr.write(f"wrote {args.out}\n")
+    return 0
+
+
 def _fail(message: str) -> int:
     sys.stderr.write(f"dexgen: error: {message}\n")
     return 2
@@ -260,6 +362,25 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--seed", type=int, default=0)
     ls.add_argument("--workers", type=int, default=2)
     ls.set_defaults(func=_cmd_label_stats)
+    g = sub.add_parser("generate", help="generate a sharded HDF5 grasp dataset")
+    g.add_argument("config", help="YAML dataset config (configs/default.yaml, configs/smoke.yaml)")
+    g.add_argument("--out", required=True, help="dataset folder")
+    g.add_argument("--workers", type=int, default=1)
+    g.add_argument("--backend", choices=("process", "ray"), default="process")
+    g.add_argument("--ray-address", default=None,
+                   help="an existing Ray cluster (e.g. ray://head:10001 or auto); default: a "
+                        "local Ray instance with --workers CPUs")
+    g.add_argument("--meshes", default=None, help="override the config's meshes_dir")
+    g.set_defaults(func=_cmd_generate)
+    ins = sub.add_parser("inspect", help="counts, positive rates, and checksum verification")
+    ins.add_argument("dir")
+    ins.set_defaults(func=_cmd_inspect)
+    sh = sub.add_parser("show", help="a grid of random datapoints and one view with its grasps")
+    sh.add_argument("dir")
+    sh.add_argument("--out", required=True)
+    sh.add_argument("--count", type=int, default=48)
+    sh.add_argument("--seed", type=int, default=0)
+    sh.set_defaults(func=_cmd_show)
     for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,
                        help="scale the smallest extent to this (m); default 0.04 as Dex-Net")

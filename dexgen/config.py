@@ -84,6 +84,10 @@ def _convert(value, tp, where: str, source: str):
         return _convert(value, inner[0], where, source)
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, where, source)
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{source}: '{where}' must be a list, got {value!r}")
+        return tuple(_convert(v, args[0], f"{where}[{i}]", source) for i, v in enumerate(value))
     if origin is tuple:
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
             raise ConfigError(f"{source}: '{where}' must be a list of {len(args)} values, "

@@ -63,3 +63,45 @@ def save_grasps_picture(mesh, points: np.ndarray, quality: np.ndarray, title: st
     fig.suptitle(title, fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def save_dataset_picture(crops: np.ndarray, hand_poses: np.ndarray, quality: np.ndarray,
+                         positive: np.ndarray, view_depth: np.ndarray,
+                         view_poses: np.ndarray, view_positive: np.ndarray, crop_scale: float,
+                         title: str, path: str | Path) -> None:
+    """A grid of datapoints (crops (n, s, s, 1) with the grasp drawn, label and quality) and one
+    rendered view with all its projected grasps (hand_poses rows of that image)."""
+    n = len(crops)
+    cols = 8
+    rows = max(1, int(np.ceil(n / cols)))
+    fig = plt.figure(figsize=(17, max(4.8, 1.45 * rows + 0.6)), constrained_layout=True)
+    grid = fig.add_gridspec(rows, cols + 6)
+    s = crops.shape[1]
+    for k in range(n):
+        ax = fig.add_subplot(grid[k // cols, k % cols])
+        ax.imshow(crops[k, :, :, 0], cmap="gray_r")
+        half = 0.5 * hand_poses[k, 6] * crop_scale
+        mid = (s - 1) / 2
+        color = "lime" if positive[k] else "red"
+        ax.plot([mid - half, mid + half], [mid, mid], color=color, lw=1.5)
+        ax.plot([mid - half, mid + half], [mid, mid], "|", color=color, ms=6)
+        ax.set_title(f"{'+' if positive[k] else '-'} {quality[k]:.3f}", fontsize=7, color=color)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    ax = fig.add_subplot(grid[:, cols:])
+    valid = view_depth > 0
+    lo, hi = (np.percentile(view_depth[valid], [1, 99]) if valid.any() else (0, 1))
+    ax.imshow(np.where(valid, view_depth, np.nan), cmap="gray_r", vmin=lo, vmax=hi)
+    for hp, pos in zip(view_poses, view_positive):
+        r, c, _, a, _, _, w = hp
+        dx, dy = 0.5 * w * np.cos(a), 0.5 * w * np.sin(a)
+        ax.plot([c - dx, c + dx], [r - dy, r + dy], color="lime" if pos else "red", lw=1)
+        ax.plot(c, r, ".", color="yellow", ms=3)
+    if len(view_poses):
+        r0, c0 = np.median(view_poses[:, 0]), np.median(view_poses[:, 1])
+        ax.set_xlim(c0 - 90, c0 + 90)
+        ax.set_ylim(r0 + 90, r0 - 90)
+    ax.set_title(f"one view, {len(view_poses)} projected grasps (green: positive)", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

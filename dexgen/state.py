@@ -67,19 +67,11 @@ def camera_pose(radius: float, azimuth: float, polar: float) -> np.ndarray:
     return look_at(eye, np.zeros(3))
 
 
-def sample_state(rng: np.random.Generator, meshes: list[MeshEntry], cfg: StateConfig) -> State:
-    """Draw one state over ``meshes`` (the entries of a mesh manifest)."""
-    if not meshes:
-        raise ValueError("the mesh set is empty")
+def sample_view(rng: np.random.Generator, entry: MeshEntry, object_index: int, pose: int,
+                cfg: StateConfig) -> State:
+    """Draw the friction, planar pose and camera of a state whose object and pose are given."""
     mu = sample_truncated_normal(rng, cfg.friction_mean, cfg.friction_std, cfg.friction_min,
                                  cfg.friction_max)
-    k = int(rng.integers(len(meshes)))
-    entry = meshes[k]
-    probs = entry.stable_probabilities
-    if cfg.pose_by_probability:
-        pose = int(rng.choice(len(probs), p=probs / probs.sum()))
-    else:
-        pose = int(rng.integers(len(probs)))
     t = cfg.planar_translation
     x, y = rng.uniform(-t, t, size=2)
     theta = rng.uniform(0.0, 2.0 * np.pi)
@@ -89,6 +81,20 @@ def sample_state(rng: np.random.Generator, meshes: list[MeshEntry], cfg: StateCo
     polar = rng.uniform(*cfg.camera_polar)
     ic = cfg.intrinsics
     intr = Intrinsics(ic.fx, ic.fy, ic.cx, ic.cy, ic.width, ic.height)
-    return State(mu, k, entry.id, pose, (float(x), float(y), float(theta)),
+    return State(mu, object_index, entry.id, pose, (float(x), float(y), float(theta)),
                  (float(radius), float(azimuth), float(polar)), X_WO,
                  camera_pose(radius, azimuth, polar), intr)
+
+
+def sample_state(rng: np.random.Generator, meshes: list[MeshEntry], cfg: StateConfig) -> State:
+    """Draw one state over ``meshes`` (the entries of a mesh manifest)."""
+    if not meshes:
+        raise ValueError("the mesh set is empty")
+    k = int(rng.integers(len(meshes)))
+    entry = meshes[k]
+    probs = entry.stable_probabilities
+    if cfg.pose_by_probability:
+        pose = int(rng.choice(len(probs), p=probs / probs.sum()))
+    else:
+        pose = int(rng.integers(len(probs)))
+    return sample_view(rng, entry, k, pose, cfg)

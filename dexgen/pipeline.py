@@ -1,0 +1,380 @@
+"""The dataset generation run: work units, seeds, resume, process-pool and Ray backends.
+
+The table of contents of ``dexgen generate``:
+
+1. read the mesh manifest; one work unit per object;
+2. each unit (:func:`generate_unit`), from its own stream ``SeedSequence([seed, crc32(id), ...])``:
+   sample grasps and robust labels once (object frame); per kept stable pose the table-parallel
+   and collision filters; per view a state (friction, planar pose, camera), a rendered depth
+   image, the visible grasps and their crops;
+3. the driver writes each finished unit atomically to ``DIR/.units/`` (a killed run restarts from
+   the units it has), so results never depend on the number of workers or the order they finish;
+4. when every unit is done, the units are assembled in object order into fixed-size shards and a
+   ``views.h5`` table of every rendered view, and ``manifest.json`` is written last.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+import zipfile
+import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .config import StateConfig, to_dict
+from .labels import LabelConfig
+from .meshes import MeshEntry, load_entry_mesh
+from .meshes import read_manifest as read_mesh_manifest
+from .project import ProjectionConfig, grasp_crops, project_grasps
+from .shards import (
+    FIELDS,
+    MANIFEST,
+    base_manifest,
+    read_manifest,
+    shard_name,
+    verify_dataset,
+    write_manifest,
+    write_shard,
+)
+from .transforms import pose_to_quaternion
+
+log = logging.getLogger(__name__)
+UNITS = ".units"
+VIEWS = "views.h5"
+STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "writing")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """A dataset generation run."""
+
+    meshes_dir: str = "data/meshes/train"
+    seed: int = 0
+    views_per_pose: int = 5
+    max_stable_poses: int = 10
+    max_objects: int | None = None
+    shard_size: int = 10000
+    validation_fraction: float = 0.2
+    noisy_images: bool = False
+    store_views: bool = False
+    state: StateConfig = field(default_factory=StateConfig)
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+
+
+def unit_seed(seed: int, object_id: str, *more: int) -> np.random.SeedSequence:
+    """The random stream of a work unit (and its sub-streams)."""
+    return np.random.SeedSequence([seed, zlib.crc32(object_id.encode("utf-8")), *more])
+
+
+def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
+                  cfg: DatasetConfig) -> dict:
+    """All datapoints of one object: a dict of arrays (Dex-Net names) plus ``views`` and
+    ``timings``. Image labels are local (pose * views_per_pose + view) until assembly."""
+    from .antipodal import sample_antipodal
+    from .collision import collision_free
+    from .gripper import GripperCollider
+    from .noise import apply_depth_noise
+    from .raycast import MeshRayCaster
+    from .render import DepthRenderer
+    from .robust import robust_epsilon
+    from .state import sample_view
+
+    timings = dict.fromkeys(STAGES, 0.0)
+    lc = cfg.labels
+    t0 = time.perf_counter()
+    mesh = load_entry_mesh(mesh_dir, entry, verify=True)
+    caster = MeshRayCaster(mesh)
+    rng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 0))
+    grasps = sample_antipodal(mesh, rng, lc.gripper.max_width, lc.antipodal, caster)
+    robust = robust_epsilon(caster, grasps.centers, grasps.axes, lc.friction,
+                            lc.gripper.max_width, rng, lc.robust)
+    timings["grasps_labels"] += time.perf_counter() - t0
+    renderer = DepthRenderer(mesh)
+    records: dict[str, list] = {k: [] for k in FIELDS}
+    views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
+    if cfg.store_views:
+        views.update(depth=[], mask=[])
+    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
+    for k in range(n_poses):
+        t0 = time.perf_counter()
+        X_stable = entry.stable_poses[k]
+        collider = GripperCollider(lc.gripper, mesh, X_stable)
+        parallel, free = collision_free(mesh, X_stable, grasps.centers, grasps.axes, lc.gripper,
+                                        lc.collision, collider)
+        timings["collisions"] += time.perf_counter() - t0
+        sel = np.flatnonzero(parallel)
+        for v in range(cfg.views_per_pose):
+            t0 = time.perf_counter()
+            vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
+            state = sample_view(vrng, entry, object_index, k, cfg.state)
+            intr = state.intrinsics
+            t1 = time.perf_counter()
+            timings["states"] += t1 - t0
+            depth, mask = renderer.render(state.X_WO, state.X_WC, intr)
+            if cfg.noisy_images:
+                depth = apply_depth_noise(depth, vrng)
+            t2 = time.perf_counter()
+            timings["rendering"] += t2 - t1
+            image = k * cfg.views_per_pose + v
+            views["image_labels"].append(image)
+            views["pose_labels"].append(k)
+            views["X_WO"].append(state.X_WO)
+            views["X_WC"].append(state.X_WC)
+            views["mu"].append(state.mu)
+            views["camera_intrs"].append([intr.fx, intr.fy, intr.cx, intr.cy])
+            if cfg.store_views:
+                views["depth"].append(depth)
+                views["mask"].append(mask)
+            ig = project_grasps(grasps.centers[sel], grasps.axes[sel], state.X_WO, state.X_WC,
+                                intr, lc.gripper.max_width, mask, cfg.projection)
+            gi = sel[ig.index]
+            n = len(gi)
+            if n:
+                records["depth_ims_tf_table"].append(grasp_crops(depth, ig, cfg.projection))
+                records["hand_poses"].append(np.stack(
+                    [ig.row, ig.col, ig.depth, ig.angle, ig.row - intr.cy, ig.col - intr.cx,
+                     ig.width_px], axis=1))
+                records["robust_ferrari_canny"].append(robust.robust_epsilon[gi])
+                records["robust_ferrari_canny_std"].append(robust.robust_epsilon_std[gi])
+                records["ferrari_canny"].append(robust.epsilon[gi])
+                records["force_closure"].append(robust.force_closure[gi])
+                records["collision_free"].append(free[gi])
+                records["obj_labels"].append(np.full(n, object_index))
+                records["pose_labels"].append(np.full(n, k))
+                records["image_labels"].append(np.full(n, image))
+                records["camera_poses"].append(np.repeat(pose_to_quaternion(state.X_WC)[None], n,
+                                                         axis=0))
+                records["camera_intrs"].append(np.repeat(
+                    np.array([[intr.fx, intr.fy, intr.cx, intr.cy]]), n, axis=0))
+            timings["crops"] += time.perf_counter() - t2
+    out = {}
+    size = cfg.projection.out_size
+    for name, (shape, dtype) in FIELDS.items():
+        shape = (size, size, 1) if name == "depth_ims_tf_table" else shape
+        parts = records[name]
+        out[name] = (np.concatenate(parts).astype(dtype) if parts
+                     else np.zeros((0, *shape), dtype=dtype))
+    out["views"] = {k: np.asarray(v) for k, v in views.items()}
+    out["timings"] = timings
+    out["grasps"] = len(grasps)
+    return out
+
+
+def _unit_path(out: Path, index: int, object_id: str) -> Path:
+    return out / UNITS / f"{index:05d}-{object_id}.npz"
+
+
+def save_unit(path: Path, unit: dict) -> float:
+    """Write a unit atomically; returns the seconds it took."""
+    t0 = time.perf_counter()
+    flat = {k: v for k, v in unit.items() if isinstance(v, np.ndarray)}
+    flat.update({f"views__{k}": v for k, v in unit["views"].items()})
+    flat["timings"] = np.array([unit["timings"][s] for s in STAGES])
+    flat["grasps"] = np.array(unit["grasps"])
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez(tmp, **flat)
+    os.replace(tmp, path)
+    return time.perf_counter() - t0
+
+
+def load_unit(path: Path) -> dict | None:
+    """A finished unit, or None when the file is missing or unreadable (then it is redone)."""
+    try:
+        with np.load(path) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+        return None
+    if not all(k in data for k in FIELDS):
+        return None
+    views = {k[len("views__"):]: data.pop(k) for k in list(data) if k.startswith("views__")}
+    data["views"] = views
+    return data
+
+
+def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: Path,
+               workers: int, backend: str, ray_address: str | None) -> None:
+    """Generate the missing units with the chosen backend, writing each as it finishes."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), desc="objects", unit="obj", disable=None)
+    done_points = 0
+    t_start = time.perf_counter()
+
+    def finish(entry: MeshEntry, index: int, unit: dict) -> None:
+        nonlocal done_points
+        unit["timings"]["writing"] += save_unit(_unit_path(out, index, entry.id), unit)
+        done_points += len(unit["hand_poses"])
+        rate = done_points / max(time.perf_counter() - t_start, 1e-9)
+        bar.set_postfix(datapoints=done_points, rate=f"{rate:.0f}/s")
+        bar.update()
+
+    if backend == "ray":
+        import ray
+
+        started = not ray.is_initialized()
+        if started:
+            ray.init(address=ray_address, num_cpus=None if ray_address else workers,
+                     include_dashboard=False, log_to_driver=False)
+        try:
+            task = ray.remote(generate_unit)
+            refs = {task.remote(d, e, i, cfg): (e, i) for d, e, i in todo}
+            pending = list(refs)
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                e, i = refs[ready[0]]
+                finish(e, i, ray.get(ready[0]))
+        finally:
+            if started:
+                ray.shutdown()
+    elif workers <= 1:
+        for d, e, i in todo:
+            finish(e, i, generate_unit(d, e, i, cfg))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(generate_unit, d, e, i, cfg): (e, i) for d, e, i in todo}
+            for fut in as_completed(futures):
+                e, i = futures[fut]
+                finish(e, i, fut.result())
+    bar.close()
+
+
+def object_split(ids: list[str], seed: int, validation_fraction: float) -> dict[str, list[str]]:
+    """Object-wise train/validation split, by a seeded permutation of the sorted ids."""
+    ordered = sorted(ids)
+    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x5B117])).permutation(len(ids))
+    n_val = int(round(validation_fraction * len(ids)))
+    val = sorted(ordered[i] for i in perm[:n_val])
+    return {"train": sorted(set(ordered) - set(val)), "validation": val}
+
+
+def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict) -> dict:
+    """Concatenate the units in object order into shards, views.h5 and the manifest."""
+    t0 = time.perf_counter()
+    for stale in out.glob("shard_*.h5"):
+        stale.unlink()
+    buffers: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
+    buffered = 0
+    shards, objects = [], []
+    shard_objects: set[str] = set()
+    timings = dict.fromkeys(STAGES, 0.0)
+    image_offset = 0
+    view_rows: dict[str, list[np.ndarray]] = {}
+    total_grasps = 0
+
+    def flush(final: bool = False) -> None:
+        nonlocal buffered, shard_objects
+        while buffered >= cfg.shard_size or (final and buffered > 0):
+            merged = {k: np.concatenate(v) for k, v in buffers.items()}
+            take = min(cfg.shard_size, buffered)
+            name = shard_name(len(shards))
+            digest = write_shard(out / name, {k: a[:take] for k, a in merged.items()})
+            objs = sorted({entries[i].id for i in np.unique(merged["obj_labels"][:take])})
+            shards.append({"file": name, "count": int(take), "sha256": digest, "objects": objs})
+            for k, a in merged.items():
+                buffers[k] = [a[take:]]
+            buffered -= take
+            shard_objects = set()
+
+    for index, entry in enumerate(entries):
+        unit = load_unit(_unit_path(out, index, entry.id))
+        if unit is None:
+            raise RuntimeError(f"unit of {entry.id} is missing or unreadable after generation")
+        n = len(unit["hand_poses"])
+        unit["image_labels"] = (unit["image_labels"].astype(np.int64) + image_offset).astype(
+            np.uint32)
+        v = unit["views"]
+        v_img = v["image_labels"].astype(np.int64) + image_offset
+        image_offset += cfg.views_per_pose * min(len(entry.stable_poses), cfg.max_stable_poses)
+        view_rows.setdefault("image_labels", []).append(v_img.astype(np.uint32))
+        view_rows.setdefault("obj_labels", []).append(np.full(len(v_img), index, np.uint32))
+        for key in v:
+            if key != "image_labels":
+                view_rows.setdefault(key, []).append(v[key])
+        for k in FIELDS:
+            buffers[k].append(unit[k])
+        buffered += n
+        for s, t in zip(STAGES, unit["timings"]):
+            timings[s] += float(t)
+        total_grasps += int(unit["grasps"])
+        pos = int(np.sum((unit["robust_ferrari_canny"] > cfg.labels.threshold)
+                         & (unit["collision_free"] > 0)))
+        objects.append({"id": entry.id, "index": index, "datapoints": n, "positives": pos,
+                        "grasps": int(unit["grasps"])})
+        flush()
+    flush(final=True)
+    _write_views(out / VIEWS, view_rows)
+    split = object_split([e.id for e in entries], cfg.seed, cfg.validation_fraction)
+    val = set(split["validation"])
+    for o in objects:
+        o["split"] = "validation" if o["id"] in val else "train"
+    total = sum(s["count"] for s in shards)
+    positives = sum(o["positives"] for o in objects)
+    timings["writing"] += time.perf_counter() - t0
+    manifest = base_manifest(cfg_dict, cfg.seed)
+    manifest["fields"]["depth_ims_tf_table"]["shape"] = [cfg.projection.out_size] * 2 + [1]
+    manifest.update({"meshes_dir": cfg.meshes_dir, "datapoints": total, "positives": positives,
+                     "positive_rate": positives / total if total else float("nan"),
+                     "grasps": total_grasps, "images": image_offset, "shards": shards,
+                     "views_file": VIEWS, "objects": objects, "split": split,
+                     "stage_seconds": timings})
+    write_manifest(out, manifest)
+    return manifest
+
+
+def _write_views(path: Path, rows: dict[str, list[np.ndarray]]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with h5py.File(tmp, "w") as f:
+        for k, parts in sorted(rows.items()):
+            arr = np.concatenate([np.asarray(p) for p in parts]) if parts else np.zeros(0)
+            big = arr.ndim >= 3
+            f.create_dataset(k, data=arr, compression="gzip" if big else None,
+                             chunks=(1, *arr.shape[1:]) if big and len(arr) else None,
+                             track_times=False)
+    os.replace(tmp, path)
+
+
+def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
+                     backend: str = "process", ray_address: str | None = None) -> dict:
+    """Generate (or finish) a dataset in ``out_dir``; returns its manifest."""
+    out = Path(out_dir)
+    cfg_dict = to_dict(cfg)
+    if (out / MANIFEST).exists():
+        manifest = read_manifest(out)
+        if manifest.get("config") != cfg_dict:
+            raise ValueError(f"{out}: holds a dataset made with another config; use a new folder")
+        if not verify_dataset(out):
+            log.info("%s is complete (%d datapoints)", out, manifest["datapoints"])
+            return manifest
+        raise ValueError(f"{out}: the dataset is complete but damaged: run `dexgen inspect`")
+    units = out / UNITS
+    units.mkdir(parents=True, exist_ok=True)
+    stamp = units / "config.json"
+    if stamp.exists():
+        if json.loads(stamp.read_text()) != cfg_dict:
+            raise ValueError(f"{out}: an unfinished run with another config is here; "
+                             "use a new folder or delete it")
+    else:
+        stamp.write_text(json.dumps(cfg_dict, indent=1))
+    for tmp in units.glob(".*.tmp*"):
+        tmp.unlink()
+    entries = read_mesh_manifest(cfg.meshes_dir)[: cfg.max_objects]
+    if not entries:
+        raise ValueError(f"{cfg.meshes_dir}: no meshes")
+    todo = [(cfg.meshes_dir, e, i) for i, e in enumerate(entries)
+            if load_unit(_unit_path(out, i, e.id)) is None]
+    if len(todo) < len(entries):
+        log.info("resuming: %d of %d objects already done", len(entries) - len(todo),
+                 len(entries))
+    _run_units(todo, cfg, out, workers, backend, ray_address)
+    manifest = _assemble(out, entries, cfg, cfg_dict)
+    shutil.rmtree(units)
+    return manifest
