@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test lint bench dataset clean
+.PHONY: install test lint bench dataset train clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,13 @@ dataset: data/meshes/train/manifest.json data/meshes/heldout/manifest.json
 	$(BIN)/dexgen inspect data/datasets/default > data/datasets/default/inspect.txt
 	$(BIN)/dexgen show data/datasets/default --out data/datasets/default/datapoints.png
 	tail -n 1 data/datasets/default/inspect.txt
+
+# The default GQ-CNN on the default dataset, then its analysis (resumes an interrupted run).
+train:
+	test -f data/datasets/default/manifest.json || $(MAKE) dataset
+	$(BIN)/gqcnn train configs/train.yaml --dataset data/datasets/default --out data/models/default --resume
+	$(BIN)/gqcnn analyze data/models/default data/datasets/default > data/models/default/analysis_stdout.json
+	python3 -c "import json; s=json.load(open('data/models/default/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
 clean:
 	rm -rf $(VENV) build *.egg-info

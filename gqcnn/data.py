@@ -1,0 +1,191 @@
+"""Streaming the HDF5 shards for training: splits, normalisation, augmentation, bounded memory.
+
+* Splits (80/20 by default) from the dataset manifest: ``object`` (the manifest's object-wise
+  split), ``pose`` (stable poses of an object, by a seeded hash) or ``image`` (rendered views).
+* Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
+  ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
+  memory trains with bounded memory.
+* Labels: robust epsilon > threshold (and collision-free unless disabled).
+* Augmentation (Dex-Net 2.0): image and grasp depth multiplied by alpha ~ Gamma(1000, 0.001),
+  Gaussian-process noise (sigma 0.005 m, bandwidth sqrt(2) px) on half of the crops, random 180 deg
+  rotations and flips (all keep the grasp axis horizontal and centred).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from dexgen.noise import gaussian_process_noise
+from dexgen.shards import read_manifest
+
+from .model import Normalization
+
+SPLITS = ("object", "pose", "image")
+
+
+@dataclass(frozen=True)
+class Batch:
+    """images (B, S, S) float32 metres, depths (B,) float32 metres, labels (B,) int64, and the
+    rows' robust epsilon (B,) float32."""
+
+    images: np.ndarray
+    depths: np.ndarray
+    labels: np.ndarray
+    quality: np.ndarray
+
+
+class ShardDataset:
+    """The rows of one split of a dataset folder, streamed shard by shard."""
+
+    #: Shards currently held in memory by any stream, and the most ever held (for tests).
+    loaded_now = 0
+    loaded_max = 0
+
+    def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
+                 threshold: float = 0.002, require_collision_free: bool = True,
+                 validation_fraction: float = 0.2, seed: int = 0, max_shards: int = 2) -> None:
+        if split not in ("train", "validation"):
+            raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
+        if split_kind not in SPLITS:
+            raise ValueError(f"split kind must be one of {SPLITS}, got {split_kind!r}")
+        self.dir = Path(dataset_dir)
+        self.manifest = read_manifest(self.dir)
+        self.threshold = threshold
+        self.require_cf = require_collision_free
+        self.max_shards = max(1, max_shards)
+        self.files = [self.dir / s["file"] for s in self.manifest["shards"]]
+        val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
+        self.rows: list[np.ndarray] = []
+        for path in self.files:
+            with h5py.File(path, "r") as f:
+                obj = f["obj_labels"][()]
+                if split_kind == "object":
+                    val = np.isin(obj, list(val_objects))
+                else:
+                    key = f["pose_labels"][()] if split_kind == "pose" else f["image_labels"][()]
+                    val = _hashed_fraction(obj, key, seed, split_kind) < validation_fraction
+            self.rows.append(np.flatnonzero(val if split == "validation" else ~val))
+        self.size = int(sum(len(r) for r in self.rows))
+
+    def __len__(self) -> int:
+        return self.size
+
+    def _load(self, k: int) -> dict[str, np.ndarray]:
+        rows = self.rows[k]
+        with h5py.File(self.files[k], "r") as f:
+            im = f["depth_ims_tf_table"][()][rows, :, :, 0]
+            z = f["hand_poses"][()][rows, 2]
+            q = f["robust_ferrari_canny"][()][rows]
+            cf = f["collision_free"][()][rows] > 0
+        label = q > self.threshold
+        if self.require_cf:
+            label &= cf
+        return {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
+
+    def label_balance(self) -> float:
+        """Fraction of positive rows."""
+        pos = 0
+        for k in range(len(self.files)):
+            pos += int(self._load(k)["labels"].sum())
+        return pos / self.size if self.size else float("nan")
+
+    def batches(self, batch_size: int, rng: np.random.Generator | None = None,
+                drop_last: bool = False) -> Iterator[Batch]:
+        """Batches over the split: shards in a random order (or in order without ``rng``), a
+        window of at most ``max_shards`` shards in memory, shuffled within it."""
+        order = rng.permutation(len(self.files)) if rng is not None else range(len(self.files))
+        order = [k for k in order if len(self.rows[k])]
+        carry: dict[str, np.ndarray] | None = None
+        for start in range(0, len(order), self.max_shards):
+            window = order[start:start + self.max_shards]
+            parts = []
+            try:
+                for k in window:
+                    ShardDataset.loaded_now += 1
+                    ShardDataset.loaded_max = max(ShardDataset.loaded_max,
+                                                  ShardDataset.loaded_now)
+                    parts.append(self._load(k))
+                if carry is not None:
+                    parts.append(carry)
+                data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+                del parts
+                n = len(data["labels"])
+                perm = rng.permutation(n) if rng is not None else np.arange(n)
+                full = (n // batch_size) * batch_size
+                for s in range(0, full, batch_size):
+                    idx = perm[s:s + batch_size]
+                    yield Batch(data["images"][idx], data["depths"][idx], data["labels"][idx],
+                                data["quality"][idx])
+                rest = perm[full:]
+                carry = {key: v[rest] for key, v in data.items()} if len(rest) else None
+                del data
+            finally:
+                ShardDataset.loaded_now -= len(window)
+        if carry is not None and not drop_last:
+            yield Batch(carry["images"], carry["depths"], carry["labels"], carry["quality"])
+
+
+def _hashed_fraction(obj: np.ndarray, key: np.ndarray, seed: int, kind: str) -> np.ndarray:
+    """A deterministic value in [0, 1) per (object, key) pair."""
+    pairs = np.stack([obj.astype(np.int64), key.astype(np.int64)], axis=1)
+    uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
+    vals = np.array([zlib.crc32(f"{kind}:{seed}:{a}:{b}".encode()) / 2**32 for a, b in uniq])
+    return vals[inv.reshape(-1)]
+
+
+def normalization(ds: ShardDataset, max_rows: int = 100_000) -> Normalization:
+    """Image and depth mean/std of (up to ``max_rows`` of) the training split, shard order."""
+    ims, zs, n = [], [], 0
+    for b in ds.batches(4096):
+        ims.append(b.images)
+        zs.append(b.depths)
+        n += len(b.depths)
+        if n >= max_rows:
+            break
+    im = np.concatenate(ims).astype(np.float64)
+    z = np.concatenate(zs).astype(np.float64)
+    return Normalization(float(im.mean()), float(im.std() + 1e-12), float(z.mean()),
+                         float(z.std() + 1e-12))
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Dex-Net 2.0's training-time augmentation."""
+
+    enabled: bool = True
+    gamma_shape: float = 1000.0
+    gamma_scale: float = 0.001
+    gp_prob: float = 0.5
+    gp_sigma: float = 0.005
+    gp_bandwidth_px: float = 1.4142135623730951
+    rotate_flip: bool = True
+
+
+def augment(batch: Batch, rng: np.random.Generator, cfg: AugmentConfig) -> Batch:
+    """Augmented copy of a batch (images (B, S, S), depths (B,))."""
+    if not cfg.enabled:
+        return batch
+    im = batch.images.astype(np.float32, copy=True)
+    z = batch.depths.astype(np.float32, copy=True)
+    n = len(z)
+    alpha = rng.gamma(cfg.gamma_shape, cfg.gamma_scale, size=n).astype(np.float32)
+    im *= alpha[:, None, None]
+    z *= alpha
+    noisy = np.flatnonzero(rng.uniform(size=n) < cfg.gp_prob)
+    if len(noisy):
+        im[noisy] += gaussian_process_noise(rng, (len(noisy), *im.shape[1:]), cfg.gp_sigma,
+                                            cfg.gp_bandwidth_px).astype(np.float32)
+    if cfg.rotate_flip:
+        rot = rng.uniform(size=n) < 0.5
+        im[rot] = im[rot, ::-1, ::-1]
+        flip_lr = rng.uniform(size=n) < 0.5
+        im[flip_lr] = im[flip_lr, :, ::-1]
+        flip_ud = rng.uniform(size=n) < 0.5
+        im[flip_ud] = im[flip_ud, ::-1, :]
+    return Batch(im, z, batch.labels, batch.quality)

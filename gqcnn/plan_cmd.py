@@ -1,0 +1,168 @@
+"""``gqcnn plan MODEL --depth D.npy --intrinsics F [--segmask M.png] [--out PLAN.png]``.
+
+Plans a grasp with the CEM policy on a depth image (``.npy``, metres, (H, W) or (H, W, 1), holes
+as 0 or NaN), prints it as JSON on standard output and, with ``--out``, writes a PNG of the depth
+image with the grasp drawn. The intrinsics are our JSON (fx, fy, cx, cy, width, height) or a
+gqcnn / perception ``.intr`` file; the mask is an image whose nonzero pixels are the object.
+
+Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on bad inputs
+(``gqcnn: error: ...`` on standard error). :func:`plan_files` is the same as a function.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from dexgen.camera import Intrinsics
+
+from .model import GraspQualityModel
+from .policy import CEMPolicy, PlanResult, PolicyConfig
+from .sampling import SamplerConfig
+
+log = logging.getLogger(__name__)
+
+DEFAULT_POLICY = PolicyConfig()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", help="model directory (model.pt + model.json)")
+    parser.add_argument("--depth", required=True, metavar="DEPTH.npy",
+                        help="depth image in metres, (H, W) or (H, W, 1); 0 / NaN are holes")
+    parser.add_argument("--intrinsics", required=True, metavar="FILE",
+                        help="camera intrinsics: our JSON or a gqcnn .intr file")
+    parser.add_argument("--segmask", metavar="MASK.png", help="object mask (nonzero = object)")
+    parser.add_argument("--out", metavar="PLAN.png", help="write the grasp drawn on the depth")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--num-seeds", type=int, default=SamplerConfig().num_samples,
+                        help="seed candidates (default %(default)s)")
+    parser.add_argument("--iters", type=int, default=PolicyConfig().num_iters,
+                        help="CEM iterations (default %(default)s)")
+    parser.add_argument("--opening", type=float, default=SamplerConfig().opening,
+                        help="gripper opening in metres (default %(default)s)")
+    parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
+                        help="bfloat16 inference (default: as the model was saved)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads")
+
+
+def load_depth(path: str | Path) -> np.ndarray:
+    """A depth image from a ``.npy`` file (no pickles)."""
+    path = Path(path)
+    try:
+        depth = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: cannot read the depth image ({exc})") from None
+    if not isinstance(depth, np.ndarray):
+        raise ValueError(f"{path}: expected one array in a .npy file, got {type(depth).__name__}")
+    return depth
+
+
+def load_mask(path: str | Path) -> np.ndarray:
+    """(H, W) bool — the nonzero pixels of an image file (any channel of a colour image)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such mask file")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"{path}: cannot read the mask image")
+    if image.ndim == 3:
+        image = image[..., :3].max(axis=2)
+    return image != 0
+
+
+def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
+    """(H, W, 3) uint8 BGR — the depth image (near = bright) with the grasp: the jaws (opening
+    at the grasp depth), the axis, the contacts and q."""
+    d = np.asarray(depth, dtype=np.float64)
+    d = d[..., 0] if d.ndim == 3 else d
+    valid = np.isfinite(d) & (d > 0)
+    lo, hi = (np.percentile(d[valid], [1, 99]) if valid.any() else (0.0, 1.0))
+    grey = np.clip((hi - d) / max(hi - lo, 1e-6), 0, 1) * 255
+    img = cv2.cvtColor(np.where(valid, grey, 0).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    if not result.found:
+        cv2.putText(img, "no grasp found", (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.7,
+                    (0, 0, 255), 2, cv2.LINE_AA)
+        return img
+    c, s = math.cos(result.angle), math.sin(result.angle)
+    axis = np.array([c, s])  # (x = col, y = row)
+    centre = np.array([result.col, result.row])
+    half = result.width_px / 2.0
+    jaw = 0.25 * half * np.array([-s, c])
+
+    def pt(p: np.ndarray) -> tuple[int, int]:
+        return int(round(p[0])), int(round(p[1]))
+
+    cv2.line(img, pt(centre - half * axis), pt(centre + half * axis), (0, 200, 0), 1, cv2.LINE_AA)
+    for sign in (-1.0, 1.0):
+        end = centre + sign * half * axis
+        cv2.line(img, pt(end - jaw), pt(end + jaw), (0, 255, 0), 2, cv2.LINE_AA)
+    for p in (result.p1, result.p2):
+        cv2.circle(img, (int(round(p[1])), int(round(p[0]))), 2, (0, 0, 255), -1, cv2.LINE_AA)
+    cv2.circle(img, pt(centre), 3, (255, 0, 0), -1, cv2.LINE_AA)
+    cv2.putText(img, f"q={result.q:.3f} z={result.depth:.3f}m w={result.width * 100:.1f}cm",
+                (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    path = Path(path)
+    try:
+        ok = cv2.imwrite(str(path), image)
+    except cv2.error as exc:
+        raise ValueError(f"{path}: cannot write the image ({exc})") from None
+    if not ok:
+        raise ValueError(f"{path}: cannot write the image")
+
+
+def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: str | Path,
+               mask_path: str | Path | None = None, out_path: str | Path | None = None,
+               seed: int = 0, cfg: PolicyConfig = DEFAULT_POLICY,
+               bf16: bool | None = None) -> PlanResult:
+    """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem."""
+    intrinsics = Intrinsics.from_file(intrinsics_path)
+    depth = load_depth(depth_path)
+    mask = load_mask(mask_path) if mask_path is not None else None
+    d_shape = np.shape(depth)[:2]
+    if depth.ndim in (2, 3) and (intrinsics.height, intrinsics.width) != d_shape:
+        raise ValueError(f"{intrinsics_path}: intrinsics are for {intrinsics.width} x "
+                         f"{intrinsics.height} images but {depth_path} is {d_shape[1]} x "
+                         f"{d_shape[0]} (width x height)")
+    if mask is not None and mask.shape != d_shape:
+        raise ValueError(f"{mask_path}: the mask is {mask.shape[1]} x {mask.shape[0]} but "
+                         f"{depth_path} is {d_shape[1]} x {d_shape[0]} (width x height)")
+    model = GraspQualityModel.load(model_dir)
+    t0 = time.perf_counter()
+    try:
+        result = CEMPolicy(model, cfg, bf16=bf16).plan(depth, intrinsics, seed, mask)
+    except ValueError as exc:
+        raise ValueError(f"{depth_path}: {exc}") from None
+    log.info("planned in %.3f s", time.perf_counter() - t0)
+    if out_path is not None:
+        write_png(out_path, draw_plan(depth, result))
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.threads is not None:
+            if args.threads < 1:
+                raise ValueError(f"--threads must be >= 1, got {args.threads}")
+            torch.set_num_threads(args.threads)
+        cfg = PolicyConfig(sampler=SamplerConfig(num_samples=args.num_seeds,
+                                                 opening=args.opening),
+                           num_iters=args.iters)
+        result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
+                            args.seed, cfg, args.bf16)
+    except ValueError as exc:
+        print(f"gqcnn: error: {exc}", file=sys.stderr)
+        return 2
+    print(result.to_json())
+    return 0 if result.found else 1

@@ -1,0 +1,328 @@
+"""The cross-entropy (CEM) grasping policy of Dex-Net 2.0 on a depth image.
+
+1. Validate the image (:func:`gqcnn.sampling.check_depth_image`) and inpaint its holes.
+2. Draw ``sampler.num_samples`` (250) antipodal seed candidates
+   (:func:`gqcnn.sampling.sample_antipodal_filled`).
+3. Score them with the GQ-CNN: each candidate's grasp-aligned crop is cut exactly as the training
+   crops (:func:`dexgen.project.grasp_crops`: centre to the middle, axis horizontal, 96 x 96 cut,
+   area-resized to 32 x 32), and all the crops of an iteration go through the network in one
+   batch, normalised by the model's statistics, with the grasp depth as the pose input.
+4. ``num_iters`` (3) times: keep the top ``elite_frac`` (25 %) of the last batch, fit a Gaussian
+   mixture of ``ceil(gmm_component_frac x elites)`` components (sklearn, full covariances, a
+   seed drawn from the policy's generator) over the standardised features (jaw endpoints and
+   depth), draw ``num_gmm_samples`` (50) new candidates, drop the invalid ones (outside the image
+   margin or the mask, wider than the opening; capped redraws) and score them.
+5. Return the best grasp scored in any iteration (gqcnn returns the best of the last batch; the
+   best of all is never worse), as a :class:`PlanResult`: centre pixel, angle, depth, width, q,
+   the 6-DoF pose ``X_CG`` in the camera frame and its crop; or ``found=False`` with a reason.
+
+The grasp pose: centre ``p_C = depth ((col - cx) / fx, (row - cy) / fy, 1)``, closing axis
+``x_G = (cos angle, sin angle, 0)`` (image x right, y down = camera x, y), approach
+``z_G = (0, 0, 1)`` (top-down along the view), ``y_G = z_G x x_G`` (the gripper frame of
+:mod:`dexgen.gripper`).
+
+Speed: :func:`inference_model` gives a copy of the network whose local response normalisations
+are 1 x 1 convolutions over the squared activations (the same function as torch's
+``LocalResponseNorm``, which is implemented with a slow ``avg_pool3d``): with bf16 on an AMX CPU
+this makes the paper network several times faster. :class:`CEMPolicy` uses it by default.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from threadpoolctl import ThreadpoolController
+from torch import nn
+
+from dexgen.camera import Intrinsics
+from dexgen.project import ProjectionConfig, grasp_crops
+
+from .model import GraspQualityModel
+from .sampling import (
+    ImageCandidates,
+    SamplerConfig,
+    candidates_from_features,
+    check_depth_image,
+    inpaint_depth,
+    sample_antipodal_filled,
+)
+
+log = logging.getLogger(__name__)
+
+#: Smallest standard deviation of each CEM feature (px, px, px, px, m) when standardising.
+FEATURE_STD_FLOOR = np.array([1.0, 1.0, 1.0, 1.0, 1e-3])
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """The CEM policy (defaults: gqcnn's ``CrossEntropyRobustGraspingPolicy`` for Dex-Net 2.0)."""
+
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    num_iters: int = 3
+    num_gmm_samples: int = 50
+    elite_frac: float = 0.25
+    gmm_component_frac: float = 0.4
+    gmm_reg_covar: float = 0.01  # added to the covariance diagonal (standardised units)
+    max_resample_rounds: int = 5  # GMM draws per iteration to replace invalid samples
+    batch: int = 512  # network batch
+
+    def __post_init__(self) -> None:
+        if self.num_iters < 0 or self.num_gmm_samples < 1 or self.max_resample_rounds < 1:
+            raise ValueError("need num_iters >= 0, num_gmm_samples >= 1, max_resample_rounds >= 1")
+        if not 0 < self.elite_frac <= 1 or not 0 < self.gmm_component_frac <= 1:
+            raise ValueError("elite_frac and gmm_component_frac must be in (0, 1]")
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """A planned grasp, or ``found=False`` and the reason.
+
+    row, col : centre pixel; angle : axis angle in the image (rad, (-pi/2, pi/2]); depth : camera z
+    of the grasp centre (m); width : jaw distance at that depth (m, <= the opening); width_px :
+    the gripper opening in pixels at that depth (the dataset's); q : P(success) from the GQ-CNN;
+    p1, p2 : (2,) the jaw endpoints (row, col); X_CG : (4, 4) the grasp pose in the camera frame;
+    crop : (32, 32, 1) float32 the network's input crop (metres); num_candidates : seed
+    candidates drawn; num_evaluations : network evaluations; iterations : CEM iterations run.
+    """
+
+    found: bool
+    reason: str
+    row: float = math.nan
+    col: float = math.nan
+    angle: float = math.nan
+    depth: float = math.nan
+    width: float = math.nan
+    width_px: float = math.nan
+    q: float = math.nan
+    p1: np.ndarray | None = None
+    p2: np.ndarray | None = None
+    X_CG: np.ndarray | None = None
+    crop: np.ndarray | None = None
+    num_candidates: int = 0
+    num_evaluations: int = 0
+    iterations: int = 0
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict (no crop); NaN fields of a failed plan are None."""
+        def num(x: float) -> float | None:
+            return None if not math.isfinite(x) else float(x)
+
+        out = {"found": self.found, "reason": self.reason}
+        for name in ("row", "col", "angle", "depth", "width", "width_px", "q"):
+            out[name] = num(getattr(self, name))
+        out["p1"] = None if self.p1 is None else [float(v) for v in self.p1]
+        out["p2"] = None if self.p2 is None else [float(v) for v in self.p2]
+        out["center_C"] = None if self.X_CG is None else [float(v) for v in self.X_CG[:3, 3]]
+        out["X_CG"] = None if self.X_CG is None else np.asarray(self.X_CG).tolist()
+        out.update(num_candidates=self.num_candidates, num_evaluations=self.num_evaluations,
+                   iterations=self.iterations)
+        return out
+
+    def to_json(self, indent: int | None = 1) -> str:
+        return json.dumps(self.to_dict(), indent=indent)
+
+
+def grasp_pose(row: float, col: float, angle: float, depth: float,
+               intrinsics: Intrinsics) -> np.ndarray:
+    """X_CG (4, 4): a top-down grasp at pixel (row, col), image angle ``angle``, camera z
+    ``depth``; x_G the closing axis, z_G = camera z (approach), y_G = z_G x x_G."""
+    p_C = depth * np.array([(col - intrinsics.cx) / intrinsics.fx,
+                            (row - intrinsics.cy) / intrinsics.fy, 1.0])
+    # The image direction (cos a, sin a) in pixels is (cos a / fx, sin a / fy) in normalised
+    # camera coordinates; with fx = fy it is (cos a, sin a).
+    x_G = np.array([math.cos(angle) / intrinsics.fx, math.sin(angle) / intrinsics.fy, 0.0])
+    x_G /= np.linalg.norm(x_G)
+    z_G = np.array([0.0, 0.0, 1.0])
+    X = np.eye(4)
+    X[:3, 0], X[:3, 1], X[:3, 2], X[:3, 3] = x_G, np.cross(z_G, x_G), z_G, p_C
+    return X
+
+
+class ChannelLRN(nn.Module):
+    """``nn.LocalResponseNorm`` as a 1 x 1 convolution: ``b_c = a_c (k + alpha / n
+    sum_{c' in window(c)} a_c'^2)^-beta`` with torch's window (channels ``c - n // 2`` to
+    ``c + (n - 1) // 2``, zero-padded); the window sum is a banded channel matrix."""
+
+    def __init__(self, lrn: nn.LocalResponseNorm, channels: int) -> None:
+        super().__init__()
+        self.beta, self.k = float(lrn.beta), float(lrn.k)
+        idx = torch.arange(channels)
+        diff = idx[:, None] - idx[None, :]  # output channel - input channel
+        band = (diff <= lrn.size // 2) & (-diff <= (lrn.size - 1) // 2)
+        weight = band.float() * (float(lrn.alpha) / lrn.size)
+        self.register_buffer("weight", weight[:, :, None, None])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s = nn.functional.conv2d(x * x, self.weight.to(x.dtype))
+        return x * torch.pow(s + self.k, -self.beta)
+
+
+def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> GraspQualityModel:
+    """A copy of ``model`` for fast inference: LRN layers as :class:`ChannelLRN`, channels-last,
+    eval mode; ``bf16`` overrides the model's setting when given (bf16 weights, run under the
+    model's bf16 autocast: the same arithmetic as autocast, without casting weights per call)."""
+    net = copy.deepcopy(model.model).eval()
+    channels = None
+    for name, layer in list(net.named_modules()):
+        if isinstance(layer, nn.Conv2d):
+            channels = layer.out_channels
+        if isinstance(layer, nn.LocalResponseNorm) and channels is not None:
+            parent_name, _, child = name.rpartition(".")
+            parent = net.get_submodule(parent_name) if parent_name else net
+            setattr(parent, child, ChannelLRN(layer, channels))
+    use_bf16 = model.bf16 if bf16 is None else bf16
+    net = net.to(memory_format=torch.channels_last)
+    if use_bf16:  # cast the weights once (autocast would cast them on every call)
+        net = net.to(torch.bfloat16)
+    return GraspQualityModel(net, model.variant, model.norm, model.threshold, use_bf16)
+
+
+_THREADPOOLS: ThreadpoolController | None = None
+
+
+def _one_blas_thread():
+    """A context with BLAS on one thread (the library scan is done once, it costs ~5 ms)."""
+    global _THREADPOOLS
+    if _THREADPOOLS is None:
+        _THREADPOOLS = ThreadpoolController()
+    return _THREADPOOLS.limit(limits=1, user_api="blas")
+
+
+def _not_found(reason: str, **counts: int) -> PlanResult:
+    log.warning("no grasp found: %s", reason)
+    return PlanResult(False, f"no grasp found: {reason}", **counts)
+
+
+class CEMPolicy:
+    """Dex-Net 2.0's cross-entropy policy: ``plan(depth, intrinsics, rng, mask) -> PlanResult``.
+
+    ``model`` scores crops; with ``fast=True`` (default) a :func:`inference_model` copy is used
+    (the same predictions, faster).
+    """
+
+    def __init__(self, model: GraspQualityModel, cfg: PolicyConfig = PolicyConfig(),
+                 fast: bool = True, bf16: bool | None = None) -> None:
+        self.cfg = cfg
+        self.model = inference_model(model, bf16) if fast else model
+        if not fast and bf16 is not None:
+            self.model.bf16 = bf16
+
+    def score(self, filled: np.ndarray, cands: ImageCandidates,
+              intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+        """(q (n,) float32, crops (n, 32, 32, 1) float32) of candidates in a filled image."""
+        ig = cands.image_grasps(intrinsics, self.cfg.sampler.opening)
+        crops = grasp_crops(filled, ig, self.cfg.projection)
+        with torch.inference_mode():
+            q = self.model.predict(crops, ig.depth.astype(np.float32), batch=self.cfg.batch)
+        return q, crops
+
+    def _resample(self, features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,
+                  mask: np.ndarray | None, rng: np.random.Generator) -> ImageCandidates:
+        """Up to ``num_gmm_samples`` valid candidates from a GMM fit to elite features (m, 5)."""
+        cfg = self.cfg
+        mean = features.mean(axis=0)
+        std = np.maximum(features.std(axis=0), FEATURE_STD_FLOOR)
+        x = (features - mean) / std
+        k = min(max(math.ceil(cfg.gmm_component_frac * len(x)), 1), len(x))
+        gmm = GaussianMixture(k, covariance_type="full", reg_covar=cfg.gmm_reg_covar,
+                              weights_init=np.full(k, 1.0 / k), init_params="k-means++",
+                              max_iter=100, random_state=int(rng.integers(2**31 - 1)))
+        # Tiny problems: BLAS threads would only contend with torch's (spinning) OpenMP pool.
+        with warnings.catch_warnings(), _one_blas_thread():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gmm.fit(x)
+        parts: list[ImageCandidates] = []
+        count = 0
+        for _ in range(cfg.max_resample_rounds):
+            gmm.random_state = int(rng.integers(2**31 - 1))
+            with _one_blas_thread():
+                samples, _ = gmm.sample(cfg.num_gmm_samples - count)
+            c = candidates_from_features(samples * std + mean, filled, intrinsics, mask,
+                                         cfg.sampler, cfg.projection)
+            if len(c):
+                parts.append(c)
+                count += len(c)
+            if count >= cfg.num_gmm_samples:
+                break
+        if not parts:
+            return candidates_from_features(np.zeros((0, 5)), filled, intrinsics)
+        return _concat(parts)
+
+    def plan(self, depth: np.ndarray, intrinsics: Intrinsics,
+             rng: np.random.Generator | int | None = 0,
+             mask: np.ndarray | None = None) -> PlanResult:
+        """Plan a grasp on a depth image.
+
+        Parameters
+        ----------
+        depth : (H, W) or (H, W, 1) float — metres, holes as 0 or NaN.
+        intrinsics : Intrinsics — of this image (its width and height must match).
+        rng : numpy.random.Generator or a seed — the same seed gives the same plan.
+        mask : (H, W) optional — nonzero on the object to grasp.
+
+        Raises ``ValueError`` on bad inputs; returns ``found=False`` when there is no grasp.
+        """
+        cfg = self.cfg
+        if not isinstance(rng, np.random.Generator):
+            rng = np.random.default_rng(rng)
+        d, m = check_depth_image(depth, intrinsics, mask)
+        if m is not None and not m.any():
+            return _not_found("the segmentation mask is empty")
+        filled = inpaint_depth(d, cfg.sampler.inpaint_scale)
+        cands = sample_antipodal_filled(filled, intrinsics, rng, m, cfg.sampler, cfg.projection)
+        if len(cands) == 0:
+            return _not_found(f"no antipodal candidate ({cands.num_edge_pixels} edge pixels, "
+                              f"{cands.num_pairs} antipodal pairs within the opening, none with "
+                              "its centre inside the image margin"
+                              + (" and the mask)" if m is not None else ")"))
+        num_candidates = len(cands)
+        q, crops = self.score(filled, cands, intrinsics)
+        evaluations = len(q)
+        k = int(np.argmax(q))
+        best = (cands.take([k]), float(q[k]), crops[k])
+        iterations = 0
+        for _ in range(cfg.num_iters):
+            n_elite = max(math.ceil(cfg.elite_frac * len(cands)), 1)
+            elite = np.argsort(-q, kind="stable")[:n_elite]
+            new = self._resample(cands.features()[elite], filled, intrinsics, m, rng)
+            if len(new) == 0:
+                log.info("CEM iteration %d: no valid sample, stopping", iterations + 1)
+                break
+            cands = new
+            q, crops = self.score(filled, cands, intrinsics)
+            evaluations += len(q)
+            iterations += 1
+            k = int(np.argmax(q))
+            if q[k] > best[1]:
+                best = (cands.take([k]), float(q[k]), crops[k])
+            log.info("CEM iteration %d: %d samples, best q %.4f", iterations, len(q), best[1])
+        g, q_best, crop = best
+        row, col, angle, z = float(g.row[0]), float(g.col[0]), float(g.angle[0]), float(g.depth[0])
+        return PlanResult(True, "ok", row, col, angle, z, float(g.width[0]),
+                          cfg.sampler.opening * intrinsics.fx / z, q_best,
+                          g.p1[0].copy(), g.p2[0].copy(),
+                          grasp_pose(row, col, angle, z, intrinsics), crop.copy(),
+                          num_candidates, evaluations, iterations)
+
+
+def _concat(parts: list[ImageCandidates]) -> ImageCandidates:
+    names = ("p1", "p2", "n1", "n2", "row", "col", "angle", "depth", "width")
+    return ImageCandidates(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
+
+
+def plan_grasp(model: GraspQualityModel, depth: np.ndarray, intrinsics: Intrinsics,
+               rng: np.random.Generator | int | None = 0, mask: np.ndarray | None = None,
+               cfg: PolicyConfig = PolicyConfig()) -> PlanResult:
+    """One-off ``CEMPolicy(model, cfg).plan(depth, intrinsics, rng, mask)``; keep a
+    :class:`CEMPolicy` to plan on many images (it copies the network once)."""
+    return CEMPolicy(model, cfg).plan(depth, intrinsics, rng, mask)

@@ -1,0 +1,415 @@
+"""Antipodal grasp candidates in a depth image (Dex-Net 2.0's image-based sampler).
+
+The steps, each a pure function of arrays:
+
+1. :func:`check_depth_image` validates a depth image (metres, (H, W) or (H, W, 1)) against the
+   intrinsics and an optional object mask, and marks missing readings (0, NaN, inf, negative);
+2. :func:`inpaint_depth` fills the missing readings (OpenCV Navier-Stokes inpainting at half
+   resolution, the valid readings kept as they are);
+3. :func:`depth_edges` smooths the filled image (Gaussian, ``smooth_sigma_px``) and marks the pixels
+   whose depth gradient exceeds ``depth_grad_thresh`` (metres per pixel) as edges; the in-plane
+   surface normal of an edge pixel is its unit gradient (pointing towards larger depth, i.e. out
+   of the nearer surface, away from the object);
+4. :func:`sample_antipodal_image` draws random pairs of edge pixels ``(p1, p2)`` with
+   ``v = (p2 - p1) / |p2 - p1|`` whose normals lie in the friction cone of the axis,
+   ``n1 . (-v) >= cos(atan(mu))`` and ``n2 . v >= cos(atan(mu))`` (Dex-Net's 2-D force closure;
+   sampling friction ``mu = 0.8``), then a grasp depth uniformly in
+   ``[d_centre + 0.005, d_centre + 0.04]`` (``d_centre``: the filled depth at the centre pixel;
+   the grasp centre lies below the visible top surface, as in training), and keeps the grasps
+   whose jaw distance at that depth, ``|p2 - p1|`` in pixels scaled by ``depth / f``, fits the
+   gripper opening, whose centre lies inside the mask (when one is given) and at least
+   ``border_margin_px`` from the image border (by default the half diagonal of the 96 x 96 crop,
+   so that every crop lies inside the image, as in training).
+
+Pairs are drawn without a rejection loop: a k-d tree lists every pair of edge pixels closer than
+the largest possible opening in pixels, the conditions are tested on all of them at once and
+``num_samples`` valid pairs are drawn uniformly without replacement, which is what uniform
+rejection sampling of pairs converges to, without its waste. Edge pixels and pairs are capped
+(``max_edge_pixels``, ``max_pairs``, random subsets beyond), so the cost is bounded on any image.
+
+Image conventions (as :mod:`dexgen.project`): pixels as (row, col); the angle of a grasp axis is
+``atan2(axis_row, axis_col)`` (x right = col, y down = row) wrapped to (-pi/2, pi/2]; the grasp
+depth is the camera z of the grasp centre (metres).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dexgen.camera import Intrinsics
+from dexgen.project import ImageGrasps, ProjectionConfig, wrap_axis_angle
+
+log = logging.getLogger(__name__)
+
+#: The training crops (:mod:`dexgen.project`'s defaults).
+DEFAULT_PROJECTION = ProjectionConfig()
+
+#: Depths above this (metres) are taken for a unit mistake (millimetres) and rejected.
+MAX_PLAUSIBLE_DEPTH = 10.0
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """Antipodal candidates in a depth image (defaults: Dex-Net 2.0 / gqcnn's policy)."""
+
+    num_samples: int = 250
+    friction_coef: float = 0.8
+    depth_grad_thresh: float = 0.0025  # metres per pixel
+    smooth_sigma_px: float = 1.0  # Gaussian smoothing before the gradient (0: none)
+    opening: float = 0.05  # gripper opening (m), dexgen.gripper.GripperConfig().max_width
+    min_depth_offset: float = 0.005  # grasp depth in [d_centre + min, d_centre + max] (m)
+    max_depth_offset: float = 0.04
+    min_dist_px: float = 2.0  # contacts at least this far apart (pixels)
+    border_margin_px: float | None = None  # None: half diagonal of the training crop
+    mask_dilation_px: int = 3  # edge pixels within this distance of the mask count
+    max_edge_pixels: int = 4000
+    max_pairs: int = 400_000
+    inpaint_scale: float = 0.5  # inpaint at this fraction of the resolution
+
+    def __post_init__(self) -> None:
+        if self.num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
+        if self.friction_coef <= 0:
+            raise ValueError(f"friction_coef must be positive, got {self.friction_coef}")
+        if self.opening <= 0:
+            raise ValueError(f"opening must be positive, got {self.opening}")
+        if not 0 <= self.min_depth_offset <= self.max_depth_offset:
+            raise ValueError("need 0 <= min_depth_offset <= max_depth_offset, got "
+                             f"{self.min_depth_offset}, {self.max_depth_offset}")
+        if not 0 < self.inpaint_scale <= 1:
+            raise ValueError(f"inpaint_scale must be in (0, 1], got {self.inpaint_scale}")
+        if self.max_edge_pixels < 2 or self.max_pairs < 1:
+            raise ValueError("max_edge_pixels must be >= 2 and max_pairs >= 1")
+
+    def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION) -> float:
+        """The border margin of grasp centres in pixels."""
+        if self.border_margin_px is not None:
+            return float(self.border_margin_px)
+        return projection.crop_size / 2.0 * math.sqrt(2.0)
+
+
+@dataclass(frozen=True, eq=False)
+class ImageCandidates:
+    """``n`` grasp candidates in one image.
+
+    p1, p2 : (n, 2) float64 — the jaw endpoints (contacts) as (row, col) pixels;
+    n1, n2 : (n, 2) float64 — unit in-plane edge normals at p1, p2 as (row, col) components,
+        pointing towards larger depth (zeros for resampled candidates, which have none);
+    row, col : (n,) float64 — the centre pixel (p1 + p2) / 2;
+    angle : (n,) float64 — the axis angle atan2(d_row, d_col) in (-pi/2, pi/2];
+    depth : (n,) float64 — camera z of the grasp centre (m);
+    width : (n,) float64 — the distance between the jaw endpoints at the grasp depth (m);
+    num_edge_pixels, num_pairs — what the sampler found (edge pixels, antipodal pairs).
+    """
+
+    p1: np.ndarray
+    p2: np.ndarray
+    n1: np.ndarray
+    n2: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    angle: np.ndarray
+    depth: np.ndarray
+    width: np.ndarray
+    num_edge_pixels: int = 0
+    num_pairs: int = 0
+
+    def __len__(self) -> int:
+        return len(self.row)
+
+    def take(self, idx: np.ndarray) -> ImageCandidates:
+        """The candidates ``idx`` (an index array or a boolean mask)."""
+        return ImageCandidates(self.p1[idx], self.p2[idx], self.n1[idx], self.n2[idx],
+                               self.row[idx], self.col[idx], self.angle[idx], self.depth[idx],
+                               self.width[idx], self.num_edge_pixels, self.num_pairs)
+
+    def features(self) -> np.ndarray:
+        """(n, 5) float64 — (p1 row, p1 col, p2 row, p2 col, depth), Dex-Net's CEM features,
+        the endpoints ordered along the axis direction (cos angle, sin angle)."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        forward = (self.p2[:, 1] - self.p1[:, 1]) * c + (self.p2[:, 0] - self.p1[:, 0]) * s >= 0
+        a = np.where(forward[:, None], self.p1, self.p2)
+        b = np.where(forward[:, None], self.p2, self.p1)
+        return np.column_stack([a, b, self.depth])
+
+    def image_grasps(self, intrinsics: Intrinsics, opening: float) -> ImageGrasps:
+        """The dataset's image grasps (width in pixels: ``opening * fx / depth``)."""
+        n = len(self)
+        return ImageGrasps(np.arange(n), self.row.astype(np.float64),
+                           self.col.astype(np.float64), self.angle.astype(np.float64),
+                           self.depth.astype(np.float64), opening * intrinsics.fx / self.depth)
+
+
+def empty_candidates(num_edge_pixels: int = 0, num_pairs: int = 0) -> ImageCandidates:
+    z2, z1 = np.zeros((0, 2)), np.zeros(0)
+    return ImageCandidates(z2, z2, z2, z2, z1, z1, z1, z1, z1, num_edge_pixels, num_pairs)
+
+
+def check_depth_image(depth: np.ndarray, intrinsics: Intrinsics,
+                      mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Validate the inputs of the planner; raise ``ValueError`` saying what is wrong.
+
+    Parameters
+    ----------
+    depth : (H, W) or (H, W, 1) real — metres; 0, NaN, inf and negative values are missing.
+    intrinsics : Intrinsics — its width and height must be the image's.
+    mask : (H, W) or (H, W, 1), optional — nonzero on the object.
+
+    Returns
+    -------
+    depth : (H, W) float32, missing readings set to 0;  mask : (H, W) bool or None.
+    """
+    if not isinstance(intrinsics, Intrinsics):
+        raise ValueError(f"intrinsics must be an Intrinsics, got {type(intrinsics).__name__}")
+    d = np.asarray(depth)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[..., 0]
+    if d.ndim != 2 or d.shape[0] < 2 or d.shape[1] < 2:
+        raise ValueError(f"depth image must be (H, W) or (H, W, 1), got shape {np.shape(depth)}")
+    if not (np.issubdtype(d.dtype, np.floating) or np.issubdtype(d.dtype, np.integer)):
+        raise ValueError(f"depth image must hold real numbers (metres), got dtype {d.dtype}")
+    d = d.astype(np.float32)
+    H, W = d.shape
+    if (intrinsics.width, intrinsics.height) != (W, H):
+        raise ValueError(f"intrinsics are for {intrinsics.width} x {intrinsics.height} images "
+                         f"but the depth image is {W} x {H} (width x height)")
+    finite = np.isfinite(d)
+    if not finite.any():
+        raise ValueError("depth image has no finite value (all NaN or inf)")
+    valid = finite & (d > 0)
+    if not valid.any():
+        raise ValueError("depth image has no positive depth (all zero or negative)")
+    median = float(np.median(d[valid]))
+    if median > MAX_PLAUSIBLE_DEPTH:
+        raise ValueError(f"depth image median is {median:.4g}: depth must be in metres "
+                         "(millimetres? divide by 1000)")
+    d = np.where(valid, d, np.float32(0.0))
+    m = None
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.ndim == 3 and m.shape[2] == 1:
+            m = m[..., 0]
+        if m.shape != (H, W):
+            raise ValueError(f"mask must be (H, W) = {(H, W)} like the depth image, "
+                             f"got shape {np.shape(mask)}")
+        m = m != 0
+    return d, m
+
+
+def inpaint_depth(depth: np.ndarray, scale: float = 0.5) -> np.ndarray:
+    """Fill the missing readings (<= 0) of a depth image (H, W) float32; returns (H, W) float32.
+
+    Navier-Stokes inpainting (``cv2.INPAINT_NS``, radius 1 px) runs at ``scale`` of the resolution
+    (as perception's ``DepthImage.inpaint``) and is resized back; valid readings are kept exactly.
+    """
+    d = np.asarray(depth, dtype=np.float32)
+    missing = ~(d > 0)
+    if not missing.any():
+        return d.copy()
+    H, W = d.shape
+    if scale < 1.0:
+        size = (max(int(round(W * scale)), 1), max(int(round(H * scale)), 1))
+        # Mean of the valid readings in each cell (an INTER_AREA resize of depth and of validity).
+        valid = (~missing).astype(np.float32)
+        num = cv2.resize(d, size, interpolation=cv2.INTER_AREA)
+        den = cv2.resize(valid, size, interpolation=cv2.INTER_AREA)
+        small = np.where(den > 1e-6, num / np.maximum(den, 1e-6), 0.0).astype(np.float32)
+    else:
+        small = d
+    holes = (small <= 0).astype(np.uint8)
+    # A 1-pixel replicated border lets inpainting reach the image edges.
+    padded = cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+    holes_p = cv2.copyMakeBorder(holes, 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+    filled = cv2.inpaint(padded, holes_p, 1, cv2.INPAINT_NS)[1:-1, 1:-1]
+    if scale < 1.0:
+        filled = cv2.resize(filled, (W, H), interpolation=cv2.INTER_LINEAR)
+    out = np.where(missing, filled, d).astype(np.float32)
+    if not np.all(out > 0):  # inpainting leaves nothing behind in practice; be sure
+        out[~(out > 0)] = float(np.median(d[~missing]))
+    return out
+
+
+def depth_edges(depth: np.ndarray, grad_thresh: float,
+                smooth_sigma_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Depth edges of a filled depth image (H, W) and their in-plane normals.
+
+    The gradient is the central difference (as ``numpy.gradient``) of the image smoothed by a
+    Gaussian of ``smooth_sigma_px`` (0: no smoothing).
+
+    Returns
+    -------
+    edges : (E, 2) int64 — (row, col) of the pixels whose gradient exceeds ``grad_thresh`` m/px,
+        in row-major order;
+    normals : (E, 2) float64 — their unit gradients (d/d row, d/d col), towards larger depth.
+    """
+    d = np.asarray(depth, dtype=np.float32)
+    if smooth_sigma_px > 0:
+        d = cv2.GaussianBlur(d, (0, 0), smooth_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    kernel = np.array([[-0.5, 0.0, 0.5]], dtype=np.float32)
+    g_col = cv2.filter2D(d, -1, kernel, borderType=cv2.BORDER_REPLICATE)
+    g_row = cv2.filter2D(d, -1, kernel.T, borderType=cv2.BORDER_REPLICATE)
+    mag = cv2.magnitude(g_col, g_row)
+    edges = np.argwhere(mag > grad_thresh)
+    r, c = edges[:, 0], edges[:, 1]
+    normals = np.column_stack([g_row[r, c], g_col[r, c]]).astype(np.float64)
+    normals /= mag[r, c].astype(np.float64)[:, None]
+    return edges, normals
+
+
+def antipodal_mask(p1: np.ndarray, p2: np.ndarray, n1: np.ndarray, n2: np.ndarray,
+                   friction_coef: float) -> np.ndarray:
+    """(n,) bool — the 2-D pairs (p1, p2 (n, 2) points, n1, n2 (n, 2) unit outward normals) whose
+    normals both lie in the friction cone of the axis: ``n1 . -v`` and ``n2 . v`` at least
+    ``cos(atan(mu))``, with ``v = (p2 - p1) / |p2 - p1|``."""
+    v = np.asarray(p2, dtype=np.float64) - np.asarray(p1, dtype=np.float64)
+    length = np.linalg.norm(v, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = v / length[:, None]
+    cos_cone = math.cos(math.atan(friction_coef))
+    ok = (np.einsum("ij,ij->i", n1, -v) >= cos_cone) & (np.einsum("ij,ij->i", n2, v) >= cos_cone)
+    return ok & (length > 0)
+
+
+def jaw_width(p1: np.ndarray, p2: np.ndarray, depth: np.ndarray,
+              intrinsics: Intrinsics) -> np.ndarray:
+    """(n,) metres — the in-plane distance of the endpoints p1, p2 (n, 2) (row, col) at depth z
+    (n,): ``hypot(d_col z / fx, d_row z / fy)``."""
+    d = np.asarray(p2, dtype=np.float64) - np.asarray(p1, dtype=np.float64)
+    z = np.asarray(depth, dtype=np.float64)
+    return np.hypot(d[:, 1] * z / intrinsics.fx, d[:, 0] * z / intrinsics.fy)
+
+
+def valid_centres(row: np.ndarray, col: np.ndarray, shape: tuple[int, int], margin: float,
+                  mask: np.ndarray | None) -> np.ndarray:
+    """(n,) bool — centres (n,) at least ``margin`` px inside an image of ``shape`` (H, W) (the
+    rule of :func:`dexgen.project.project_grasps`) and on ``mask`` (H, W) bool when given."""
+    H, W = shape
+    ok = np.isfinite(row) & np.isfinite(col)
+    ok &= (row >= margin) & (row < H - margin) & (col >= margin) & (col < W - margin)
+    if mask is not None:
+        r = np.clip(np.round(np.where(ok, row, 0)).astype(np.int64), 0, H - 1)
+        c = np.clip(np.round(np.where(ok, col, 0)).astype(np.int64), 0, W - 1)
+        ok &= mask[r, c]
+    return ok
+
+
+def centre_depth(filled: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """(n,) float64 — the filled depth (H, W) at the rounded centre pixels (n,) (clipped)."""
+    H, W = filled.shape
+    r = np.clip(np.round(row).astype(np.int64), 0, H - 1)
+    c = np.clip(np.round(col).astype(np.int64), 0, W - 1)
+    return filled[r, c].astype(np.float64)
+
+
+def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
+                            rng: np.random.Generator, mask: np.ndarray | None = None,
+                            cfg: SamplerConfig = SamplerConfig(),
+                            projection: ProjectionConfig = DEFAULT_PROJECTION) -> ImageCandidates:
+    """Antipodal candidates in a filled (inpainted) depth image (H, W) float32 metres, with an
+    optional object mask (H, W) bool; the inputs are trusted (see :func:`check_depth_image`).
+
+    Returns at most ``cfg.num_samples`` distinct pairs (fewer when fewer exist)."""
+    H, W = filled.shape
+    px, nrm = depth_edges(filled, cfg.depth_grad_thresh, cfg.smooth_sigma_px)
+    if mask is not None:
+        near = mask
+        if cfg.mask_dilation_px > 0:
+            k = 2 * cfg.mask_dilation_px + 1
+            near = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        on = near[px[:, 0], px[:, 1]]
+        px, nrm = px[on], nrm[on]
+    num_edges = len(px)
+    if num_edges > cfg.max_edge_pixels:
+        pick = np.sort(rng.choice(num_edges, cfg.max_edge_pixels, replace=False))
+        px, nrm = px[pick], nrm[pick]
+    if len(px) < 2:
+        log.info("sampler: %d edge pixels, no pairs", num_edges)
+        return empty_candidates(num_edges, 0)
+    pts = px.astype(np.float64)
+
+    # The widest possible pair in pixels: the opening at the nearest grasp depth.
+    z_near = float(filled.min()) + cfg.min_depth_offset
+    radius = cfg.opening * max(intrinsics.fx, intrinsics.fy) / z_near
+    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
+    if len(pairs) > cfg.max_pairs:
+        pairs = pairs[np.sort(rng.choice(len(pairs), cfg.max_pairs, replace=False))]
+    i, j = pairs[:, 0], pairs[:, 1]
+    ok = antipodal_mask(pts[i], pts[j], nrm[i], nrm[j], cfg.friction_coef)
+    i, j = i[ok], j[ok]
+    p1, p2, n1, n2 = pts[i], pts[j], nrm[i], nrm[j]
+    ok = np.linalg.norm(p2 - p1, axis=1) >= cfg.min_dist_px
+    p1, p2, n1, n2 = p1[ok], p2[ok], n1[ok], n2[ok]
+    num_antipodal = len(p1)
+
+    centre = (p1 + p2) / 2.0
+    row, col = centre[:, 0], centre[:, 1]
+    depth = centre_depth(filled, row, col) + rng.uniform(cfg.min_depth_offset,
+                                                         cfg.max_depth_offset, len(row))
+    width = jaw_width(p1, p2, depth, intrinsics)
+    keep = (width <= cfg.opening) & valid_centres(row, col, (H, W), cfg.margin_px(projection),
+                                                  mask)
+    idx = np.flatnonzero(keep)
+    if len(idx) > cfg.num_samples:
+        idx = np.sort(rng.choice(idx, cfg.num_samples, replace=False))
+    d = p2[idx] - p1[idx]
+    angle = wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1]))
+    log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d valid, %d drawn",
+             num_edges, len(pairs), num_antipodal, int(keep.sum()), len(idx))
+    return ImageCandidates(p1[idx], p2[idx], n1[idx], n2[idx], row[idx], col[idx], angle,
+                           depth[idx], width[idx], num_edges, num_antipodal)
+
+
+def sample_antipodal_image(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,
+                           mask: np.ndarray | None = None,
+                           cfg: SamplerConfig = SamplerConfig()) -> ImageCandidates:
+    """Antipodal grasp candidates in a depth image.
+
+    Parameters
+    ----------
+    depth : (H, W) or (H, W, 1) float — metres; 0 / NaN are holes (inpainted first).
+    intrinsics : Intrinsics — of the image (width and height must match).
+    rng : numpy.random.Generator
+    mask : (H, W) optional — nonzero on the object; candidate centres must lie on it.
+    cfg : SamplerConfig
+
+    Returns
+    -------
+    ImageCandidates with at most ``cfg.num_samples`` candidates.
+    """
+    d, m = check_depth_image(depth, intrinsics, mask)
+    return sample_antipodal_filled(inpaint_depth(d, cfg.inpaint_scale), intrinsics, rng, m, cfg)
+
+
+def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,
+                             mask: np.ndarray | None = None,
+                             cfg: SamplerConfig = SamplerConfig(),
+                             projection: ProjectionConfig = DEFAULT_PROJECTION) -> ImageCandidates:
+    """The valid candidates among CEM feature vectors (n, 5) (p1 row, p1 col, p2 row, p2 col,
+    depth) in a filled depth image (H, W).
+
+    Each grasp's depth is clipped into ``[d_centre + min_depth_offset, d_centre +
+    max_depth_offset]`` at its new centre (the range the seeds were drawn from); it is kept when
+    its endpoints are at least ``min_dist_px`` apart, its jaw width at that depth fits the
+    opening and its centre lies inside the border margin and the mask. The normals are zero (the
+    endpoints of a resampled grasp need not lie on an edge).
+    """
+    f = np.asarray(features, dtype=np.float64).reshape(-1, 5)
+    f = f[np.all(np.isfinite(f), axis=1)]
+    p1, p2 = f[:, 0:2], f[:, 2:4]
+    row, col = (p1[:, 0] + p2[:, 0]) / 2.0, (p1[:, 1] + p2[:, 1]) / 2.0
+    d_c = centre_depth(filled, row, col)
+    depth = np.clip(f[:, 4], d_c + cfg.min_depth_offset, d_c + cfg.max_depth_offset)
+    width = jaw_width(p1, p2, depth, intrinsics)
+    dist = np.linalg.norm(p2 - p1, axis=1)
+    ok = (dist >= cfg.min_dist_px) & (width <= cfg.opening)
+    ok &= valid_centres(row, col, filled.shape, cfg.margin_px(projection), mask)
+    d = p2[ok] - p1[ok]
+    zeros = np.zeros_like(d)
+    return ImageCandidates(p1[ok], p2[ok], zeros, zeros.copy(), row[ok], col[ok],
+                           wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1])), depth[ok], width[ok])

@@ -1,0 +1,233 @@
+"""Training a GQ-CNN with Dex-Net 2.0's recipe, checkpoints and resume.
+
+SGD with momentum 0.9, base learning rate 0.01 decayed by 0.95 every ``decay_epochs`` (0.66) of an
+epoch (staircase), L2 weight decay 5e-4, batch 64, cross-entropy on label = robust epsilon > 0.002
+(and collision-free), optionally class-weighted. Every epoch draws its shard order and its
+augmentation from ``SeedSequence([seed, epoch, ...])`` and the weights start from
+``torch.manual_seed(seed)``, so a run resumed from the checkpoint of epoch k ends with the same
+weights as an uninterrupted one. The model directory holds ``model.pt`` / ``model.json`` (weights,
+variant, normalisation), ``config.yaml`` (the resolved config), ``history.csv`` (per-epoch
+metrics) and ``checkpoint.pt`` (the last epoch's full state).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from dexgen.config import dump_config, to_dict
+
+from .data import AugmentConfig, Batch, ShardDataset, augment, normalization
+from .model import GraspQualityModel, Normalization, build_model
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run (Dex-Net 2.0 recipe by default)."""
+
+    variant: str = "small"
+    epochs: int = 10
+    batch_size: int = 64
+    base_lr: float = 0.01
+    momentum: float = 0.9
+    decay_rate: float = 0.95
+    decay_epochs: float = 0.66
+    weight_decay: float = 0.0005
+    threshold: float = 0.002
+    require_collision_free: bool = True
+    weighted_loss: bool = False
+    split: str = "object"
+    validation_fraction: float = 0.2
+    seed: int = 0
+    #: "auto" (bf16 autocast when the CPU has AMX or AVX-512 BF16), "bf16" or "fp32".
+    precision: str = "auto"
+    threads: int = 0
+    max_shards_in_memory: int = 2
+    max_train_samples_per_epoch: int = 0
+    tensorboard: bool = False
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU runs bf16 natively (AMX tiles or AVX-512 BF16)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def use_bf16(precision: str) -> bool:
+    if precision not in ("auto", "bf16", "fp32"):
+        raise ValueError(f"precision must be auto, bf16 or fp32, got {precision!r}")
+    return precision == "bf16" or (precision == "auto" and cpu_has_bf16())
+
+
+def to_tensors(batch: Batch, norm: Normalization) -> tuple[torch.Tensor, torch.Tensor,
+                                                           torch.Tensor]:
+    im = torch.from_numpy((batch.images.astype(np.float32) - norm.im_mean) / norm.im_std)
+    z = torch.from_numpy(((batch.depths.astype(np.float32) - norm.z_mean) / norm.z_std)[:, None])
+    return (im.unsqueeze(1).contiguous(memory_format=torch.channels_last), z,
+            torch.from_numpy(batch.labels))
+
+
+@torch.no_grad()
+def predict_split(model: nn.Module, ds: ShardDataset, norm: Normalization, bf16: bool,
+                  batch_size: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P(success), labels and robust epsilon of every row of a split, in shard order."""
+    model.eval()
+    probs, labels, quality = [], [], []
+    for b in ds.batches(batch_size):
+        im, z, y = to_tensors(b, norm)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            logits = model(im, z)
+        probs.append(torch.softmax(logits.float(), 1)[:, 1].numpy())
+        labels.append(b.labels)
+        quality.append(b.quality)
+    if not probs:
+        return np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0)
+    return np.concatenate(probs), np.concatenate(labels), np.concatenate(quality)
+
+
+def _save_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
+          resume: bool = False, stop_after_epoch: int | None = None) -> dict:
+    """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``
+    ends the run early after that epoch (for tests of resuming)."""
+    from tqdm import tqdm
+
+    out = Path(model_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    bf16 = use_bf16(cfg.precision)
+    common = dict(split_kind=cfg.split, threshold=cfg.threshold,
+                  require_collision_free=cfg.require_collision_free,
+                  validation_fraction=cfg.validation_fraction, seed=cfg.seed,
+                  max_shards=cfg.max_shards_in_memory)
+    train_ds = ShardDataset(dataset_dir, "train", **common)
+    val_ds = ShardDataset(dataset_dir, "validation", **common)
+    if len(train_ds) == 0:
+        raise ValueError(f"{dataset_dir}: the training split is empty")
+    ckpt_path = out / "checkpoint.pt"
+    torch.manual_seed(cfg.seed)
+    model = build_model(cfg.variant).to(memory_format=torch.channels_last)
+    opt = torch.optim.SGD(model.parameters(), lr=cfg.base_lr, momentum=cfg.momentum,
+                          weight_decay=cfg.weight_decay)
+    per_epoch = len(train_ds)
+    if cfg.max_train_samples_per_epoch:
+        per_epoch = min(per_epoch, cfg.max_train_samples_per_epoch)
+    steps_per_epoch = math.ceil(per_epoch / cfg.batch_size)
+    decay_steps = max(1, round(cfg.decay_epochs * steps_per_epoch))
+    sched = torch.optim.lr_scheduler.StepLR(opt, decay_steps, gamma=cfg.decay_rate)
+    history: list[dict] = []
+    start = 0
+    if resume and ckpt_path.exists():
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if state["config"] != to_dict(cfg):
+            raise ValueError(f"{ckpt_path}: checkpoint of another config; use a new folder")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        history, start = state["history"], state["epoch"]
+        norm = Normalization(**state["normalization"])
+        log.info("resuming after epoch %d", start)
+    else:
+        norm = normalization(train_ds)
+    positive = train_ds.label_balance()
+    log.info("train %d rows (%.1f %% positive), validation %d rows; bf16 %s", len(train_ds),
+             100 * positive, len(val_ds), bf16)
+    weight = None
+    if cfg.weighted_loss and 0 < positive < 1:
+        weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
+    dump_config(cfg, out / "config.yaml")
+    writer = None
+    if cfg.tensorboard:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            log.warning("tensorboard is not installed: no TensorBoard logs")
+    for epoch in range(start, cfg.epochs):
+        model.train()
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, epoch, 0]))
+        aug_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, epoch, 1]))
+        t0 = time.perf_counter()
+        seen, loss_sum, correct = 0, 0.0, 0
+        bar = tqdm(total=per_epoch, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="sample",
+                   disable=None, leave=False)
+        for b in train_ds.batches(cfg.batch_size, rng, drop_last=True):
+            if seen >= per_epoch:
+                break
+            b = augment(b, aug_rng, cfg.augment)
+            im, z, y = to_tensors(b, norm)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                logits = model(im, z)
+            loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            n = len(y)
+            seen += n
+            loss_sum += float(loss.detach()) * n
+            correct += int((logits.argmax(1) == y).sum())
+            bar.update(n)
+            bar.set_postfix(loss=f"{loss_sum / seen:.4f}", acc=f"{correct / seen:.3f}")
+        bar.close()
+        train_time = time.perf_counter() - t0
+        p, lab, _ = predict_split(model, val_ds, norm, bf16)
+        eps = 1e-7
+        val_loss = float(-np.mean(lab * np.log(p + eps) + (1 - lab) * np.log(1 - p + eps))) \
+            if len(p) else float("nan")
+        val_acc = float(np.mean((p > 0.5) == lab)) if len(p) else float("nan")
+        row = {"epoch": epoch + 1, "train_loss": loss_sum / max(seen, 1),
+               "train_accuracy": correct / max(seen, 1), "val_loss": val_loss,
+               "val_accuracy": val_acc, "lr": opt.param_groups[0]["lr"],
+               "samples_per_s": seen / train_time, "seconds": train_time}
+        history.append(row)
+        log.info("epoch %d: %s", epoch + 1, row)
+        if writer is not None:
+            for k, v in row.items():
+                writer.add_scalar(k, v, epoch + 1)
+        _write_history(out / "history.csv", history)
+        GraspQualityModel(model, cfg.variant, norm, cfg.threshold, bf16).save(
+            out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
+                  "train_positive_rate": positive, "epochs_done": epoch + 1})
+        _save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
+                                     "scheduler": sched.state_dict(), "history": history,
+                                     "epoch": epoch + 1, "config": to_dict(cfg),
+                                     "normalization": asdict(norm)})
+        if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
+            break
+    if writer is not None:
+        writer.close()
+    return {"history": history, "normalization": asdict(norm), "bf16": bf16,
+            "train_positive_rate": positive, "train_rows": len(train_ds),
+            "validation_rows": len(val_ds)}
+
+
+def _write_history(path: Path, history: list[dict]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(history[0]))
+        w.writeheader()
+        w.writerows(history)
+    os.replace(tmp, path)

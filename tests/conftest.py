@@ -1,0 +1,20 @@
+"""Shared fixtures: a small procedural mesh set and a smoke dataset made from it."""
+
+import dataclasses
+
+import pytest
+
+from dexgen.config import load_config
+from dexgen.pipeline import DatasetConfig, generate_dataset
+from dexgen.procedural import generate_meshes
+
+
+@pytest.fixture(scope="session")
+def smoke_dataset(tmp_path_factory):
+    """(dataset dir, mesh dir) of the smoke config on 8 procedural objects, 30-row shards."""
+    root = tmp_path_factory.mktemp("smoke_dataset")
+    generate_meshes(root / "meshes", 8, seed=0)
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                              meshes_dir=str(root / "meshes"), shard_size=30)
+    generate_dataset(cfg, root / "data", workers=1)
+    return root / "data", root / "meshes"

@@ -1,0 +1,104 @@
+"""GQ-CNN: the networks, the streaming loader, training, resuming, the logistic baseline."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from dexgen.shards import read_manifest, read_shard, write_manifest, write_shard
+from gqcnn.baseline import fit_logistic, gradient_step, height_features
+from gqcnn.data import AugmentConfig, ShardDataset, augment
+from gqcnn.model import GraspQualityModel, build_model, count_parameters
+from gqcnn.train import TrainConfig, train
+
+
+def test_paper_network_shape_and_size():
+    model = build_model("paper")
+    assert count_parameters(model) == 18_025_826  # "about 18 M parameters"
+    out = model(torch.zeros(5, 1, 32, 32), torch.zeros(5, 1))
+    assert out.shape == (5, 2)
+    assert count_parameters(build_model("gqcnn")) < count_parameters(model)
+    assert count_parameters(build_model("small")) < 400_000
+    with pytest.raises(ValueError, match="unknown GQ-CNN variant"):
+        build_model("huge")
+
+
+def test_logistic_step_matches_lecture_example():
+    x = np.array([[0.0, 2.0, 1.0], [1.0, 0.5, 1.0], [-1.0, 0.0, 1.0]])
+    y = np.array([1.0, 0.0, 1.0])
+    theta = gradient_step(np.array([1.0, 1.0, -1.0]), x, y, 0.1)
+    assert np.round(theta, 4).tolist() == [0.8497, 1.0227, -0.9473]
+
+
+def test_logistic_baseline_learns_a_height_rule():
+    rng = np.random.default_rng(0)
+    im = 0.6 + 0.002 * rng.normal(size=(2000, 32, 32))
+    y = rng.uniform(size=2000) < 0.5
+    im[y, 12:20, :] -= 0.02  # positives have a ridge across the middle rows
+    z = np.full(2000, 0.6)
+    assert height_features(im, z).shape == (2000, 66)
+    base = fit_logistic(im, z, y, iterations=300)
+    assert np.mean((base.predict(im, z) > 0.5) == y) > 0.95
+
+
+def test_loader_holds_a_bounded_number_of_shards(smoke_dataset):
+    data, _ = smoke_dataset
+    ds = ShardDataset(data, "train", max_shards=2)
+    assert len(ds.files) >= 4
+    ShardDataset.loaded_now = ShardDataset.loaded_max = 0
+    seen = sum(len(b.labels) for b in ds.batches(16, np.random.default_rng(0)))
+    assert seen == len(ds)
+    assert ShardDataset.loaded_max <= 2 and ShardDataset.loaded_now == 0
+    val = ShardDataset(data, "validation")
+    assert len(val) > 0 and len(val) + len(ds) == sum(
+        s["count"] for s in ds.manifest["shards"])
+    b = next(ds.batches(16, np.random.default_rng(1)))
+    a = augment(b, np.random.default_rng(2), AugmentConfig())
+    assert a.images.shape == b.images.shape and not np.array_equal(a.images, b.images)
+
+
+def tiny_dataset(smoke_dataset, folder, rows=48, repeat=20):
+    """``rows`` real datapoints of the smoke dataset, each repeated ``repeat`` times, one shard."""
+    data, _ = smoke_dataset
+    manifest = read_manifest(data)
+    parts = [read_shard(data / s["file"]) for s in manifest["shards"]]
+    merged = {k: np.concatenate([p[k] for p in parts])[:rows] for k in parts[0]}
+    merged = {k: np.concatenate([v] * repeat) for k, v in merged.items()}
+    folder.mkdir()
+    digest = write_shard(folder / "shard_00000.h5", merged)
+    manifest["shards"] = [{"file": "shard_00000.h5", "count": rows * repeat, "sha256": digest,
+                           "objects": []}]
+    for o in manifest["objects"]:
+        o["split"] = "train"
+    write_manifest(folder, manifest)
+    return folder, merged
+
+
+def test_tiny_dataset_is_fit(smoke_dataset, tmp_path):
+    folder, merged = tiny_dataset(smoke_dataset, tmp_path / "tiny")
+    cfg = TrainConfig(variant="small", epochs=6, batch_size=16, base_lr=0.02,
+                      augment=AugmentConfig(enabled=False), precision="fp32",
+                      require_collision_free=False, weight_decay=0.0)
+    result = train(cfg, folder, tmp_path / "m")
+    assert len(result["history"]) == 6
+    model = GraspQualityModel.load(tmp_path / "m")
+    labels = merged["robust_ferrari_canny"] > cfg.threshold
+    assert 0.1 < labels.mean() < 0.9
+    pred = model.predict(merged["depth_ims_tf_table"], merged["hand_poses"][:, 2]) > 0.5
+    assert np.mean(pred == labels) > 0.95
+
+
+def test_resume_gives_the_same_weights(smoke_dataset, tmp_path):
+    data, _ = smoke_dataset
+    cfg = TrainConfig(variant="small", epochs=2, batch_size=16, precision="fp32")
+    train(cfg, data, tmp_path / "full")
+    train(cfg, data, tmp_path / "cut", stop_after_epoch=1)
+    train(cfg, data, tmp_path / "cut", resume=True)
+    a = torch.load(tmp_path / "full" / "model.pt", weights_only=True)
+    b = torch.load(tmp_path / "cut" / "model.pt", weights_only=True)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    hist = (tmp_path / "cut" / "history.csv").read_text().splitlines()
+    assert len(hist) == 3  # header + 2 epochs
+    with pytest.raises(ValueError, match="another config"):
+        train(dataclasses.replace(cfg, base_lr=0.5), data, tmp_path / "cut", resume=True)
