@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test lint bench dataset train clean
+.PHONY: install test lint bench dataset train evaluate clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,12 @@ train:
 	$(BIN)/gqcnn train configs/train.yaml --dataset data/datasets/default --out data/models/default --resume
 	$(BIN)/gqcnn analyze data/models/default data/datasets/default > data/models/default/analysis_stdout.json
 	python3 -c "import json; s=json.load(open('data/models/default/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
+
+# The policy and its baselines on the built-in held-out procedural objects.
+evaluate:
+	test -f data/models/default/baseline_logistic.json || $(MAKE) train
+	$(BIN)/gqcnn evaluate data/models/default --meshes data/meshes/heldout --trials 200 --seed 0 --out data/evaluations/default
+	cat data/evaluations/default/report.md | head -12
 
 clean:
 	rm -rf $(VENV) build *.egg-info

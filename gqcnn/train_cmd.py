@@ -39,6 +39,26 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from .evaluate import EvalConfig, HeldOutError, evaluate
+
+    cfg = dataclasses.replace(EvalConfig(), trials=args.trials, seed=args.seed)
+    try:
+        report = evaluate(args.model, args.meshes, args.out, cfg)
+    except HeldOutError as exc:
+        return _fail(f"refusing to evaluate on {args.meshes}: {exc}")
+    except (ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    for name, e in report["policies"].items():
+        sys.stderr.write(f"{name:>9}: success {e['success_rate']:.1%} "
+                         f"[{e['ci95'][0]:.1%}, {e['ci95'][1]:.1%}], no grasp "
+                         f"{e['no_grasp_rate']:.1%}, plan {e['seconds_median']:.3f} s\n")
+    sys.stderr.write(f"report in {args.out}/report.md\n")
+    return 0
+
+
 def register(sub) -> None:
     t = sub.add_parser("train", help="train a GQ-CNN on a dexgen dataset")
     t.add_argument("config", help="YAML training config (configs/train.yaml)")
@@ -50,3 +70,10 @@ def register(sub) -> None:
     a.add_argument("model")
     a.add_argument("dataset")
     a.set_defaults(func=_analyze)
+    e = sub.add_parser("evaluate", help="evaluate the policy and baselines on held-out meshes")
+    e.add_argument("model")
+    e.add_argument("--meshes", required=True, help="a mesh folder (dexgen meshes import/generate)")
+    e.add_argument("--trials", type=int, default=100)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default="data/evaluations/default")
+    e.set_defaults(func=_evaluate)

@@ -1,0 +1,321 @@
+"""Policy evaluation on held-out meshes: ground-truth success, baselines, a report.
+
+Each trial samples a state with a held-out mesh (:func:`dexgen.state.sample_state`), renders its
+depth image, adds the Dex-Net noise, and plans with every policy on that same image:
+
+* ``gqcnn`` — the CEM policy (:mod:`gqcnn.policy`) with the trained GQ-CNN;
+* ``random`` — a uniformly random antipodal candidate of the image sampler;
+* ``logistic`` — the candidate with the best logistic-regression baseline score;
+* ``oracle`` — the candidate with the best ground-truth quality (an upper bound for any ranking
+  of the sampled candidates).
+
+Ground truth (Dex-Net's analytic criterion): the planned image grasp becomes a 3-D grasp
+(``X_WG = X_WC X_CG``, approach along the camera's z), its jaws close on the true mesh, its
+robust epsilon is computed at the state's friction (:mod:`dexgen.robust`), and the opened
+gripper is checked against the object and the table at the grasp and along a 0.1 m approach
+(python-fcl). Success = robust epsilon > delta and collision-free.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dexgen.camera import Intrinsics
+from dexgen.collision import approach_clear
+from dexgen.config import StateConfig
+from dexgen.gripper import GripperCollider, GripperConfig
+from dexgen.meshes import MeshEntry, load_entry_mesh
+from dexgen.meshes import read_manifest as read_meshes
+from dexgen.noise import apply_depth_noise
+from dexgen.project import ProjectionConfig, grasp_crops
+from dexgen.raycast import MeshRayCaster
+from dexgen.render import DepthRenderer
+from dexgen.robust import RobustConfig, robust_epsilon
+from dexgen.shards import read_manifest as read_dataset
+from dexgen.state import sample_state
+from dexgen.transforms import invert
+
+from .baseline import LogisticBaseline
+from .model import GraspQualityModel
+from .policy import CEMPolicy, PolicyConfig, grasp_pose
+from .sampling import inpaint_depth, sample_antipodal_image
+
+log = logging.getLogger(__name__)
+POLICIES = ("gqcnn", "logistic", "random", "oracle")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """An evaluation run."""
+
+    trials: int = 100
+    seed: int = 0
+    threshold: float = 0.002
+    noise: bool = True
+    approach_dist: float = 0.1
+    approach_step: float = 0.005
+    state: StateConfig = field(default_factory=StateConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    robust: RobustConfig = field(default_factory=RobustConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+
+class HeldOutError(ValueError):
+    """A held-out mesh is part of the model's training data."""
+
+
+def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
+    """Ids and mesh sha256s of the objects of the model's training dataset."""
+    meta = json.loads((Path(model_dir) / GraspQualityModel.META).read_text())
+    if "training_meshes" in meta:
+        rows = meta["training_meshes"]
+        return {r["id"] for r in rows}, {r["sha256"] for r in rows}
+    if "dataset" not in meta:
+        raise ValueError(f"{model_dir}: the model does not record its training data")
+    manifest = read_dataset(meta["dataset"])
+    ids = {o["id"] for o in manifest["objects"]}
+    try:
+        shas = {e.sha256 for e in read_meshes(manifest["meshes_dir"]) if e.id in ids}
+    except FileNotFoundError:
+        shas = set()
+    return ids, shas
+
+
+def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
+    """Raise :class:`HeldOutError` naming the meshes that the model was trained on."""
+    ids, shas = training_meshes(model_dir)
+    seen = sorted(e.id for e in entries if e.id in ids or e.sha256 in shas)
+    if seen:
+        more = f" (and {len(seen) - 10} more)" if len(seen) > 10 else ""
+        raise HeldOutError(f"{len(seen)} of the {len(entries)} meshes are in the model's "
+                           f"training data: {', '.join(seen[:10])}{more}")
+
+
+class GroundTruth:
+    """Ground-truth outcome of grasps on one object in one state."""
+
+    def __init__(self, mesh, X_WO: np.ndarray, mu: float, cfg: EvalConfig) -> None:
+        self.caster = MeshRayCaster(mesh)
+        self.collider = GripperCollider(cfg.gripper, mesh, X_WO)
+        self.X_OW = invert(X_WO)
+        self.mu, self.cfg = mu, cfg
+
+    def outcomes(self, X_WG: np.ndarray, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Robust epsilon, collision-free and success (n,) of grasps X_WG (n, 4, 4)."""
+        X_OG = self.X_OW[None] @ X_WG
+        labels = robust_epsilon(self.caster, X_OG[:, :3, 3], X_OG[:, :3, 0], self.mu,
+                                self.cfg.gripper.max_width, rng, self.cfg.robust)
+        free = np.array([approach_clear(self.collider, X, self.cfg.approach_dist,
+                                        self.cfg.approach_step) for X in X_WG], dtype=bool)
+        success = (labels.robust_epsilon > self.cfg.threshold) & free
+        return labels.robust_epsilon, free, success
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate k / n."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
+             cfg: EvalConfig | None = None) -> dict:
+    """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
+    ``gallery.png`` into ``out_dir``; returns the report."""
+    from tqdm import tqdm
+
+    cfg = cfg or EvalConfig()
+    entries = read_meshes(meshes_dir)
+    check_held_out(model_dir, entries)
+    model = GraspQualityModel.load(model_dir)
+    baseline_path = Path(model_dir) / "baseline_logistic.json"
+    if not baseline_path.exists():
+        raise ValueError(f"{baseline_path}: missing; run `gqcnn analyze` on the model first")
+    baseline = LogisticBaseline.load(baseline_path)
+    policy = CEMPolicy(model, cfg.policy)
+    projection = ProjectionConfig()
+    meshes: dict[int, tuple] = {}
+    trials, gallery = [], []
+    for t in tqdm(range(cfg.trials), desc="trials", unit="trial", disable=None):
+        ss = np.random.SeedSequence([cfg.seed, t])
+        r_state, r_noise, r_plan, r_cand, r_pick, r_gt = (np.random.default_rng(s)
+                                                          for s in ss.spawn(6))
+        state = sample_state(r_state, entries, cfg.state)
+        if state.object_index not in meshes:
+            mesh = load_entry_mesh(meshes_dir, entries[state.object_index], verify=True)
+            meshes[state.object_index] = (mesh, DepthRenderer(mesh))
+        mesh, renderer = meshes[state.object_index]
+        intr = state.intrinsics
+        depth, mask = renderer.render(state.X_WO, state.X_WC, intr)
+        image = apply_depth_noise(depth, r_noise) if cfg.noise else depth
+        truth = GroundTruth(mesh, state.X_WO, state.mu, cfg)
+        row = {"trial": t, "object": state.object_id, "mu": state.mu}
+        t0 = time.perf_counter()
+        plan = policy.plan(image, intr, r_plan, mask)
+        row["gqcnn"] = {"found": plan.found, "seconds": time.perf_counter() - t0,
+                        "q": plan.q if plan.found else None}
+        chosen = {}
+        if plan.found:
+            chosen["gqcnn"] = plan.X_CG
+        t0 = time.perf_counter()
+        cands = sample_antipodal_image(image, intr, r_cand, mask, cfg.policy.sampler)
+        t_cand = time.perf_counter() - t0
+        n = len(cands)
+        row["candidates"] = n
+        eps_all = free_all = succ_all = None
+        if n:
+            X_C = np.stack([grasp_pose(cands.row[i], cands.col[i], cands.angle[i],
+                                       cands.depth[i], intr) for i in range(n)])
+            eps_all, free_all, succ_all = truth.outcomes(state.X_WC[None] @ X_C, r_gt)
+            filled = inpaint_depth(image)
+            crops = grasp_crops(filled, cands.image_grasps(intr, cfg.gripper.max_width),
+                                projection)
+            t0 = time.perf_counter()
+            q_lr = baseline.predict(crops[..., 0], cands.depth)
+            k_lr = int(np.argmax(q_lr))
+            row["logistic"] = {"found": True, "q": float(q_lr[k_lr]),
+                               "seconds": t_cand + time.perf_counter() - t0, "index": k_lr}
+            k_rand = int(r_pick.integers(n))
+            row["random"] = {"found": True, "seconds": t_cand, "index": k_rand}
+            quality = np.where(succ_all, 1.0, 0.0) + eps_all  # successes first, then epsilon
+            k_or = int(np.argmax(quality))
+            row["oracle"] = {"found": True, "seconds": t_cand, "index": k_or}
+            for name in ("logistic", "random", "oracle"):
+                k = row[name]["index"]
+                row[name].update(robust_epsilon=float(eps_all[k]), collision_free=bool(
+                    free_all[k]), success=bool(succ_all[k]))
+            row["candidate_success_rate"] = float(succ_all.mean())
+        else:
+            for name in ("logistic", "random", "oracle"):
+                row[name] = {"found": False, "seconds": t_cand, "success": False}
+        if plan.found:
+            eps, free, succ = truth.outcomes(state.X_WC[None] @ plan.X_CG[None], r_gt)
+            row["gqcnn"].update(robust_epsilon=float(eps[0]), collision_free=bool(free[0]),
+                                success=bool(succ[0]))
+        else:
+            row["gqcnn"].update(success=False, reason=plan.reason)
+        trials.append(row)
+        if len(gallery) < 12:
+            gallery.append((image, plan, row))
+    report = summarize(trials, cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
+    (out / "report.json").write_text(json.dumps({**report, "trials": trials}, indent=1))
+    (out / "report.md").write_text(markdown(report))
+    _plots(out, report, gallery)
+    return report
+
+
+def summarize(trials: list[dict], cfg: EvalConfig) -> dict:
+    """Per policy: success rate with its 95 % interval, precision at q > 0.5, no-grasp rate,
+    planning time median/p95; and a per-object table."""
+    n = len(trials)
+    policies = {}
+    for name in POLICIES:
+        succ = [bool(t[name].get("success")) for t in trials]
+        found = [bool(t[name].get("found")) for t in trials]
+        secs = np.array([t[name]["seconds"] for t in trials])
+        k = int(sum(succ))
+        lo, hi = wilson_interval(k, n)
+        entry = {"success_rate": k / n if n else float("nan"), "ci95": [lo, hi], "successes": k,
+                 "trials": n, "no_grasp_rate": 1 - sum(found) / n if n else float("nan"),
+                 "seconds_median": float(np.median(secs)) if n else float("nan"),
+                 "seconds_p95": float(np.percentile(secs, 95)) if n else float("nan")}
+        confident = [s for t, s in zip(trials, succ) if (t[name].get("q") or 0) > 0.5]
+        entry["precision_q_gt_0_5"] = (sum(confident) / len(confident) if confident
+                                       else None)
+        entry["confident_trials"] = len(confident)
+        policies[name] = entry
+    objects: dict[str, dict] = {}
+    for t in trials:
+        o = objects.setdefault(t["object"], {"trials": 0, **{p: 0 for p in POLICIES}})
+        o["trials"] += 1
+        for p in POLICIES:
+            o[p] += int(bool(t[p].get("success")))
+    return {"trials_run": n, "seed": cfg.seed, "threshold": cfg.threshold,
+            "policies": policies, "objects": objects}
+
+
+def markdown(report: dict) -> str:
+    lines = [f"# Policy evaluation: {report['trials_run']} trials on {report.get('meshes')}", "",
+             f"Model `{report.get('model')}`, seed {report['seed']}, success = robust epsilon > "
+             f"{report['threshold']} and collision-free.", "",
+             "| policy | success rate | 95 % CI | precision (q > 0.5) | no grasp | "
+             "plan time median / p95 (s) |", "|---|---|---|---|---|---|"]
+    for name, e in report["policies"].items():
+        prec = "—" if e["precision_q_gt_0_5"] is None else \
+            f"{e['precision_q_gt_0_5']:.1%} of {e['confident_trials']}"
+        lines.append(f"| {name} | {e['success_rate']:.1%} ({e['successes']}/{e['trials']}) | "
+                     f"{e['ci95'][0]:.1%}–{e['ci95'][1]:.1%} | {prec} | "
+                     f"{e['no_grasp_rate']:.1%} | {e['seconds_median']:.3f} / "
+                     f"{e['seconds_p95']:.3f} |")
+    lines += ["", "| object | trials | " + " | ".join(POLICIES) + " |",
+              "|---|---|" + "---|" * len(POLICIES)]
+    for obj, o in sorted(report["objects"].items()):
+        lines.append(f"| {obj} | {o['trials']} | " + " | ".join(str(o[p]) for p in POLICIES)
+                     + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _plots(out: Path, report: dict, gallery: list) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    names = list(report["policies"])
+    rates = [report["policies"][p]["success_rate"] for p in names]
+    err = np.array([[r - report["policies"][p]["ci95"][0], report["policies"][p]["ci95"][1] - r]
+                    for p, r in zip(names, rates)]).T
+    ax.bar(names, rates, yerr=err, capsize=5, color=["tab:blue", "tab:orange", "tab:gray",
+                                                     "tab:green"])
+    ax.set_ylabel("success rate (95 % CI)")
+    ax.set_ylim(0, 1)
+    ax.set_title(f"{report['trials_run']} trials on held-out meshes")
+    fig.savefig(out / "success.png", dpi=100)
+    plt.close(fig)
+    if not gallery:
+        return
+    cols = 4
+    rows = math.ceil(len(gallery) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.4 * rows), constrained_layout=True)
+    for ax, (image, plan, row) in zip(np.atleast_1d(axes).ravel(), gallery):
+        valid = image > 0
+        lo, hi = np.percentile(image[valid], [1, 99]) if valid.any() else (0, 1)
+        ax.imshow(np.where(valid, image, np.nan), cmap="gray_r", vmin=lo, vmax=hi)
+        ok = row["gqcnn"].get("success")
+        if plan.found:
+            (r1, c1), (r2, c2) = plan.p1, plan.p2
+            ax.plot([c1, c2], [r1, r2], color="lime" if ok else "red", lw=2)
+            ax.plot(plan.col, plan.row, "y.")
+            ax.set_xlim(plan.col - 80, plan.col + 80)
+            ax.set_ylim(plan.row + 60, plan.row - 60)
+            title = f"{row['object']}: q {plan.q:.2f}, {'success' if ok else 'failure'}"
+        else:
+            title = f"{row['object']}: no grasp"
+        ax.set_title(title, fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in np.atleast_1d(axes).ravel()[len(gallery):]:
+        ax.axis("off")
+    fig.savefig(out / "gallery.png", dpi=90)
+    plt.close(fig)
+
+
+def intrinsics_of(cfg: StateConfig) -> Intrinsics:
+    ic = cfg.intrinsics
+    return Intrinsics(ic.fx, ic.fy, ic.cx, ic.cy, ic.width, ic.height)
