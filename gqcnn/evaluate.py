@@ -76,7 +76,7 @@ def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
     meta = json.loads((Path(model_dir) / GraspQualityModel.META).read_text())
     if "training_meshes" in meta:
         rows = meta["training_meshes"]
-        return {r["id"] for r in rows}, {r["sha256"] for r in rows}
+        return {r["id"] for r in rows}, {r["sha256"] for r in rows if r["sha256"]}
     if "dataset" not in meta:
         raise ValueError(f"{model_dir}: the model does not record its training data")
     manifest = read_dataset(meta["dataset"])

@@ -157,6 +157,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     if cfg.weighted_loss and 0 < positive < 1:
         weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
     dump_config(cfg, out / "config.yaml")
+    seen_meshes = _training_meshes(train_ds.manifest)
     writer = None
     if cfg.tensorboard:
         try:
@@ -210,7 +211,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         _write_history(out / "history.csv", history)
         GraspQualityModel(model, cfg.variant, norm, cfg.threshold, bf16).save(
             out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
-                  "train_positive_rate": positive, "epochs_done": epoch + 1})
+                  "train_positive_rate": positive, "epochs_done": epoch + 1,
+                  "training_meshes": seen_meshes})
         _save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
                                      "scheduler": sched.state_dict(), "history": history,
                                      "epoch": epoch + 1, "config": to_dict(cfg),
@@ -222,6 +224,18 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     return {"history": history, "normalization": asdict(norm), "bf16": bf16,
             "train_positive_rate": positive, "train_rows": len(train_ds),
             "validation_rows": len(val_ds)}
+
+
+def _training_meshes(manifest: dict) -> list[dict]:
+    """(id, sha256) of every object of the dataset (both splits), for held-out checks."""
+    from dexgen.meshes import read_manifest as read_meshes
+
+    ids = {o["id"] for o in manifest["objects"]}
+    try:
+        shas = {e.id: e.sha256 for e in read_meshes(manifest["meshes_dir"]) if e.id in ids}
+    except (FileNotFoundError, ValueError):
+        shas = {}
+    return [{"id": i, "sha256": shas.get(i, "")} for i in sorted(ids)]
 
 
 def _write_history(path: Path, history: list[dict]) -> None:
