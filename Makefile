@@ -22,6 +22,8 @@ bench:
 	$(BIN)/python -m benchmarks.bench_labels
 	$(BIN)/python -m benchmarks.bench_render
 	$(BIN)/python -m benchmarks.bench_dataset
+	$(BIN)/python -m benchmarks.bench_train --dataset data/datasets/default
+	$(BIN)/python -m benchmarks.bench_plan
 
 TRAIN_OBJECTS ?= 600
 HELDOUT_OBJECTS ?= 50

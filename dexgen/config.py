@@ -16,21 +16,11 @@ from pathlib import Path
 
 import yaml
 
+from .camera import Intrinsics
+
 
 class ConfigError(ValueError):
     """A config file is malformed; the message names the file and the key."""
-
-
-@dataclass(frozen=True)
-class IntrinsicsConfig:
-    """Pinhole intrinsics in pixels (default: Primesense Carmine, 640 x 480)."""
-
-    fx: float = 525.0
-    fy: float = 525.0
-    cx: float = 319.5
-    cy: float = 239.5
-    width: int = 640
-    height: int = 480
 
 
 @dataclass(frozen=True)
@@ -59,7 +49,7 @@ class StateConfig:
     camera_radius: tuple[float, float] = (0.65, 0.75)
     camera_azimuth: tuple[float, float] = (0.0, 2.0 * math.pi)
     camera_polar: tuple[float, float] = (0.05 * math.pi, 0.1 * math.pi)
-    intrinsics: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
+    intrinsics: Intrinsics = field(default_factory=Intrinsics)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,6 @@ bytes.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -19,6 +18,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .meshes import sha256_file
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
@@ -42,14 +42,6 @@ FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
 
 class ShardError(ValueError):
     """A shard is missing, truncated or corrupted; the message names the file."""
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def shard_name(index: int) -> str:

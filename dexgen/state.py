@@ -79,8 +79,7 @@ def sample_view(rng: np.random.Generator, entry: MeshEntry, object_index: int, p
     radius = rng.uniform(*cfg.camera_radius)
     azimuth = rng.uniform(*cfg.camera_azimuth)
     polar = rng.uniform(*cfg.camera_polar)
-    ic = cfg.intrinsics
-    intr = Intrinsics(ic.fx, ic.fy, ic.cx, ic.cy, ic.width, ic.height)
+    intr = cfg.intrinsics
     return State(mu, object_index, entry.id, pose, (float(x), float(y), float(theta)),
                  (float(radius), float(azimuth), float(polar)), X_WO,
                  camera_pose(radius, azimuth, polar), intr)

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgen.camera import Intrinsics
 from dexgen.collision import approach_clear
 from dexgen.config import StateConfig
 from dexgen.gripper import GripperCollider, GripperConfig
@@ -315,7 +314,3 @@ def _plots(out: Path, report: dict, gallery: list) -> None:
     fig.savefig(out / "gallery.png", dpi=90)
     plt.close(fig)
 
-
-def intrinsics_of(cfg: StateConfig) -> Intrinsics:
-    ic = cfg.intrinsics
-    return Intrinsics(ic.fx, ic.fy, ic.cx, ic.cy, ic.width, ic.height)
