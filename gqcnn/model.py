@@ -118,6 +118,7 @@ class GraspQualityModel:
 
     def __init__(self, model: GQCNN, variant: str, norm: Normalization,
                  threshold: float = 0.002, bf16: bool = False) -> None:
+        torch.set_flush_denormal(True)  # subnormals slow CPU kernels down by orders of magnitude
         self.model = model.eval()
         self.variant = variant
         self.norm = norm
