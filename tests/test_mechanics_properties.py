@@ -206,3 +206,32 @@ def test_dexnet_soft_finger_columns():
     assert np.allclose(w[:, 8, :3], 0) and np.allclose(w[:, 8, 3:], mag * n)
     assert np.allclose(w[:, 9, 3:], -mag * n)
     assert np.allclose(w[:, :8], primitive_wrenches(p, n, 0.5, HARD, torque_scaling=3.0))
+
+
+def test_hand_configuration_and_orthogonality_measures():
+    from dexgen.mechanics.measures import (
+        hand_object_jacobian,
+        q_dsc,
+        q_orthogonality,
+        q_pfj,
+        q_sfp,
+        q_uot,
+        q_vme,
+    )
+
+    # Two planar hard fingers (G is 3 x 4) driven by identity joint Jacobians: H = pinv(G^T).
+    p = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    n = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    g = grasp_matrix(p, n, HARD)
+    h = hand_object_jacobian(g, np.eye(4))
+    sv = np.linalg.svd(np.linalg.pinv(g.T), compute_uv=False)
+    assert q_dsc(h) == pytest.approx(sv.min()) and q_vme(h) == pytest.approx(np.prod(sv))
+    assert q_uot(h) == pytest.approx(sv.max() / sv.min())
+    assert q_uot(hand_object_jacobian(g, np.diag([1.0, 1.0, 1.0, 0.0]))) > q_uot(h)
+    assert q_pfj([0.1, -0.2], [0.0, 0.0]) == pytest.approx(0.05)
+    assert q_pfj([0.5, 0.0], [0.0, 0.0], [-1.0, -1.0], [1.0, 1.0]) == pytest.approx(0.0625)
+    assert q_sfp(np.array([[0.2, 0.4], [0.2, 0.4]]), [0, 0], [1, 1]) == 0.0
+    assert q_orthogonality([0, 0, 1], [0, 0, 1]) == pytest.approx(0.0)
+    assert q_orthogonality([0, 0, 1], [1, 0, 0]) == pytest.approx(0.0)
+    assert q_orthogonality([0, 0, 1], [1, 0, 1]) == pytest.approx(np.pi / 4)
+    assert q_orthogonality([0, 0, 1], [np.sin(0.2), 0, np.cos(0.2)]) == pytest.approx(0.2)
