@@ -63,6 +63,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=40_000)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    torch.set_flush_denormal(True)  # as in training: subnormals slow CPU kernels down
     print(f"torch {torch.__version__}, {args.threads} threads, CPU bf16: {cpu_has_bf16()}")
     print(f"{'variant':<8}{'params':>12}{'precision':>10}{'train samples/s':>17}"
           f"{'infer crops/s':>15}")
