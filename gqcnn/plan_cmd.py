@@ -79,14 +79,16 @@ def load_mask(path: str | Path) -> np.ndarray:
 
 
 def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
-    """(H, W, 3) uint8 BGR — the depth image (near = bright) with the grasp: the jaws (opening
-    at the grasp depth), the axis, the contacts and q."""
+    """(H, W, 3) uint8 BGR — the depth image (near = bright, holes purple) with the grasp: the
+    jaws (green, the opening at the grasp depth), the axis, the endpoints (red), the centre (blue)
+    and q, depth and width."""
     d = np.asarray(depth, dtype=np.float64)
     d = d[..., 0] if d.ndim == 3 else d
     valid = np.isfinite(d) & (d > 0)
-    lo, hi = (np.percentile(d[valid], [1, 99]) if valid.any() else (0.0, 1.0))
-    grey = np.clip((hi - d) / max(hi - lo, 1e-6), 0, 1) * 255
-    img = cv2.cvtColor(np.where(valid, grey, 0).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    lo, hi = (float(d[valid].min()), float(d[valid].max())) if valid.any() else (0.0, 1.0)
+    grey = np.clip((hi - np.where(valid, d, hi)) / max(hi - lo, 1e-6), 0, 1) * 215 + 40
+    img = cv2.cvtColor(grey.astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    img[~valid] = (80, 0, 80)  # holes in purple
     if not result.found:
         cv2.putText(img, "no grasp found", (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.7,
                     (0, 0, 255), 2, cv2.LINE_AA)

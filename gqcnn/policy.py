@@ -21,10 +21,10 @@ The grasp pose: centre ``p_C = depth ((col - cx) / fx, (row - cy) / fy, 1)``, cl
 ``z_G = (0, 0, 1)`` (top-down along the view), ``y_G = z_G x x_G`` (the gripper frame of
 :mod:`dexgen.gripper`).
 
-Speed: :func:`inference_model` gives a copy of the network whose local response normalisations
-are 1 x 1 convolutions over the squared activations (the same function as torch's
-``LocalResponseNorm``, which is implemented with a slow ``avg_pool3d``): with bf16 on an AMX CPU
-this makes the paper network several times faster. :class:`CEMPolicy` uses it by default.
+Speed: the network sees one batch per iteration (250, then 50 crops) under
+``torch.inference_mode``; in bf16 (``bf16=True`` or a model saved so) its weights are cast once
+(:func:`inference_model`), which uses AMX-BF16 where the CPU has it. The GMM runs with BLAS on
+one thread (its matrices are tiny; more threads would only contend with torch's pool).
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import ThreadpoolController
-from torch import nn
 
 from dexgen.camera import Intrinsics
 from dexgen.project import ProjectionConfig, grasp_crops
@@ -148,43 +147,19 @@ def grasp_pose(row: float, col: float, angle: float, depth: float,
     return X
 
 
-class ChannelLRN(nn.Module):
-    """``nn.LocalResponseNorm`` as a 1 x 1 convolution: ``b_c = a_c (k + alpha / n
-    sum_{c' in window(c)} a_c'^2)^-beta`` with torch's window (channels ``c - n // 2`` to
-    ``c + (n - 1) // 2``, zero-padded); the window sum is a banded channel matrix."""
-
-    def __init__(self, lrn: nn.LocalResponseNorm, channels: int) -> None:
-        super().__init__()
-        self.beta, self.k = float(lrn.beta), float(lrn.k)
-        idx = torch.arange(channels)
-        diff = idx[:, None] - idx[None, :]  # output channel - input channel
-        band = (diff <= lrn.size // 2) & (-diff <= (lrn.size - 1) // 2)
-        weight = band.float() * (float(lrn.alpha) / lrn.size)
-        self.register_buffer("weight", weight[:, :, None, None])
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s = nn.functional.conv2d(x * x, self.weight.to(x.dtype))
-        return x * torch.pow(s + self.k, -self.beta)
-
-
 def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> GraspQualityModel:
-    """A copy of ``model`` for fast inference: LRN layers as :class:`ChannelLRN`, channels-last,
-    eval mode; ``bf16`` overrides the model's setting when given (bf16 weights, run under the
-    model's bf16 autocast: the same arithmetic as autocast, without casting weights per call)."""
-    net = copy.deepcopy(model.model).eval()
-    channels = None
-    for name, layer in list(net.named_modules()):
-        if isinstance(layer, nn.Conv2d):
-            channels = layer.out_channels
-        if isinstance(layer, nn.LocalResponseNorm) and channels is not None:
-            parent_name, _, child = name.rpartition(".")
-            parent = net.get_submodule(parent_name) if parent_name else net
-            setattr(parent, child, ChannelLRN(layer, channels))
+    """The model as the policy runs it; ``bf16`` (default: the model's setting) picks the
+    precision. In bf16 the network is a bf16 copy run under the model's bf16 autocast: the same
+    arithmetic as autocast alone (which casts the fp32 weights on every call, ~15 ms per call for
+    the 18 M weights of 'paper'). In fp32 the model's own network is used."""
     use_bf16 = model.bf16 if bf16 is None else bf16
-    net = net.to(memory_format=torch.channels_last)
-    if use_bf16:  # cast the weights once (autocast would cast them on every call)
-        net = net.to(torch.bfloat16)
-    return GraspQualityModel(net, model.variant, model.norm, model.threshold, use_bf16)
+    if not use_bf16:
+        if not model.bf16:
+            return model
+        return GraspQualityModel(model.model, model.variant, model.norm, model.threshold, False)
+    net = copy.deepcopy(model.model).eval().to(memory_format=torch.channels_last)
+    return GraspQualityModel(net.to(torch.bfloat16), model.variant, model.norm,
+                             model.threshold, True)
 
 
 _THREADPOOLS: ThreadpoolController | None = None
@@ -199,23 +174,32 @@ def _one_blas_thread():
 
 
 def _not_found(reason: str, **counts: int) -> PlanResult:
-    log.warning("no grasp found: %s", reason)
+    log.info("no grasp found: %s", reason)
     return PlanResult(False, f"no grasp found: {reason}", **counts)
+
+
+def _no_candidate_reason(cands: ImageCandidates, cfg: SamplerConfig, masked: bool) -> str:
+    where = " near the mask" if masked else ""
+    if cands.num_edge_pixels < 2:
+        return f"no depth edges{where} (gradient above {cfg.depth_grad_thresh} m/px)"
+    if cands.num_pairs == 0:
+        return (f"{cands.num_edge_pixels} edge pixels{where} but no antipodal pair under "
+                f"mu = {cfg.friction_coef} within the opening")
+    return (f"{cands.num_pairs} antipodal pairs, none narrower than the {cfg.opening} m opening "
+            "with its centre inside the image margin" + (" and the mask" if masked else ""))
 
 
 class CEMPolicy:
     """Dex-Net 2.0's cross-entropy policy: ``plan(depth, intrinsics, rng, mask) -> PlanResult``.
 
-    ``model`` scores crops; with ``fast=True`` (default) a :func:`inference_model` copy is used
-    (the same predictions, faster).
+    ``model`` scores the crops, in bf16 or fp32 as ``bf16`` says (default: as the model was
+    saved; see :func:`inference_model`).
     """
 
     def __init__(self, model: GraspQualityModel, cfg: PolicyConfig = PolicyConfig(),
-                 fast: bool = True, bf16: bool | None = None) -> None:
+                 bf16: bool | None = None) -> None:
         self.cfg = cfg
-        self.model = inference_model(model, bf16) if fast else model
-        if not fast and bf16 is not None:
-            self.model.bf16 = bf16
+        self.model = inference_model(model, bf16)
 
     def score(self, filled: np.ndarray, cands: ImageCandidates,
               intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
@@ -233,6 +217,8 @@ class CEMPolicy:
         mean = features.mean(axis=0)
         std = np.maximum(features.std(axis=0), FEATURE_STD_FLOOR)
         x = (features - mean) / std
+        if len(x) == 1:  # sklearn needs two samples: one elite is a Gaussian of reg_covar
+            x = np.repeat(x, 2, axis=0)
         k = min(max(math.ceil(cfg.gmm_component_frac * len(x)), 1), len(x))
         gmm = GaussianMixture(k, covariance_type="full", reg_covar=cfg.gmm_reg_covar,
                               weights_init=np.full(k, 1.0 / k), init_params="k-means++",
@@ -240,7 +226,11 @@ class CEMPolicy:
         # Tiny problems: BLAS threads would only contend with torch's (spinning) OpenMP pool.
         with warnings.catch_warnings(), _one_blas_thread():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            gmm.fit(x)
+            try:
+                gmm.fit(x)
+            except ValueError as exc:  # a degenerate fit (sklearn's message): stop refining
+                log.info("GMM fit failed (%s): no resampling", exc)
+                return candidates_from_features(np.zeros((0, 5)), filled, intrinsics)
         parts: list[ImageCandidates] = []
         count = 0
         for _ in range(cfg.max_resample_rounds):
@@ -279,12 +269,10 @@ class CEMPolicy:
         if m is not None and not m.any():
             return _not_found("the segmentation mask is empty")
         filled = inpaint_depth(d, cfg.sampler.inpaint_scale)
-        cands = sample_antipodal_filled(filled, intrinsics, rng, m, cfg.sampler, cfg.projection)
+        cands = sample_antipodal_filled(filled, intrinsics, rng, m, cfg.sampler, cfg.projection,
+                                        observed=d > 0)
         if len(cands) == 0:
-            return _not_found(f"no antipodal candidate ({cands.num_edge_pixels} edge pixels, "
-                              f"{cands.num_pairs} antipodal pairs within the opening, none with "
-                              "its centre inside the image margin"
-                              + (" and the mask)" if m is not None else ")"))
+            return _not_found(_no_candidate_reason(cands, cfg.sampler, m is not None))
         num_candidates = len(cands)
         q, crops = self.score(filled, cands, intrinsics)
         evaluations = len(q)

@@ -9,8 +9,12 @@ The steps, each a pure function of arrays:
 3. :func:`depth_edges` smooths the filled image (Gaussian, ``smooth_sigma_px``) and marks the pixels
    whose depth gradient exceeds ``depth_grad_thresh`` (metres per pixel) as edges; the in-plane
    surface normal of an edge pixel is its unit gradient (pointing towards larger depth, i.e. out
-   of the nearer surface, away from the object);
-4. :func:`sample_antipodal_image` draws random pairs of edge pixels ``(p1, p2)`` with
+   of the nearer surface, away from the object). Depth edges are curves: when more than
+   ``max_edge_fraction`` (2 %) of the pixels are edges the image is noisy (e.g. the Dex-Net
+   noise of :mod:`dexgen.noise`, sigma 5 mm at a sqrt(2) px bandwidth, puts edges on ~30 % of the
+   pixels), and :func:`image_edges` smooths more (1, 2, 3 px);
+4. :func:`sample_antipodal_image` draws random pairs of edge pixels ``(p1, p2)`` (observed
+   pixels only: inpainting can invent edges inside holes) with
    ``v = (p2 - p1) / |p2 - p1|`` whose normals lie in the friction cone of the axis,
    ``n1 . (-v) >= cos(atan(mu))`` and ``n2 . v >= cos(atan(mu))`` (Dex-Net's 2-D force closure;
    sampling friction ``mu = 0.8``), then a grasp depth uniformly in
@@ -25,7 +29,8 @@ Pairs are drawn without a rejection loop: a k-d tree lists every pair of edge pi
 the largest possible opening in pixels, the conditions are tested on all of them at once and
 ``num_samples`` valid pairs are drawn uniformly without replacement, which is what uniform
 rejection sampling of pairs converges to, without its waste. Edge pixels and pairs are capped
-(``max_edge_pixels``, ``max_pairs``, random subsets beyond), so the cost is bounded on any image.
+(``max_edge_pixels``; ``max_pairs``, by keeping a random subset of the edge pixels, so every pair
+stays equally likely), so the cost is bounded on any image; the smoothing loop has 3 rounds.
 
 Image conventions (as :mod:`dexgen.project`): pixels as (row, col); the angle of a grasp axis is
 ``atan2(axis_row, axis_col)`` (x right = col, y down = row) wrapped to (-pi/2, pi/2]; the grasp
@@ -62,6 +67,11 @@ class SamplerConfig:
     friction_coef: float = 0.8
     depth_grad_thresh: float = 0.0025  # metres per pixel
     smooth_sigma_px: float = 1.0  # Gaussian smoothing before the gradient (0: none)
+    # Noisy images: while more than max_edge_fraction of the pixels are edges (depth edges are
+    # curves, noise is everywhere), smooth more, by smoothing_step_px, up to the rounds given.
+    max_edge_fraction: float = 0.02
+    smoothing_step_px: float = 1.0
+    max_smoothing_rounds: int = 3
     opening: float = 0.05  # gripper opening (m), dexgen.gripper.GripperConfig().max_width
     min_depth_offset: float = 0.005  # grasp depth in [d_centre + min, d_centre + max] (m)
     max_depth_offset: float = 0.04
@@ -69,7 +79,7 @@ class SamplerConfig:
     border_margin_px: float | None = None  # None: half diagonal of the training crop
     mask_dilation_px: int = 3  # edge pixels within this distance of the mask count
     max_edge_pixels: int = 4000
-    max_pairs: int = 400_000
+    max_pairs: int = 100_000
     inpaint_scale: float = 0.5  # inpaint at this fraction of the resolution
 
     def __post_init__(self) -> None:
@@ -86,6 +96,8 @@ class SamplerConfig:
             raise ValueError(f"inpaint_scale must be in (0, 1], got {self.inpaint_scale}")
         if self.max_edge_pixels < 2 or self.max_pairs < 1:
             raise ValueError("max_edge_pixels must be >= 2 and max_pairs >= 1")
+        if self.max_smoothing_rounds < 1 or self.smooth_sigma_px < 0:
+            raise ValueError("max_smoothing_rounds must be >= 1 and smooth_sigma_px >= 0")
 
     def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION) -> float:
         """The border margin of grasp centres in pixels."""
@@ -105,7 +117,8 @@ class ImageCandidates:
     angle : (n,) float64 — the axis angle atan2(d_row, d_col) in (-pi/2, pi/2];
     depth : (n,) float64 — camera z of the grasp centre (m);
     width : (n,) float64 — the distance between the jaw endpoints at the grasp depth (m);
-    num_edge_pixels, num_pairs — what the sampler found (edge pixels, antipodal pairs).
+    num_edge_pixels, num_pairs — what the sampler found (edge pixels, antipodal pairs);
+    smoothing_px — the Gaussian smoothing its edges were found with.
     """
 
     p1: np.ndarray
@@ -119,6 +132,7 @@ class ImageCandidates:
     width: np.ndarray
     num_edge_pixels: int = 0
     num_pairs: int = 0
+    smoothing_px: float = 0.0
 
     def __len__(self) -> int:
         return len(self.row)
@@ -127,7 +141,8 @@ class ImageCandidates:
         """The candidates ``idx`` (an index array or a boolean mask)."""
         return ImageCandidates(self.p1[idx], self.p2[idx], self.n1[idx], self.n2[idx],
                                self.row[idx], self.col[idx], self.angle[idx], self.depth[idx],
-                               self.width[idx], self.num_edge_pixels, self.num_pairs)
+                               self.width[idx], self.num_edge_pixels, self.num_pairs,
+                               self.smoothing_px)
 
     def features(self) -> np.ndarray:
         """(n, 5) float64 — (p1 row, p1 col, p2 row, p2 col, depth), Dex-Net's CEM features,
@@ -146,9 +161,11 @@ class ImageCandidates:
                            self.depth.astype(np.float64), opening * intrinsics.fx / self.depth)
 
 
-def empty_candidates(num_edge_pixels: int = 0, num_pairs: int = 0) -> ImageCandidates:
+def empty_candidates(num_edge_pixels: int = 0, num_pairs: int = 0,
+                     smoothing_px: float = 0.0) -> ImageCandidates:
     z2, z1 = np.zeros((0, 2)), np.zeros(0)
-    return ImageCandidates(z2, z2, z2, z2, z1, z1, z1, z1, z1, num_edge_pixels, num_pairs)
+    return ImageCandidates(z2, z2, z2, z2, z1, z1, z1, z1, z1, num_edge_pixels, num_pairs,
+                           smoothing_px)
 
 
 def check_depth_image(depth: np.ndarray, intrinsics: Intrinsics,
@@ -254,12 +271,28 @@ def depth_edges(depth: np.ndarray, grad_thresh: float,
     kernel = np.array([[-0.5, 0.0, 0.5]], dtype=np.float32)
     g_col = cv2.filter2D(d, -1, kernel, borderType=cv2.BORDER_REPLICATE)
     g_row = cv2.filter2D(d, -1, kernel.T, borderType=cv2.BORDER_REPLICATE)
-    mag = cv2.magnitude(g_col, g_row)
+    # numpy's square root is correctly rounded; cv2.magnitude's last bit depends on the process
+    # state (it changes once torch has run), which would break same seed, same plan.
+    mag = np.sqrt(g_col * g_col + g_row * g_row)
     edges = np.argwhere(mag > grad_thresh)
     r, c = edges[:, 0], edges[:, 1]
     normals = np.column_stack([g_row[r, c], g_col[r, c]]).astype(np.float64)
     normals /= mag[r, c].astype(np.float64)[:, None]
     return edges, normals
+
+
+def image_edges(filled: np.ndarray, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`depth_edges` of a filled image (H, W) with the smoothing raised for noisy images:
+    ``smooth_sigma_px``, then ``+ smoothing_step_px`` while more than ``max_edge_fraction`` of
+    the pixels are edges, at most ``max_smoothing_rounds`` tries. Returns (edges (E, 2), normals
+    (E, 2), the smoothing used in pixels)."""
+    for k in range(cfg.max_smoothing_rounds):
+        sigma = cfg.smooth_sigma_px + k * cfg.smoothing_step_px
+        edges, normals = depth_edges(filled, cfg.depth_grad_thresh, sigma)
+        if len(edges) <= cfg.max_edge_fraction * filled.size:
+            break
+        log.info("sampler: %d edge pixels at smoothing %.1f px: a noisy image", len(edges), sigma)
+    return edges, normals, sigma
 
 
 def antipodal_mask(p1: np.ndarray, p2: np.ndarray, n1: np.ndarray, n2: np.ndarray,
@@ -274,6 +307,22 @@ def antipodal_mask(p1: np.ndarray, p2: np.ndarray, n1: np.ndarray, n2: np.ndarra
     cos_cone = math.cos(math.atan(friction_coef))
     ok = (np.einsum("ij,ij->i", n1, -v) >= cos_cone) & (np.einsum("ij,ij->i", n2, v) >= cos_cone)
     return ok & (length > 0)
+
+
+def _antipodal_pairs(pts: np.ndarray, nrm: np.ndarray, i: np.ndarray, j: np.ndarray,
+                     friction_coef: float, min_dist: float, slack: float = 0.0) -> np.ndarray:
+    """(P,) bool — :func:`antipodal_mask` of the pairs (i, j) (P,) of points pts (E, 2) with
+    normals nrm (E, 2), at least ``min_dist`` apart, with the cone's cosine lowered by ``slack``;
+    on 1-D float32 columns and without divisions (``n . d >= cos |d|``), for the ~10^5 pairs of
+    an image."""
+    pr, pc = (np.ascontiguousarray(pts[:, k], dtype=np.float32) for k in (0, 1))
+    nr, nc = (np.ascontiguousarray(nrm[:, k], dtype=np.float32) for k in (0, 1))
+    dr, dc = pr[j] - pr[i], pc[j] - pc[i]
+    length = np.hypot(dr, dc)
+    cos_len = np.float32(math.cos(math.atan(friction_coef)) - slack) * length
+    ok = nr[j] * dr + nc[j] * dc >= cos_len  # n2 . v >= cos(atan(mu))
+    ok &= -(nr[i] * dr + nc[i] * dc) >= cos_len  # n1 . -v >= cos(atan(mu))
+    return ok & (length >= np.float32(min_dist * (1 - slack)))
 
 
 def jaw_width(p1: np.ndarray, p2: np.ndarray, depth: np.ndarray,
@@ -310,13 +359,19 @@ def centre_depth(filled: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.nda
 def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
                             rng: np.random.Generator, mask: np.ndarray | None = None,
                             cfg: SamplerConfig = SamplerConfig(),
-                            projection: ProjectionConfig = DEFAULT_PROJECTION) -> ImageCandidates:
+                            projection: ProjectionConfig = DEFAULT_PROJECTION,
+                            observed: np.ndarray | None = None) -> ImageCandidates:
     """Antipodal candidates in a filled (inpainted) depth image (H, W) float32 metres, with an
     optional object mask (H, W) bool; the inputs are trusted (see :func:`check_depth_image`).
+    ``observed`` (H, W) bool marks the pixels that had a reading: contacts are only taken there
+    (inpainting invents edges inside holes).
 
     Returns at most ``cfg.num_samples`` distinct pairs (fewer when fewer exist)."""
     H, W = filled.shape
-    px, nrm = depth_edges(filled, cfg.depth_grad_thresh, cfg.smooth_sigma_px)
+    px, nrm, sigma = image_edges(filled, cfg)
+    if observed is not None:
+        seen = observed[px[:, 0], px[:, 1]]
+        px, nrm = px[seen], nrm[seen]
     if mask is not None:
         near = mask
         if cfg.mask_dilation_px > 0:
@@ -330,20 +385,33 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
         px, nrm = px[pick], nrm[pick]
     if len(px) < 2:
         log.info("sampler: %d edge pixels, no pairs", num_edges)
-        return empty_candidates(num_edges, 0)
+        return empty_candidates(num_edges, 0, sigma)
     pts = px.astype(np.float64)
 
-    # The widest possible pair in pixels: the opening at the nearest grasp depth.
-    z_near = float(filled.min()) + cfg.min_depth_offset
+    # The widest possible pair in pixels: the opening at the nearest grasp depth (the nearest
+    # depth, ignoring the 0.1 % nearest pixels, so that a few outliers cannot widen the search).
+    z_near = float(np.quantile(filled, 0.001)) + cfg.min_depth_offset
     radius = cfg.opening * max(intrinsics.fx, intrinsics.fy) / z_near
-    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
-    if len(pairs) > cfg.max_pairs:
+    tree = cKDTree(pts)
+    # Bound the pair list before making it: when it would be longer than max_pairs, keep a
+    # random fraction sqrt(max_pairs / pairs) of the edge pixels (every pair equally likely).
+    if len(pts) * (len(pts) - 1) // 2 > cfg.max_pairs:
+        expected = (int(tree.count_neighbors(tree, radius)) - len(pts)) // 2
+        if expected > cfg.max_pairs:
+            keep = max(int(len(pts) * math.sqrt(cfg.max_pairs / expected)), 2)
+            pick = np.sort(rng.choice(len(pts), keep, replace=False))
+            pts, nrm = pts[pick], nrm[pick]
+            tree = cKDTree(pts)
+    pairs = tree.query_pairs(radius, output_type="ndarray").reshape(-1, 2)
+    if len(pairs) > cfg.max_pairs:  # a statistical overshoot of the thinning
         pairs = pairs[np.sort(rng.choice(len(pairs), cfg.max_pairs, replace=False))]
     i, j = pairs[:, 0], pairs[:, 1]
-    ok = antipodal_mask(pts[i], pts[j], nrm[i], nrm[j], cfg.friction_coef)
+    # A float32 pass with a little slack over all pairs, then the exact test on the survivors.
+    ok = _antipodal_pairs(pts, nrm, i, j, cfg.friction_coef, cfg.min_dist_px, slack=1e-4)
     i, j = i[ok], j[ok]
     p1, p2, n1, n2 = pts[i], pts[j], nrm[i], nrm[j]
-    ok = np.linalg.norm(p2 - p1, axis=1) >= cfg.min_dist_px
+    ok = antipodal_mask(p1, p2, n1, n2, cfg.friction_coef)
+    ok &= np.linalg.norm(p2 - p1, axis=1) >= cfg.min_dist_px
     p1, p2, n1, n2 = p1[ok], p2[ok], n1[ok], n2[ok]
     num_antipodal = len(p1)
 
@@ -362,7 +430,7 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
     log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d valid, %d drawn",
              num_edges, len(pairs), num_antipodal, int(keep.sum()), len(idx))
     return ImageCandidates(p1[idx], p2[idx], n1[idx], n2[idx], row[idx], col[idx], angle,
-                           depth[idx], width[idx], num_edges, num_antipodal)
+                           depth[idx], width[idx], num_edges, num_antipodal, sigma)
 
 
 def sample_antipodal_image(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,
@@ -383,7 +451,8 @@ def sample_antipodal_image(depth: np.ndarray, intrinsics: Intrinsics, rng: np.ra
     ImageCandidates with at most ``cfg.num_samples`` candidates.
     """
     d, m = check_depth_image(depth, intrinsics, mask)
-    return sample_antipodal_filled(inpaint_depth(d, cfg.inpaint_scale), intrinsics, rng, m, cfg)
+    return sample_antipodal_filled(inpaint_depth(d, cfg.inpaint_scale), intrinsics, rng, m, cfg,
+                                   observed=d > 0)
 
 
 def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,
