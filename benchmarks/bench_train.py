@@ -34,7 +34,7 @@ def _rate(fn, n: int, warm: int = 3, reps: int = 10) -> float:
 def throughput(variant: str, bf16: bool) -> tuple[float, float]:
     torch.manual_seed(0)
     m = build_model(variant).to(memory_format=torch.channels_last)
-    opt = torch.optim.SGD(m.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4)
+    opt = torch.optim.SGD(m.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4, fused=True)
     x = torch.randn(64, 1, 32, 32).contiguous(memory_format=torch.channels_last)
     z, y = torch.randn(64, 1), torch.randint(0, 2, (64,))
 

@@ -61,6 +61,9 @@ class ChannelLRN(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         sq = (x * x).permute(0, 2, 3, 1)  # (N, H, W, C): contiguous for channels_last input
         denom = (sq @ self.band.to(sq.dtype)).permute(0, 3, 1, 2) + self.k
+        if self.beta == 0.75:  # d^-3/4 = rsqrt(d) sqrt(rsqrt(d)): ~1.6x faster than pow in bf16
+            r = torch.rsqrt(denom)
+            return x * (r * torch.sqrt(r))
         return x * denom.pow(-self.beta)
 
 

@@ -24,6 +24,17 @@ def test_paper_network_shape_and_size():
         build_model("huge")
 
 
+def test_channel_lrn_matches_torch_lrn():
+    from gqcnn.model import ChannelLRN
+
+    torch.manual_seed(0)
+    x = (3 * torch.randn(4, 64, 8, 8)).contiguous(memory_format=torch.channels_last)
+    for beta in (0.75, 0.5):
+        ours = ChannelLRN(64, 5, alpha=0.1, beta=beta, k=1.0)(x)
+        ref = torch.nn.LocalResponseNorm(5, alpha=0.1, beta=beta, k=1.0)(x)
+        assert torch.allclose(ours, ref, atol=1e-5, rtol=1e-5)
+
+
 def test_logistic_step_matches_lecture_example():
     x = np.array([[0.0, 2.0, 1.0], [1.0, 0.5, 1.0], [-1.0, 0.0, 1.0]])
     y = np.array([1.0, 0.0, 1.0])
