@@ -165,23 +165,16 @@ def _label_stats_job(args):
 
     from .labels import LabelConfig, label_object
     from .meshes import load_entry_mesh
+    from .pipeline import unit_seed
 
     mesh_dir, entry, seed = args
     cfg = LabelConfig()
     lab = label_object(load_entry_mesh(mesh_dir, entry, verify=True), entry.stable_poses,
-                       np.random.default_rng(np.random.SeedSequence([seed, hash_id(entry.id)])),
-                       cfg)
+                       np.random.default_rng(unit_seed(seed, entry.id)), cfg)
     pos = int(lab.positive(cfg.threshold).sum())
     return {"id": entry.id, "grasps": len(lab.grasps), "datapoints": int(lab.table_parallel.sum()),
             "positives": pos, "positive_rate": lab.positive_rate(cfg.threshold),
             "force_closure": float(lab.robust.force_closure.mean()) if len(lab.grasps) else 0.0}
-
-
-def hash_id(text: str) -> int:
-    """A stable 32-bit integer of a string (for SeedSequence entropy)."""
-    import zlib
-
-    return zlib.crc32(text.encode("utf-8"))
 
 
 def _cmd_label_stats(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ grasp is collision-free in its stable pose.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,13 +58,19 @@ class ObjectLabels:
 
 
 def label_object(mesh: trimesh.Trimesh, stable_poses: np.ndarray, rng: np.random.Generator,
-                 cfg: LabelConfig | None = None) -> ObjectLabels:
-    """Sample grasps on ``mesh`` (object frame) and label them for every stable pose (P, 4, 4)."""
+                 cfg: LabelConfig | None = None, caster: MeshRayCaster | None = None,
+                 timings: dict[str, float] | None = None) -> ObjectLabels:
+    """Sample grasps on ``mesh`` (object frame) and label them for every stable pose (P, 4, 4).
+
+    ``timings``, when given, accumulates the seconds of ``grasps_labels`` and ``collisions``.
+    """
     cfg = cfg or LabelConfig()
-    caster = MeshRayCaster(mesh)
+    t0 = time.perf_counter()
+    caster = caster or MeshRayCaster(mesh)
     grasps = sample_antipodal(mesh, rng, cfg.gripper.max_width, cfg.antipodal, caster)
     labels = robust_epsilon(caster, grasps.centers, grasps.axes, cfg.friction,
                             cfg.gripper.max_width, rng, cfg.robust)
+    t1 = time.perf_counter()
     poses = np.asarray(stable_poses, dtype=np.float64).reshape(-1, 4, 4)
     parallel = np.zeros((len(poses), len(grasps)), dtype=bool)
     free = np.zeros_like(parallel)
@@ -71,6 +78,9 @@ def label_object(mesh: trimesh.Trimesh, stable_poses: np.ndarray, rng: np.random
         collider = GripperCollider(cfg.gripper, mesh, X_WO)
         parallel[k], free[k] = collision_free(mesh, X_WO, grasps.centers, grasps.axes,
                                               cfg.gripper, cfg.collision, collider)
+    if timings is not None:
+        timings["grasps_labels"] = timings.get("grasps_labels", 0.0) + t1 - t0
+        timings["collisions"] = timings.get("collisions", 0.0) + time.perf_counter() - t1
     if len(grasps) == 0:
         log.info("object has no antipodal grasp: no labels")
     return ObjectLabels(grasps, labels, parallel, free)

@@ -79,39 +79,28 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                   cfg: DatasetConfig) -> dict:
     """All datapoints of one object: a dict of arrays (Dex-Net names) plus ``views`` and
     ``timings``. Image labels are local (pose * views_per_pose + view) until assembly."""
-    from .antipodal import sample_antipodal
-    from .collision import collision_free
-    from .gripper import GripperCollider
+    from .labels import label_object
     from .noise import apply_depth_noise
     from .raycast import MeshRayCaster
     from .render import DepthRenderer
-    from .robust import robust_epsilon
     from .state import sample_view
 
     timings = dict.fromkeys(STAGES, 0.0)
     lc = cfg.labels
-    t0 = time.perf_counter()
     mesh = load_entry_mesh(mesh_dir, entry, verify=True)
-    caster = MeshRayCaster(mesh)
-    rng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 0))
-    grasps = sample_antipodal(mesh, rng, lc.gripper.max_width, lc.antipodal, caster)
-    robust = robust_epsilon(caster, grasps.centers, grasps.axes, lc.friction,
-                            lc.gripper.max_width, rng, lc.robust)
-    timings["grasps_labels"] += time.perf_counter() - t0
     renderer = DepthRenderer(mesh)
+    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
+    labels = label_object(mesh, entry.stable_poses[:n_poses],
+                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc,
+                          MeshRayCaster(mesh, renderer.scene), timings)
+    grasps, robust = labels.grasps, labels.robust
     records: dict[str, list] = {k: [] for k in FIELDS}
     views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
     if cfg.store_views:
         views.update(depth=[], mask=[])
-    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
     for k in range(n_poses):
-        t0 = time.perf_counter()
-        X_stable = entry.stable_poses[k]
-        collider = GripperCollider(lc.gripper, mesh, X_stable)
-        parallel, free = collision_free(mesh, X_stable, grasps.centers, grasps.axes, lc.gripper,
-                                        lc.collision, collider)
-        timings["collisions"] += time.perf_counter() - t0
-        sel = np.flatnonzero(parallel)
+        free = labels.collision_free[k]
+        sel = np.flatnonzero(labels.table_parallel[k])
         for v in range(cfg.views_per_pose):
             t0 = time.perf_counter()
             vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
@@ -264,14 +253,13 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     buffers: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
     buffered = 0
     shards, objects = [], []
-    shard_objects: set[str] = set()
     timings = dict.fromkeys(STAGES, 0.0)
     image_offset = 0
     view_rows: dict[str, list[np.ndarray]] = {}
     total_grasps = 0
 
     def flush(final: bool = False) -> None:
-        nonlocal buffered, shard_objects
+        nonlocal buffered
         while buffered >= cfg.shard_size or (final and buffered > 0):
             merged = {k: np.concatenate(v) for k, v in buffers.items()}
             take = min(cfg.shard_size, buffered)
@@ -282,7 +270,6 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
             for k, a in merged.items():
                 buffers[k] = [a[take:]]
             buffered -= take
-            shard_objects = set()
 
     for index, entry in enumerate(entries):
         unit = load_unit(_unit_path(out, index, entry.id))

@@ -32,6 +32,7 @@ from .meshes import (
     sha256_file,
     write_entry,
 )
+from .procedural import _from_manifold
 
 SINGLE_OBJECTS = ("duck_vhacd.obj", "bunny.obj", "teddy2_VHACD_CHs.obj", "soccerball.obj",
                   "stone.obj", "objects/mug.obj", "sphere_smooth.obj", "cube.obj")
@@ -84,10 +85,7 @@ def solidify_pieces(mesh: trimesh.Trimesh, grow: float = GROW) -> trimesh.Trimes
             v.astype(np.float32), np.asarray(hull.faces, dtype=np.uint32))))
     if not solids:
         raise MeshError("no solid piece")
-    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
-    out = union.to_mesh()
-    merged = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3].astype(np.float64),
-                             np.asarray(out.tri_verts), process=True)
+    merged = _from_manifold(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add))
     bodies = len(merged.split(only_watertight=False))
     if bodies != 1:
         raise MeshError(f"{len(pieces)} pieces stay {bodies} separate bodies after growing "

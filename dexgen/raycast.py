@@ -20,9 +20,12 @@ class MeshRayCaster:
     """Ray casting on one mesh in its object frame.
 
     mesh : a watertight trimesh.Trimesh (object frame O).
+    scene : an Embree scene already built from the same mesh (e.g. ``DepthRenderer.scene``),
+        so that one object never builds two BVHs.
     """
 
-    def __init__(self, mesh: trimesh.Trimesh) -> None:
+    def __init__(self, mesh: trimesh.Trimesh,
+                 scene: rtcore_scene.EmbreeScene | None = None) -> None:
         self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
         self.faces = np.asarray(mesh.faces, dtype=np.int64)
         v0, v1, v2 = (self.vertices[self.faces[:, i]] for i in range(3))
@@ -31,9 +34,11 @@ class MeshRayCaster:
         #: Outward unit normals (F, 3) of the faces and their plane offsets n . p = w.
         self.face_normals = n / np.where(length > 0, length, 1.0)[:, None]
         self.plane_offsets = np.einsum("ij,ij->i", self.face_normals, v0)
-        self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._scene, self.vertices.astype(np.float32), self.faces.astype(np.int32))
-        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+        if scene is None:
+            scene = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene, self.vertices.astype(np.float32), self.faces.astype(np.int32))
+            scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+        self._scene = scene
 
     def __reduce__(self):
         return (type(self), (trimesh.Trimesh(self.vertices, self.faces, process=False),))

@@ -100,8 +100,9 @@ def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
 class GroundTruth:
     """Ground-truth outcome of grasps on one object in one state."""
 
-    def __init__(self, mesh, X_WO: np.ndarray, mu: float, cfg: EvalConfig) -> None:
-        self.caster = MeshRayCaster(mesh)
+    def __init__(self, mesh, X_WO: np.ndarray, mu: float, cfg: EvalConfig,
+                 caster: MeshRayCaster | None = None) -> None:
+        self.caster = caster or MeshRayCaster(mesh)
         self.collider = GripperCollider(cfg.gripper, mesh, X_WO)
         self.X_OW = invert(X_WO)
         self.mu, self.cfg = mu, cfg
@@ -154,12 +155,13 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         state = sample_state(r_state, entries, cfg.state)
         if state.object_index not in meshes:
             mesh = load_entry_mesh(meshes_dir, entries[state.object_index], verify=True)
-            meshes[state.object_index] = (mesh, DepthRenderer(mesh))
-        mesh, renderer = meshes[state.object_index]
+            renderer = DepthRenderer(mesh)
+            meshes[state.object_index] = (mesh, renderer, MeshRayCaster(mesh, renderer.scene))
+        mesh, renderer, caster = meshes[state.object_index]
         intr = state.intrinsics
         depth, mask = renderer.render(state.X_WO, state.X_WC, intr)
         image = apply_depth_noise(depth, r_noise) if cfg.noise else depth
-        truth = GroundTruth(mesh, state.X_WO, state.mu, cfg)
+        truth = GroundTruth(mesh, state.X_WO, state.mu, cfg, caster)
         row = {"trial": t, "object": state.object_id, "mu": state.mu}
         t0 = time.perf_counter()
         plan = policy.plan(image, intr, r_plan, mask)
