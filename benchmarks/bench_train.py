@@ -3,7 +3,10 @@
     python -m benchmarks.bench_train [--threads 2] [--dataset data/datasets/default]
 
 For every variant: SGD steps (batch 64, the training recipe) and batched inference (batch 512)
-on random inputs, with fp32 and with bf16 autocast. With ``--dataset``, also trains the small
+on random inputs, with fp32 and with bf16 autocast. For the paper network also the same step
+with torch's own LRN and ``nn.Linear`` (the baseline of the hand-written backward passes) and the
+time spent in the convolution and matmul kernels alone (a ceiling on the samples/s that no
+change outside those kernels can pass). With ``--dataset``, also trains the small
 network for one short epoch in fp32 and in bf16 from the same seed and prints both validation
 accuracies, the check behind ``precision: auto``.
 """
@@ -17,8 +20,10 @@ import time
 from pathlib import Path
 
 import torch
+from torch import nn
 
-from gqcnn.model import VARIANTS, build_model, count_parameters
+from gqcnn.cpu import tune_cpu
+from gqcnn.model import VARIANTS, ChannelLRN, Linear, build_model, count_parameters
 from gqcnn.train import TrainConfig, cpu_has_bf16, train
 
 
@@ -31,20 +36,45 @@ def _rate(fn, n: int, warm: int = 3, reps: int = 10) -> float:
     return n * reps / (time.perf_counter() - t0)
 
 
-def throughput(variant: str, bf16: bool) -> tuple[float, float]:
+def plain_layers(model: nn.Module) -> nn.Module:
+    """The same network with torch's own LRN and nn.Linear (autograd backward): the baseline
+    of the hand-written LRN and linear backward passes."""
+    for seq in model.modules():
+        if not isinstance(seq, nn.Sequential):
+            continue
+        for i, layer in enumerate(seq):
+            if isinstance(layer, ChannelLRN):
+                seq[i] = nn.LocalResponseNorm(5, alpha=5 * 2e-5, beta=layer.beta, k=layer.k)
+            elif isinstance(layer, Linear):
+                plain = nn.Linear(layer.in_features, layer.out_features)
+                plain.load_state_dict(layer.state_dict())
+                seq[i] = plain
+    return model
+
+
+def _train_step(variant: str, bf16: bool, plain: bool = False):
     torch.manual_seed(0)
-    m = build_model(variant).to(memory_format=torch.channels_last)
+    m = build_model(variant)
+    if plain:
+        m = plain_layers(m)
+    m = m.to(memory_format=torch.channels_last)
     opt = torch.optim.SGD(m.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4, fused=True)
     x = torch.randn(64, 1, 32, 32).contiguous(memory_format=torch.channels_last)
     z, y = torch.randn(64, 1), torch.randint(0, 2, (64,))
 
     def step():
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            loss = torch.nn.functional.cross_entropy(m(x, z).float(), y)
+            loss = nn.functional.cross_entropy(m(x, z).float(), y)
         opt.zero_grad()
         loss.backward()
         opt.step()
 
+    return m, step
+
+
+def throughput(variant: str, bf16: bool, plain: bool = False) -> tuple[float, float]:
+    """(training samples/s at batch 64, inference crops/s at batch 512)."""
+    m, step = _train_step(variant, bf16, plain)
     xi = torch.randn(512, 1, 32, 32).contiguous(memory_format=torch.channels_last)
     zi = torch.randn(512, 1)
 
@@ -56,6 +86,26 @@ def throughput(variant: str, bf16: bool) -> tuple[float, float]:
     return _rate(step, 64), _rate(infer, 512, warm=2, reps=5)
 
 
+#: oneDNN convolution and matmul ops of a training step (forward and backward).
+KERNEL_OPS = ("aten::mkldnn_convolution", "aten::convolution_backward", "aten::mm",
+              "aten::addmm", "aten::bmm")
+
+
+def kernel_floor(variant: str, bf16: bool, steps: int = 5) -> float:
+    """Milliseconds per step (batch 64) spent in the convolution and matmul kernels alone:
+    the time no change outside those kernels can remove."""
+    from torch.profiler import ProfilerActivity, profile
+
+    _, step = _train_step(variant, bf16)
+    for _ in range(3):
+        step()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            step()
+    total_us = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in KERNEL_OPS)
+    return total_us / 1e3 / steps
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
@@ -63,7 +113,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=40_000)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    torch.set_flush_denormal(True)  # as in training: subnormals slow CPU kernels down
+    tune_cpu()  # as in training: subnormals flushed, freed activations kept in the heap
     print(f"torch {torch.__version__}, {args.threads} threads, CPU bf16: {cpu_has_bf16()}")
     print(f"{'variant':<8}{'params':>12}{'precision':>10}{'train samples/s':>17}"
           f"{'infer crops/s':>15}")
@@ -72,6 +122,16 @@ def main() -> None:
             tr, inf = throughput(v, bf16)
             print(f"{v:<8}{count_parameters(build_model(v)):>12,}{'bf16' if bf16 else 'fp32':>10}"
                   f"{tr:>17,.0f}{inf:>15,.0f}")
+    print("\npaper network, training at batch 64 (target >= 1,000 samples/s; Dex-Net 2.0 on a "
+          "GTX 1080: ~190 samples/s):")
+    for bf16 in (False, True):
+        prec = "bf16" if bf16 else "fp32"
+        base, _ = throughput("paper", bf16, plain=True)
+        ours, _ = throughput("paper", bf16)
+        floor_ms = kernel_floor("paper", bf16)
+        print(f"  {prec}: {ours:,.0f} samples/s vs {base:,.0f} with torch's LRN and nn.Linear "
+              f"({ours / base:.2f}x); conv + matmul kernels alone {floor_ms:.1f} ms per step "
+              f"= at most {64e3 / floor_ms:,.0f} samples/s")
     if args.dataset and Path(args.dataset).exists():
         base = TrainConfig(epochs=1, threads=args.threads,
                            max_train_samples_per_epoch=args.samples)

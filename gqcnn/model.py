@@ -24,6 +24,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .cpu import tune_cpu
+
 
 @dataclass(frozen=True)
 class Architecture:
@@ -45,6 +47,40 @@ VARIANTS = {
 }
 
 
+class _LRNFunction(torch.autograd.Function):
+    """Cross-channel LRN with a hand-written backward: 4 elementwise passes forward and 4
+    backward over the activations plus one banded matmul each way (autograd of the plain
+    expression takes about twice as many passes; on CPUs they are bandwidth-bound)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, band: torch.Tensor, k: float, beta: float) -> torch.Tensor:
+        n, c, h, w = x.shape
+        a = x.permute(0, 2, 3, 1).reshape(-1, c)  # (N*H*W, C); a view for channels_last input
+        d = torch.addmm(torch.full((1, c), k, dtype=a.dtype), a * a, band.to(a.dtype))
+        if beta == 0.75:  # d^-3/4 = rsqrt(d) sqrt(rsqrt(d)): several times faster than pow
+            r = torch.rsqrt(d)
+            r.mul_(torch.sqrt(r))
+        else:
+            r = d.pow(-beta)
+        ctx.save_for_backward(a, d, r, band)
+        ctx.beta = beta
+        return (a * r).view(n, h, w, c).permute(0, 3, 1, 2)
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor):
+        # b_i = a_i r_i with r = d^-beta, d = k + B a^2 (B symmetric):
+        # db/da_i = g_i r_i - 2 beta a_i sum_c B_ic g_c a_c r_c / d_c.
+        a, d, r, band = ctx.saved_tensors
+        n, c, h, w = g.shape
+        g = g.permute(0, 2, 3, 1).reshape(-1, c)
+        gr = g * r
+        t = gr * a
+        t.div_(d)
+        u = t @ band.to(t.dtype)
+        gx = torch.addcmul(gr, a, u, value=-2.0 * ctx.beta)
+        return gx.view(n, h, w, c).permute(0, 3, 1, 2), None, None, None
+
+
 class ChannelLRN(nn.Module):
     """Local response normalisation across channels, ``b_c = a_c (k + alpha/n sum a^2)^-beta``
     over the ``n`` channels centred on c (as ``torch.nn.LocalResponseNorm``), computed with one
@@ -59,12 +95,39 @@ class ChannelLRN(nn.Module):
         self.beta, self.k = beta, k
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        sq = (x * x).permute(0, 2, 3, 1)  # (N, H, W, C): contiguous for channels_last input
-        denom = (sq @ self.band.to(sq.dtype)).permute(0, 3, 1, 2) + self.k
-        if self.beta == 0.75:  # d^-3/4 = rsqrt(d) sqrt(rsqrt(d)): ~1.6x faster than pow in bf16
-            r = torch.rsqrt(denom)
-            return x * (r * torch.sqrt(r))
-        return x * denom.pow(-self.beta)
+        """x (N, C, H, W), best in channels_last -> the same shape."""
+        return _LRNFunction.apply(x, self.band, self.k, self.beta)
+
+
+class _LinearFunction(torch.autograd.Function):
+    """``x W^T + b`` whose weight gradient multiplies a contiguous copy of ``dY^T``: oneDNN's
+    matmul with the transposed operand is 2-4x slower for fc3's (1024 x 64) @ (64 x 16384)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        return torch.addmm(bias, x, weight.t())
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor):
+        x, weight = ctx.saved_tensors
+        gx = g @ weight if ctx.needs_input_grad[0] else None
+        return gx, g.t().contiguous() @ x, g.sum(0)
+
+
+class Linear(nn.Linear):
+    """``nn.Linear`` (same parameters and state dict) with the faster weight gradient; under
+    CPU autocast its operands are cast like ``nn.Linear``'s."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        w, b = self.weight, self.bias
+        if not torch.is_grad_enabled() or x.dim() != 2 or b is None:
+            return super().forward(x)
+        if torch.is_autocast_enabled("cpu"):
+            dt = torch.get_autocast_dtype("cpu")
+            with torch.autocast("cpu", enabled=False):
+                return _LinearFunction.apply(x.to(dt), w.to(dt), b.to(dt))
+        return _LinearFunction.apply(x, w, b)
 
 
 class GQCNN(nn.Module):
@@ -84,11 +147,11 @@ class GQCNN(nn.Module):
                 layers.append(nn.MaxPool2d(2))
                 size //= 2
         self.image = nn.Sequential(*layers, nn.Flatten(),
-                                   nn.Linear(channels * size * size, arch.fc3),
+                                   Linear(channels * size * size, arch.fc3),
                                    nn.ReLU(inplace=True))
-        self.pose = nn.Sequential(nn.Linear(1, arch.pose), nn.ReLU(inplace=True))
-        self.merge = nn.Sequential(nn.Linear(arch.fc3 + arch.pose, arch.fc4),
-                                   nn.ReLU(inplace=True), nn.Linear(arch.fc4, 2))
+        self.pose = nn.Sequential(Linear(1, arch.pose), nn.ReLU(inplace=True))
+        self.merge = nn.Sequential(Linear(arch.fc3 + arch.pose, arch.fc4),
+                                   nn.ReLU(inplace=True), Linear(arch.fc4, 2))
 
     def forward(self, im: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return self.merge(torch.cat([self.image(im), self.pose(z)], dim=1))
@@ -121,7 +184,7 @@ class GraspQualityModel:
 
     def __init__(self, model: GQCNN, variant: str, norm: Normalization,
                  threshold: float = 0.002, bf16: bool = False) -> None:
-        torch.set_flush_denormal(True)  # subnormals slow CPU kernels down by orders of magnitude
+        tune_cpu()  # flush subnormals, keep freed tensor memory in the heap
         self.model = model.eval()
         self.variant = variant
         self.norm = norm

@@ -26,6 +26,7 @@ from torch import nn
 
 from dexgen.config import dump_config, to_dict
 
+from .cpu import tune_cpu
 from .data import AugmentConfig, Batch, ShardDataset, augment, normalization
 from .model import GraspQualityModel, Normalization, build_model
 
@@ -116,8 +117,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
-    # Subnormal floats make CPU kernels up to 100x slower once gradients get tiny.
-    torch.set_flush_denormal(True)
+    tune_cpu()  # subnormals flushed to zero; freed activations kept in the heap
     bf16 = use_bf16(cfg.precision)
     common = dict(split_kind=cfg.split, threshold=cfg.threshold,
                   require_collision_free=cfg.require_collision_free,

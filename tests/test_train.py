@@ -35,6 +35,56 @@ def test_channel_lrn_matches_torch_lrn():
         assert torch.allclose(ours, ref, atol=1e-5, rtol=1e-5)
 
 
+def test_channel_lrn_gradient_matches_autograd_of_torch_lrn():
+    """The hand-written backward against autograd of torch's LRN, in float64 (plain and
+    channels_last input) and in bf16 under autocast, as in training."""
+    from gqcnn.model import ChannelLRN
+
+    torch.manual_seed(0)
+    for beta in (0.75, 0.5):
+        for fmt in (torch.contiguous_format, torch.channels_last):
+            x = (3 * torch.randn(3, 16, 5, 6, dtype=torch.float64)).contiguous(memory_format=fmt)
+            g = torch.randn(3, 16, 5, 6, dtype=torch.float64)
+            grads = []
+            for layer in (ChannelLRN(16, 5, alpha=0.1, beta=beta, k=1.0).double(),
+                          torch.nn.LocalResponseNorm(5, alpha=0.1, beta=beta, k=1.0)):
+                xi = x.clone().requires_grad_()
+                layer(xi).backward(g)
+                grads.append(xi.grad)
+            # (the band is stored in float32: ~1e-8 relative)
+            assert torch.allclose(grads[0], grads[1], atol=1e-6, rtol=1e-6)
+            lrn = ChannelLRN(16, 5, alpha=0.1, beta=beta, k=1.0).double()
+            assert torch.autograd.gradcheck(lrn, (x[:1, :, :2, :2].clone().requires_grad_(),))
+    x = (3 * torch.randn(8, 64, 8, 8)).contiguous(memory_format=torch.channels_last)
+    g = torch.randn(8, 64, 8, 8)
+    ref = x.clone().requires_grad_()
+    torch.nn.LocalResponseNorm(5, alpha=0.1, beta=0.75, k=1.0)(ref).backward(g)
+    xb = x.bfloat16().requires_grad_()
+    ChannelLRN(64, 5, alpha=0.1, beta=0.75, k=1.0)(xb).backward(g.bfloat16())
+    assert (xb.grad.float() - ref.grad).abs().max() < 0.02 * ref.grad.abs().max()
+
+
+def test_linear_gradients_match_nn_linear():
+    """gqcnn.model.Linear (faster weight gradient) has nn.Linear's values and gradients."""
+    from gqcnn.model import Linear
+
+    torch.manual_seed(0)
+    ours = Linear(40, 7).double()
+    ref = torch.nn.Linear(40, 7).double()
+    ref.load_state_dict(ours.state_dict())
+    x = torch.randn(11, 40, dtype=torch.float64)
+    g = torch.randn(11, 7, dtype=torch.float64)
+    xs = [x.clone().requires_grad_(), x.clone().requires_grad_()]
+    for layer, xi in zip((ours, ref), xs):
+        layer(xi).backward(g)
+    assert torch.allclose(xs[0].grad, xs[1].grad)
+    assert torch.allclose(ours.weight.grad, ref.weight.grad)
+    assert torch.allclose(ours.bias.grad, ref.bias.grad)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = Linear(40, 7)(torch.randn(11, 40))
+    assert out.dtype == torch.bfloat16
+
+
 def test_logistic_step_matches_lecture_example():
     x = np.array([[0.0, 2.0, 1.0], [1.0, 0.5, 1.0], [-1.0, 0.0, 1.0]])
     y = np.array([1.0, 0.0, 1.0])
