@@ -2,13 +2,13 @@
 
     python -m benchmarks.bench_train [--threads 2] [--dataset data/datasets/default]
 
-For every variant: SGD steps (batch 64, the training recipe) and batched inference (batch 512)
-on random inputs, with fp32 and with bf16 autocast. For the paper network also the same step
-with torch's own LRN and ``nn.Linear`` (the baseline of the hand-written backward passes) and the
-time spent in the convolution and matmul kernels alone (a ceiling on the samples/s that no
-change outside those kernels can pass). With ``--dataset``, also trains the small
-network for one short epoch in fp32 and in bf16 from the same seed and prints both validation
-accuracies, the check behind ``precision: auto``.
+For every variant: SGD steps (batch 64, the training recipe; ``--batch`` to change) and batched
+inference (batch 512) on random inputs, with fp32 and with bf16 autocast. For the paper network
+also the same step with torch's own LRN and ``nn.Linear`` (the baseline of the hand-written
+backward passes) and the time spent in the convolution and matmul kernels alone (a ceiling on
+the samples/s that no change outside those kernels can pass). With ``--dataset``, also trains
+the small network for one short epoch in fp32 and in bf16 from the same seed and prints both
+validation accuracies, the check behind ``precision: auto``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from torch import nn
 from gqcnn.cpu import tune_cpu
 from gqcnn.model import VARIANTS, ChannelLRN, Linear, build_model, count_parameters
 from gqcnn.train import TrainConfig, cpu_has_bf16, train
+
+BATCH = 64  # the recipe's batch size
 
 
 def _rate(fn, n: int, warm: int = 3, reps: int = 10) -> float:
@@ -59,8 +61,8 @@ def _train_step(variant: str, bf16: bool, plain: bool = False):
         m = plain_layers(m)
     m = m.to(memory_format=torch.channels_last)
     opt = torch.optim.SGD(m.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4, fused=True)
-    x = torch.randn(64, 1, 32, 32).contiguous(memory_format=torch.channels_last)
-    z, y = torch.randn(64, 1), torch.randint(0, 2, (64,))
+    x = torch.randn(BATCH, 1, 32, 32).contiguous(memory_format=torch.channels_last)
+    z, y = torch.randn(BATCH, 1), torch.randint(0, 2, (BATCH,))
 
     def step():
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
@@ -73,7 +75,7 @@ def _train_step(variant: str, bf16: bool, plain: bool = False):
 
 
 def throughput(variant: str, bf16: bool, plain: bool = False) -> tuple[float, float]:
-    """(training samples/s at batch 64, inference crops/s at batch 512)."""
+    """(training samples/s at batch BATCH, inference crops/s at batch 512)."""
     m, step = _train_step(variant, bf16, plain)
     xi = torch.randn(512, 1, 32, 32).contiguous(memory_format=torch.channels_last)
     zi = torch.randn(512, 1)
@@ -83,7 +85,7 @@ def throughput(variant: str, bf16: bool, plain: bool = False) -> tuple[float, fl
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             m(xi, zi)
 
-    return _rate(step, 64), _rate(infer, 512, warm=2, reps=5)
+    return _rate(step, BATCH), _rate(infer, 512, warm=2, reps=5)
 
 
 #: oneDNN convolution and matmul ops of a training step (forward and backward).
@@ -92,7 +94,7 @@ KERNEL_OPS = ("aten::mkldnn_convolution", "aten::convolution_backward", "aten::m
 
 
 def kernel_floor(variant: str, bf16: bool, steps: int = 5) -> float:
-    """Milliseconds per step (batch 64) spent in the convolution and matmul kernels alone:
+    """Milliseconds per step (batch BATCH) spent in the convolution and matmul kernels alone:
     the time no change outside those kernels can remove."""
     from torch.profiler import ProfilerActivity, profile
 
@@ -107,11 +109,14 @@ def kernel_floor(variant: str, bf16: bool, steps: int = 5) -> float:
 
 
 def main() -> None:
+    global BATCH
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--dataset", default=None)
     ap.add_argument("--samples", type=int, default=40_000)
+    ap.add_argument("--batch", type=int, default=64, help="training batch size (recipe: 64)")
     args = ap.parse_args()
+    BATCH = args.batch
     torch.set_num_threads(args.threads)
     tune_cpu()  # as in training: subnormals flushed, freed activations kept in the heap
     print(f"torch {torch.__version__}, {args.threads} threads, CPU bf16: {cpu_has_bf16()}")
@@ -122,8 +127,8 @@ def main() -> None:
             tr, inf = throughput(v, bf16)
             print(f"{v:<8}{count_parameters(build_model(v)):>12,}{'bf16' if bf16 else 'fp32':>10}"
                   f"{tr:>17,.0f}{inf:>15,.0f}")
-    print("\npaper network, training at batch 64 (target >= 1,000 samples/s; Dex-Net 2.0 on a "
-          "GTX 1080: ~190 samples/s):")
+    print(f"\npaper network, training at batch {BATCH} (target >= 1,000 samples/s; "
+          "Dex-Net 2.0 on a GTX 1080: ~190 samples/s):")
     for bf16 in (False, True):
         prec = "bf16" if bf16 else "fp32"
         base, _ = throughput("paper", bf16, plain=True)
@@ -131,7 +136,7 @@ def main() -> None:
         floor_ms = kernel_floor("paper", bf16)
         print(f"  {prec}: {ours:,.0f} samples/s vs {base:,.0f} with torch's LRN and nn.Linear "
               f"({ours / base:.2f}x); conv + matmul kernels alone {floor_ms:.1f} ms per step "
-              f"= at most {64e3 / floor_ms:,.0f} samples/s")
+              f"= at most {BATCH * 1e3 / floor_ms:,.0f} samples/s")
     if args.dataset and Path(args.dataset).exists():
         base = TrainConfig(epochs=1, threads=args.threads,
                            max_train_samples_per_epoch=args.samples)

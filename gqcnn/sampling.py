@@ -19,7 +19,11 @@ The steps, each a pure function of arrays:
    ``n1 . (-v) >= cos(atan(mu))`` and ``n2 . v >= cos(atan(mu))`` (Dex-Net's 2-D force closure;
    sampling friction ``mu = 0.8``), then a grasp depth uniformly in
    ``[d_centre + 0.005, d_centre + 0.04]`` (``d_centre``: the filled depth at the centre pixel;
-   the grasp centre lies below the visible top surface, as in training), and keeps the grasps
+   the grasp centre lies below the visible top surface, as in training), its top lowered by
+   :func:`clear_depth` so that the opened jaws and the palm, descending along the camera's z,
+   stay above the observed surface under them (the table around a 4 cm object lies less than
+   4 cm below its top: without this, most deep grasps put the jaw tips into the table), and
+   keeps the grasps
    whose jaw distance at that depth, ``|p2 - p1|`` in pixels scaled by ``depth / f``, fits the
    gripper opening, whose centre lies inside the mask (when one is given) and at least
    ``border_margin_px`` from the image border (by default the half diagonal of the 96 x 96 crop,
@@ -39,6 +43,7 @@ depth is the camera z of the grasp centre (metres).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -48,6 +53,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dexgen.camera import Intrinsics
+from dexgen.gripper import GripperConfig
 from dexgen.project import ImageGrasps, ProjectionConfig, wrap_axis_angle
 
 log = logging.getLogger(__name__)
@@ -81,6 +87,13 @@ class SamplerConfig:
     max_edge_pixels: int = 4000
     max_pairs: int = 100_000
     inpaint_scale: float = 0.5  # inpaint at this fraction of the resolution
+    # Jaw clearance: the grasp depth is capped so that the opened gripper (the boxes of
+    # ``gripper``: jaw tips tip_depth beyond the centre, the palm behind the jaws), descending
+    # along the camera's z, stays clearance_margin above the observed surface under its jaws
+    # and palm (the evaluation's collision test, seen from the image).
+    clearance: bool = True
+    clearance_margin: float = 0.002
+    gripper: GripperConfig = GripperConfig()
 
     def __post_init__(self) -> None:
         if self.num_samples < 1:
@@ -98,6 +111,8 @@ class SamplerConfig:
             raise ValueError("max_edge_pixels must be >= 2 and max_pairs >= 1")
         if self.max_smoothing_rounds < 1 or self.smooth_sigma_px < 0:
             raise ValueError("max_smoothing_rounds must be >= 1 and smooth_sigma_px >= 0")
+        if self.clearance_margin < 0:
+            raise ValueError(f"clearance_margin must be >= 0, got {self.clearance_margin}")
 
     def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION) -> float:
         """The border margin of grasp centres in pixels."""
@@ -356,6 +371,111 @@ def centre_depth(filled: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.nda
     return filled[r, c].astype(np.float64)
 
 
+def _footprint(length_u: float, length_v: float, nu: int, nv: int) -> np.ndarray:
+    """(nu * nv, 2) offsets (along u, along v) of a grid covering a length_u x length_v box."""
+    u, v = np.meshgrid(np.linspace(-length_u / 2, length_u / 2, nu),
+                       np.linspace(-length_v / 2, length_v / 2, nv), indexing="ij")
+    return np.column_stack([u.ravel(), v.ravel()])
+
+
+#: Clearance test resolution: footprint grid spacing, column level spacing and height (m), and
+#: the number of grasp depths tried between the bottom and the top of the depth range.
+CLEARANCE_GRID, CLEARANCE_STEP, CLEARANCE_HEIGHT, CLEARANCE_DEPTHS = 0.005, 0.005, 0.06, 8
+
+
+def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, intrinsics: Intrinsics, cfg: SamplerConfig) -> np.ndarray:
+    """(n,) metres — the deepest grasp depth in [lo, hi] (n,) whose opened gripper, descending
+    along the camera's z, stays clear of the observed scene; NaN where even ``lo`` does not.
+
+    ``surface`` (H, W) is the filled (smoothed) depth image; p1, p2 (n, 2) the jaw endpoints
+    (row, col). Occupancy is the single view's 2.5-D one: a point q is occupied when the ray
+    through it meets the surface first, ``surface(project(q)) <= z_q``. The opened jaws sit at
+    ``+/- (opening + thickness) / 2`` from the grasp centre along the axis (thickness x width
+    footprint), their tips ``tip_depth`` below the centre; the palm (``palm_size``, at least as
+    wide as the open jaws) ends ``jaw length - tip_depth`` above it. Each footprint is swept
+    along the camera z over the last ``CLEARANCE_HEIGHT`` before its lowest point (on a
+    ``CLEARANCE_GRID`` grid, levels ``CLEARANCE_STEP`` apart) and must stay ``clearance_margin``
+    in front of the surface; ``CLEARANCE_DEPTHS`` depths are tried from ``lo`` to ``hi`` and the
+    deepest one with every shallower one clear is returned. +inf for a mesh gripper (no box
+    footprint).
+    """
+    n = len(p1)
+    if cfg.gripper.mesh_file is not None:
+        return np.full(n, np.inf)
+    if n == 0:
+        return np.zeros(0)
+    H, W = surface.shape
+    p1, p2 = np.asarray(p1, np.float64), np.asarray(p2, np.float64)
+    centre = (p1 + p2) / 2.0
+    # Grasp centre ray (x/z, y/z) and the unit axis and its normal in camera (x, y).
+    ray = np.column_stack([(centre[:, 1] - intrinsics.cx) / intrinsics.fx,
+                           (centre[:, 0] - intrinsics.cy) / intrinsics.fy])
+    d = np.column_stack([(p2[:, 1] - p1[:, 1]) / intrinsics.fx,
+                         (p2[:, 0] - p1[:, 0]) / intrinsics.fy])
+    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    v = np.column_stack([-u[:, 1], u[:, 0]])
+    t, jw, length = cfg.gripper.jaw_size
+    px, py, _ = cfg.gripper.palm_size
+    px = max(px, cfg.opening + 2 * t)
+    tip = cfg.gripper.tip_depth
+
+    def grid(a: float, b: float) -> np.ndarray:
+        return _footprint(a, b, int(a / CLEARANCE_GRID) + 2, int(b / CLEARANCE_GRID) + 2)
+
+    shift = np.array([(cfg.opening + t) / 2.0, 0.0])
+    jaw = grid(t, jw)
+    parts = [(np.vstack([jaw + shift, jaw - shift]), tip), (grid(px, py), tip - length)]
+    levels = np.arange(0.0, CLEARANCE_HEIGHT + 1e-9, CLEARANCE_STEP)  # (L,) above the lowest
+    depths = lo[:, None] + np.linspace(0.0, 1.0, CLEARANCE_DEPTHS)[None] * \
+        np.maximum(hi - lo, 0.0)[:, None]  # (n, K)
+    clear = np.ones(depths.shape, dtype=bool)
+    for offsets, bottom in parts:  # offsets (P, 2) in (u, v); bottom: lowest z - grasp z
+        xy = offsets[None, :, :1] * u[:, None] + offsets[None, :, 1:] * v[:, None]  # (n, P, 2)
+        # Camera (x, y) of the footprint at grasp depth z: z * ray + xy; points at z_q.
+        z_q = depths[:, :, None] + bottom - levels[None, None, :]  # (n, K, L)
+        xyz = depths[:, :, None, None] * ray[:, None, None, :] + xy[:, None]  # (n, K, P, 2)
+        zq = z_q[:, :, :, None]  # (n, K, L, 1)
+        col = intrinsics.fx * xyz[:, :, None, :, 0] / zq + intrinsics.cx  # (n, K, L, P)
+        row = intrinsics.fy * xyz[:, :, None, :, 1] / zq + intrinsics.cy
+        r = np.clip(np.round(row).astype(np.int64), 0, H - 1)
+        c = np.clip(np.round(col).astype(np.int64), 0, W - 1)
+        free = surface[r, c] > zq + cfg.clearance_margin  # (n, K, L, P)
+        clear &= free.all(axis=(2, 3))
+    prefix = np.cumprod(clear, axis=1).astype(bool)  # every shallower depth clear too
+    k = prefix.sum(axis=1) - 1
+    out = np.full(n, np.nan)
+    ok = k >= 0
+    out[ok] = depths[np.flatnonzero(ok), k[ok]]
+    return out
+
+
+def depth_range(filled: np.ndarray, surface: np.ndarray | None, p1: np.ndarray, p2: np.ndarray,
+                intrinsics: Intrinsics, cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (n,) metres — the grasp depths of endpoint pairs (n, 2), (n, 2):
+    ``[d_centre + min_depth_offset, d_centre + max_depth_offset]``, the top lowered by
+    :func:`clear_depth` when ``cfg.clearance`` (``surface``: :func:`clearance_surface` of
+    ``filled``, made here when None); hi is NaN where no depth clears."""
+    centre = (np.asarray(p1, np.float64) + np.asarray(p2, np.float64)) / 2.0
+    d_c = centre_depth(filled, centre[:, 0], centre[:, 1])
+    lo, hi = d_c + cfg.min_depth_offset, d_c + cfg.max_depth_offset
+    if cfg.clearance and len(lo):
+        if surface is None:
+            surface = clearance_surface(filled, cfg.smooth_sigma_px)
+        hi = np.minimum(hi, clear_depth(surface, p1, p2, lo, hi, intrinsics, cfg))
+    return lo, hi
+
+
+def clearance_surface(filled: np.ndarray, sigma_px: float) -> np.ndarray:
+    """(H, W) float32 — the filled depth image smoothed as for the edges (Gaussian, sigma_px:
+    against the noise), then its 3 x 3 minimum (smoothing moves depth edges back by about a
+    pixel: the nearest surface around each pixel keeps the jaws off an object's rim)."""
+    d = np.asarray(filled, dtype=np.float32)
+    if sigma_px > 0:
+        d = cv2.GaussianBlur(d, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    return cv2.erode(d, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+
+
 def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
                             rng: np.random.Generator, mask: np.ndarray | None = None,
                             cfg: SamplerConfig = SamplerConfig(),
@@ -417,18 +537,42 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
 
     centre = (p1 + p2) / 2.0
     row, col = centre[:, 0], centre[:, 1]
-    depth = centre_depth(filled, row, col) + rng.uniform(cfg.min_depth_offset,
-                                                         cfg.max_depth_offset, len(row))
+    inside = valid_centres(row, col, (H, W), cfg.margin_px(projection), mask)
+    lo, hi = depth_range(filled, None, p1, p2, intrinsics,
+                         dataclasses.replace(cfg, clearance=False))
+    # The narrowest jaw distance is at the shallowest depth: pairs wider there never fit.
+    fits = np.flatnonzero(inside & (jaw_width(p1, p2, lo, intrinsics) <= cfg.opening))
+    if cfg.clearance and len(fits):
+        # Clearance in random order, a few times num_samples at once, until enough are clear:
+        # the first num_samples clear ones are a uniform draw from all clear ones.
+        surface = clearance_surface(filled, sigma)
+        order = rng.permutation(fits)
+        hi_c = np.full(len(order), np.nan)
+        found, start = 0, 0
+        while start < len(order) and found < cfg.num_samples:
+            part = order[start:start + 2 * cfg.num_samples]
+            hi_c[start:start + len(part)] = clear_depth(surface, p1[part], p2[part], lo[part],
+                                                        hi[part], intrinsics, cfg)
+            found += int(np.sum(~np.isnan(hi_c[start:start + len(part)])))
+            start += len(part)
+        tested = order[:start]
+        hi[tested] = hi_c[:start]
+        candidates = tested[~np.isnan(hi_c[:start])]
+        num_unclear = start - len(candidates)
+    else:
+        candidates, num_unclear = fits, 0
+    depth = lo + rng.uniform(0.0, 1.0, len(row)) * np.nan_to_num(np.maximum(hi - lo, 0.0))
     width = jaw_width(p1, p2, depth, intrinsics)
-    keep = (width <= cfg.opening) & valid_centres(row, col, (H, W), cfg.margin_px(projection),
-                                                  mask)
-    idx = np.flatnonzero(keep)
+    idx = candidates[width[candidates] <= cfg.opening]
+    num_valid = len(idx)
     if len(idx) > cfg.num_samples:
         idx = np.sort(rng.choice(idx, cfg.num_samples, replace=False))
+    idx = np.sort(idx)
     d = p2[idx] - p1[idx]
     angle = wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1]))
-    log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d valid, %d drawn",
-             num_edges, len(pairs), num_antipodal, int(keep.sum()), len(idx))
+    log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d valid (%d tested "
+             "without jaw clearance), %d drawn", num_edges, len(pairs), num_antipodal, num_valid,
+             num_unclear, len(idx))
     return ImageCandidates(p1[idx], p2[idx], n1[idx], n2[idx], row[idx], col[idx], angle,
                            depth[idx], width[idx], num_edges, num_antipodal, sigma)
 
@@ -458,13 +602,15 @@ def sample_antipodal_image(depth: np.ndarray, intrinsics: Intrinsics, rng: np.ra
 def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,
                              mask: np.ndarray | None = None,
                              cfg: SamplerConfig = SamplerConfig(),
-                             projection: ProjectionConfig = DEFAULT_PROJECTION) -> ImageCandidates:
+                             projection: ProjectionConfig = DEFAULT_PROJECTION,
+                             surface: np.ndarray | None = None) -> ImageCandidates:
     """The valid candidates among CEM feature vectors (n, 5) (p1 row, p1 col, p2 row, p2 col,
     depth) in a filled depth image (H, W).
 
-    Each grasp's depth is clipped into ``[d_centre + min_depth_offset, d_centre +
-    max_depth_offset]`` at its new centre (the range the seeds were drawn from); it is kept when
-    its endpoints are at least ``min_dist_px`` apart, its jaw width at that depth fits the
+    Each grasp's depth is clipped into :func:`depth_range` at its new centre (the range the seeds
+    were drawn from; ``surface``, the :func:`clearance_surface` of ``filled``, made when None);
+    it is kept when some depth clears the scene, its endpoints are at least
+    ``min_dist_px`` apart, its jaw width at that depth fits the
     opening and its centre lies inside the border margin and the mask. The normals are zero (the
     endpoints of a resampled grasp need not lie on an edge).
     """
@@ -472,11 +618,12 @@ def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsic
     f = f[np.all(np.isfinite(f), axis=1)]
     p1, p2 = f[:, 0:2], f[:, 2:4]
     row, col = (p1[:, 0] + p2[:, 0]) / 2.0, (p1[:, 1] + p2[:, 1]) / 2.0
-    d_c = centre_depth(filled, row, col)
-    depth = np.clip(f[:, 4], d_c + cfg.min_depth_offset, d_c + cfg.max_depth_offset)
+    lo, hi = depth_range(filled, surface, p1, p2, intrinsics, cfg)
+    clear = ~np.isnan(hi)
+    depth = np.clip(f[:, 4], lo, np.where(clear, np.maximum(hi, lo), lo))
     width = jaw_width(p1, p2, depth, intrinsics)
     dist = np.linalg.norm(p2 - p1, axis=1)
-    ok = (dist >= cfg.min_dist_px) & (width <= cfg.opening)
+    ok = (dist >= cfg.min_dist_px) & (width <= cfg.opening) & clear
     ok &= valid_centres(row, col, filled.shape, cfg.margin_px(projection), mask)
     d = p2[ok] - p1[ok]
     zeros = np.zeros_like(d)

@@ -189,8 +189,9 @@ def test_sampler_is_bounded_on_noise():
     """Every pixel an edge: the caps bound the work, the candidates stay antipodal."""
     rng = np.random.default_rng(0)
     noise = rng.uniform(0.5, 0.7, (480, 640)).astype(np.float32)
+    # (no jaw clearance: on pure noise there is a near surface under every jaw)
     cfg = SamplerConfig(smooth_sigma_px=0.0, max_smoothing_rounds=1, max_edge_pixels=3000,
-                        max_pairs=50_000)
+                        max_pairs=50_000, clearance=False)
     cands = sample_antipodal_image(noise, INTR, rng, None, cfg)
     assert cands.num_edge_pixels > 100_000 and cands.num_pairs <= cfg.max_pairs
     assert 0 < len(cands) <= cfg.num_samples
@@ -215,6 +216,34 @@ def test_resampled_candidates_are_validated(scene):
     # The depth is clipped into [d_centre + 0.005, d_centre + 0.04].
     assert cands.depth[0] == pytest.approx(depth[int(round(r)), int(round(c))] + 0.005)
     assert cands.angle[0] == pytest.approx(0.0)
+
+
+def test_candidates_clear_the_table_and_the_box_in_truth(scene):
+    """With jaw clearance (default) every sampled grasp's opened gripper clears the box and the
+    table along its approach (python-fcl, the evaluation's test); without it, grasp depths down
+    to 4 cm below the box top put jaws into the table."""
+    from dexgen.collision import approach_clear
+    from dexgen.gripper import GripperCollider, GripperConfig
+
+    collider = GripperCollider(GripperConfig(), trimesh.creation.box(extents=BOX), scene["X_WO"])
+    free = {}
+    for clearance in (True, False):
+        cfg = SamplerConfig(clearance=clearance)
+        cands = sample_antipodal_image(scene["depth"], INTR, np.random.default_rng(0), None, cfg)
+        assert len(cands) > 20
+        free[clearance] = np.array([
+            approach_clear(collider, scene["X_WC"] @ grasp_pose(r, c, a, d, INTR), 0.1, 0.005)
+            for r, c, a, d in zip(cands.row, cands.col, cands.angle, cands.depth)])
+    assert free[True].all()
+    assert free[False].mean() < 0.9
+    # Resampled (CEM) grasps are clipped the same way: a feature asking for 4 cm below the top.
+    r, c = np.argwhere(scene["mask"]).mean(axis=0)
+    d = scene["depth"][int(round(r)), int(round(c))]
+    f = np.array([[r, c - 12, r, c + 12, d + 0.04]])
+    cl = candidates_from_features(f, scene["depth"], INTR, scene["mask"])
+    assert len(cl) == 1 and cl.depth[0] < d + 0.03
+    assert approach_clear(collider, scene["X_WC"] @ grasp_pose(cl.row[0], cl.col[0], cl.angle[0],
+                                                              cl.depth[0], INTR), 0.1, 0.005)
 
 
 def test_inpaint_fills_holes_and_keeps_readings(scene):
