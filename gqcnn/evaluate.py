@@ -137,6 +137,9 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     from tqdm import tqdm
 
     cfg = cfg or EvalConfig()
+    if cfg.policy.sampler.gripper != cfg.gripper:
+        raise ValueError("EvalConfig: policy.sampler.gripper (the jaw clearance of the image "
+                         "sampler) must be the evaluated gripper")
     entries = read_meshes(meshes_dir)
     check_held_out(model_dir, entries)
     model = GraspQualityModel.load(model_dir)

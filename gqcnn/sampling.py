@@ -378,27 +378,29 @@ def _footprint(length_u: float, length_v: float, nu: int, nv: int) -> np.ndarray
     return np.column_stack([u.ravel(), v.ravel()])
 
 
-#: Clearance test resolution: footprint grid spacing, column level spacing and height (m), and
-#: the number of grasp depths tried between the bottom and the top of the depth range.
-CLEARANCE_GRID, CLEARANCE_STEP, CLEARANCE_HEIGHT, CLEARANCE_DEPTHS = 0.005, 0.005, 0.06, 8
+#: Clearance test resolution (m): footprint grid spacing of the jaws and of the palm, spacing of
+#: the levels of the swept column and its height above the lowest point.
+CLEARANCE_JAW_GRID, CLEARANCE_PALM_GRID = 0.005, 0.01
+CLEARANCE_STEP, CLEARANCE_HEIGHT = 0.005, 0.06
 
 
 def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndarray,
                 hi: np.ndarray, intrinsics: Intrinsics, cfg: SamplerConfig) -> np.ndarray:
-    """(n,) metres — the deepest grasp depth in [lo, hi] (n,) whose opened gripper, descending
-    along the camera's z, stays clear of the observed scene; NaN where even ``lo`` does not.
+    """(n,) metres — the deepest grasp depth up to ``hi`` (n,) whose opened gripper, descending
+    along the camera's z, stays clear of the observed scene; NaN where that is above ``lo``.
 
-    ``surface`` (H, W) is the filled (smoothed) depth image; p1, p2 (n, 2) the jaw endpoints
-    (row, col). Occupancy is the single view's 2.5-D one: a point q is occupied when the ray
-    through it meets the surface first, ``surface(project(q)) <= z_q``. The opened jaws sit at
-    ``+/- (opening + thickness) / 2`` from the grasp centre along the axis (thickness x width
-    footprint), their tips ``tip_depth`` below the centre; the palm (``palm_size``, at least as
-    wide as the open jaws) ends ``jaw length - tip_depth`` above it. Each footprint is swept
-    along the camera z over the last ``CLEARANCE_HEIGHT`` before its lowest point (on a
-    ``CLEARANCE_GRID`` grid, levels ``CLEARANCE_STEP`` apart) and must stay ``clearance_margin``
-    in front of the surface; ``CLEARANCE_DEPTHS`` depths are tried from ``lo`` to ``hi`` and the
-    deepest one with every shallower one clear is returned. +inf for a mesh gripper (no box
-    footprint).
+    ``surface`` (H, W) is the :func:`clearance_surface` of the image; p1, p2 (n, 2) the jaw
+    endpoints (row, col). Occupancy is the single view's 2.5-D one: a point q is occupied when
+    the ray through it meets the surface first, ``surface(project(q)) <= z_q``. The opened jaws
+    sit at ``+/- (opening + thickness) / 2`` from the grasp centre along the axis (thickness x
+    width footprint) with their tips ``tip_depth`` below the centre; the palm (``palm_size``, at
+    least as wide as the open jaws) ends ``jaw length - tip_depth`` above it. A footprint point
+    at height h above a part's lowest point is free for grasp depth z when ``surface > z + bottom
+    - h + clearance_margin`` (``bottom``: the lowest point's depth below the centre), so the
+    deepest clear z is ``min over points and h of (surface + h) - bottom - margin``; the points
+    are projected with the centre at the middle of [lo, hi] (their pixels move by under a pixel
+    over that range). Footprints on a ``CLEARANCE_*_GRID`` grid, levels ``CLEARANCE_STEP`` apart
+    up to ``CLEARANCE_HEIGHT``. +inf for a mesh gripper (no box footprint).
     """
     n = len(p1)
     if cfg.gripper.mesh_file is not None:
@@ -420,33 +422,28 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
     px = max(px, cfg.opening + 2 * t)
     tip = cfg.gripper.tip_depth
 
-    def grid(a: float, b: float) -> np.ndarray:
-        return _footprint(a, b, int(a / CLEARANCE_GRID) + 2, int(b / CLEARANCE_GRID) + 2)
+    def grid(a: float, b: float, step: float) -> np.ndarray:
+        return _footprint(a, b, int(a / step) + 2, int(b / step) + 2)
 
     shift = np.array([(cfg.opening + t) / 2.0, 0.0])
-    jaw = grid(t, jw)
-    parts = [(np.vstack([jaw + shift, jaw - shift]), tip), (grid(px, py), tip - length)]
-    levels = np.arange(0.0, CLEARANCE_HEIGHT + 1e-9, CLEARANCE_STEP)  # (L,) above the lowest
-    depths = lo[:, None] + np.linspace(0.0, 1.0, CLEARANCE_DEPTHS)[None] * \
-        np.maximum(hi - lo, 0.0)[:, None]  # (n, K)
-    clear = np.ones(depths.shape, dtype=bool)
-    for offsets, bottom in parts:  # offsets (P, 2) in (u, v); bottom: lowest z - grasp z
-        xy = offsets[None, :, :1] * u[:, None] + offsets[None, :, 1:] * v[:, None]  # (n, P, 2)
-        # Camera (x, y) of the footprint at grasp depth z: z * ray + xy; points at z_q.
-        z_q = depths[:, :, None] + bottom - levels[None, None, :]  # (n, K, L)
-        xyz = depths[:, :, None, None] * ray[:, None, None, :] + xy[:, None]  # (n, K, P, 2)
-        zq = z_q[:, :, :, None]  # (n, K, L, 1)
-        col = intrinsics.fx * xyz[:, :, None, :, 0] / zq + intrinsics.cx  # (n, K, L, P)
-        row = intrinsics.fy * xyz[:, :, None, :, 1] / zq + intrinsics.cy
-        r = np.clip(np.round(row).astype(np.int64), 0, H - 1)
-        c = np.clip(np.round(col).astype(np.int64), 0, W - 1)
-        free = surface[r, c] > zq + cfg.clearance_margin  # (n, K, L, P)
-        clear &= free.all(axis=(2, 3))
-    prefix = np.cumprod(clear, axis=1).astype(bool)  # every shallower depth clear too
-    k = prefix.sum(axis=1) - 1
-    out = np.full(n, np.nan)
-    ok = k >= 0
-    out[ok] = depths[np.flatnonzero(ok), k[ok]]
+    jaw = grid(t, jw, CLEARANCE_JAW_GRID)
+    parts = [(np.vstack([jaw + shift, jaw - shift]), tip),
+             (grid(px, py, CLEARANCE_PALM_GRID), tip - length)]
+    h = np.arange(0.0, CLEARANCE_HEIGHT + 1e-9, CLEARANCE_STEP)  # (L,) above the lowest point
+    z_ref = (lo + np.minimum(hi, lo + 1.0)) / 2.0  # (n,)
+    deepest = np.full(n, np.inf)
+    for offsets, bottom in parts:  # offsets (P, 2) in (u, v); bottom: lowest point - centre z
+        xy = z_ref[:, None, None] * ray[:, None] + offsets[None, :, :1] * u[:, None] + \
+            offsets[None, :, 1:] * v[:, None]  # (n, P, 2) camera x, y
+        zq = (z_ref + bottom)[:, None, None] - h[None, :, None]  # (n, L, 1)
+        c = np.round(intrinsics.fx * xy[:, None, :, 0] / zq + intrinsics.cx).astype(np.int64)
+        r = np.round(intrinsics.fy * xy[:, None, :, 1] / zq + intrinsics.cy).astype(np.int64)
+        np.clip(r, 0, H - 1, out=r)
+        np.clip(c, 0, W - 1, out=c)
+        s = surface[r, c] + h[None, :, None]  # (n, L, P)
+        deepest = np.minimum(deepest, s.min(axis=(1, 2)) - bottom - cfg.clearance_margin)
+    out = np.minimum(deepest, hi)
+    out[out < lo] = np.nan
     return out
 
 

@@ -183,8 +183,9 @@ def _fast_block(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     )
     g = e1[:, :, None, :] + e2[:, None, :, :]  # (B, m+2, m+2, 6)
     gnorm = np.sqrt(np.einsum("bfgx,bfgx->bfg", g, g))
-    keep = s1[:, :, None] == s2[:, None, :]
-    dist = np.where(keep, s1[:, :, None] * (0.5 * num) / gnorm, np.inf).min(axis=(1, 2))
+    keep = (s1[:, :, None] == s2[:, None, :]) & (gnorm > 0)  # g = 0: no facet normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = np.where(keep, s1[:, :, None] * (0.5 * num) / gnorm, np.inf).min(axis=(1, 2))
 
     # (silhouette edge, whole other piece) facets, kept when sign d_F != sign d_F' for the two
     # faces F, F' at the edge: normal sign(d_F) e_F + sign(d_F') e_F', constant on the other piece.
