@@ -5,9 +5,10 @@ about 1,000 random objects (``random_urdfs/NNN/NNN.obj``) built from touching co
 few single objects (duck, bunny, teddy, mug, ...).
 
 Most random objects are several convex pieces, not one closed body, and a plain Boolean union of
-touching pieces often stays disconnected. Each piece is replaced by its convex hull grown by
-``grow`` (2 %) about its centroid, and the grown pieces are united with manifold3d; an object
-that is still more than one body, or not closed, is reported and skipped.
+touching pieces often stays disconnected. Each piece is replaced by its convex hull grown about
+its centroid, and the grown pieces are united with manifold3d: by 2 % first, and by 5 % and then
+10 % for the objects whose pieces still leave gaps (``GROWS``); an object that is still more than
+one body, or not closed, is reported and skipped.
 
 Split by object id (documented in the README): random object ``NNN`` is held out when
 ``NNN % 5 == 0`` (20 %); the single objects are all held out. ``OUT_DIR/train`` and
@@ -37,7 +38,7 @@ from .procedural import _from_manifold
 SINGLE_OBJECTS = ("duck_vhacd.obj", "bunny.obj", "teddy2_VHACD_CHs.obj", "soccerball.obj",
                   "stone.obj", "objects/mug.obj", "sphere_smooth.obj", "cube.obj")
 HELDOUT_EVERY = 5
-GROW = 0.02
+GROWS = (0.02, 0.05, 0.10)  # tried in turn until the pieces unite
 
 
 def data_path() -> Path:
@@ -64,12 +65,13 @@ def sources(root: Path | None = None) -> list[tuple[str, Path, str]]:
     return out
 
 
-def solidify_pieces(mesh: trimesh.Trimesh, grow: float = GROW) -> trimesh.Trimesh:
-    """One closed solid from a mesh of touching convex pieces: grown hulls, united."""
+def solidify_pieces(mesh: trimesh.Trimesh, grows: tuple[float, ...] = GROWS) -> trimesh.Trimesh:
+    """One closed solid from a mesh of touching convex pieces: their convex hulls grown by the
+    first of ``grows`` (fractions about each hull's centroid) that unites them, united."""
     pieces = mesh.split(only_watertight=False)
     if len(pieces) == 0:
         raise MeshError("no pieces")
-    solids = []
+    hulls = []
     for piece in pieces:
         if len(piece.vertices) < 4:
             continue
@@ -77,20 +79,24 @@ def solidify_pieces(mesh: trimesh.Trimesh, grow: float = GROW) -> trimesh.Trimes
             hull = piece.convex_hull
         except Exception:  # noqa: BLE001 - qhull fails on flat pieces; skip them
             continue
-        if hull.volume <= 0:
-            continue
-        c = hull.centroid
-        v = (hull.vertices - c) * (1.0 + grow) + c
-        solids.append(manifold3d.Manifold(manifold3d.Mesh(
-            v.astype(np.float32), np.asarray(hull.faces, dtype=np.uint32))))
-    if not solids:
+        if hull.volume > 0:
+            hulls.append(hull)
+    if not hulls:
         raise MeshError("no solid piece")
-    merged = _from_manifold(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add))
-    bodies = len(merged.split(only_watertight=False))
-    if bodies != 1:
-        raise MeshError(f"{len(pieces)} pieces stay {bodies} separate bodies after growing "
-                        f"them by {grow:.0%}")
-    return merged
+    bodies = 0
+    for grow in grows:
+        solids = []
+        for hull in hulls:
+            c = hull.centroid
+            v = (hull.vertices - c) * (1.0 + grow) + c
+            solids.append(manifold3d.Manifold(manifold3d.Mesh(
+                v.astype(np.float32), np.asarray(hull.faces, dtype=np.uint32))))
+        merged = _from_manifold(manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add))
+        bodies = len(merged.split(only_watertight=False))
+        if bodies == 1:
+            return merged
+    raise MeshError(f"{len(pieces)} pieces stay {bodies} separate bodies after growing them by "
+                    f"{max(grows):.0%}")
 
 
 def _pybullet_job(args) -> tuple[dict | None, dict | None]:

@@ -48,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="CEM iterations (default %(default)s)")
     parser.add_argument("--opening", type=float, default=SamplerConfig().opening,
                         help="gripper opening in metres (default %(default)s)")
+    parser.add_argument("--clearance", action=argparse.BooleanOptionalAction, default=True,
+                        help="cap grasp depths so the opened gripper clears the observed surface "
+                             "(default on)")
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                         help="bfloat16 inference (default: as the model was saved)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
@@ -159,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(f"--threads must be >= 1, got {args.threads}")
             torch.set_num_threads(args.threads)
         cfg = PolicyConfig(sampler=SamplerConfig(num_samples=args.num_seeds,
-                                                 opening=args.opening),
+                                                 opening=args.opening, clearance=args.clearance),
                            num_iters=args.iters)
         result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
                             args.seed, cfg, args.bf16)

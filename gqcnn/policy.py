@@ -186,7 +186,8 @@ def _no_candidate_reason(cands: ImageCandidates, cfg: SamplerConfig, masked: boo
         return (f"{cands.num_edge_pixels} edge pixels{where} but no antipodal pair under "
                 f"mu = {cfg.friction_coef} within the opening")
     return (f"{cands.num_pairs} antipodal pairs, none narrower than the {cfg.opening} m opening "
-            "with its centre inside the image margin" + (" and the mask" if masked else ""))
+            "with its centre inside the image margin" + (" and the mask" if masked else "")
+            + (" and the opened gripper clear of the observed surface" if cfg.clearance else ""))
 
 
 class CEMPolicy:

@@ -124,3 +124,24 @@ def test_pybullet_objects_become_single_solids(tmp_path):
         for e in read_manifest(tmp_path / split):
             m = load_entry_mesh(tmp_path / split, e, verify=True)
             assert m.is_watertight and len(m.split(only_watertight=False)) == 1
+
+
+def test_pieces_with_a_gap_are_grown_until_they_unite():
+    """Two 1 cm cubes 0.4 mm apart: 2 % growth leaves them apart, 5 % unites them; 5 mm apart
+    they stay two bodies and the error says so."""
+    from dexgen.meshes import MeshError
+    from dexgen.pybullet_set import solidify_pieces
+
+    def pair(gap: float) -> trimesh.Trimesh:
+        a = trimesh.creation.box(extents=(0.01, 0.01, 0.01))
+        b = a.copy()
+        b.apply_translation([0.01 + gap, 0.0, 0.0])
+        return trimesh.util.concatenate([a, b])
+
+    with pytest.raises(MeshError, match="2 separate bodies after growing them by 2%"):
+        solidify_pieces(pair(0.0004), grows=(0.02,))
+    solid = solidify_pieces(pair(0.0004))
+    assert solid.is_watertight and len(solid.split(only_watertight=False)) == 1
+    assert solid.volume == pytest.approx(2e-6, rel=0.2)
+    with pytest.raises(MeshError, match="2 separate bodies after growing them by 10%"):
+        solidify_pieces(pair(0.005))
