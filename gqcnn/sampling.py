@@ -400,13 +400,11 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
     deepest clear z is ``min over points and h of (surface + h) - bottom - margin``; the points
     are projected with the centre at the middle of [lo, hi] (their pixels move by under a pixel
     over that range). Footprints on a ``CLEARANCE_*_GRID`` grid, levels ``CLEARANCE_STEP`` apart
-    up to ``CLEARANCE_HEIGHT``. +inf for a mesh gripper (no box footprint).
+    up to ``CLEARANCE_HEIGHT``. ``hi`` unchanged for a mesh gripper (no box footprint).
     """
     n = len(p1)
-    if cfg.gripper.mesh_file is not None:
-        return np.full(n, np.inf)
-    if n == 0:
-        return np.zeros(0)
+    if cfg.gripper.mesh_file is not None or n == 0:
+        return np.array(hi, dtype=np.float64)
     H, W = surface.shape
     p1, p2 = np.asarray(p1, np.float64), np.asarray(p2, np.float64)
     centre = (p1 + p2) / 2.0

@@ -236,6 +236,11 @@ def test_candidates_clear_the_table_and_the_box_in_truth(scene):
             for r, c, a, d in zip(cands.row, cands.col, cands.angle, cands.depth)])
     assert free[True].all()
     assert free[False].mean() < 0.9
+    # A mesh gripper has no box footprint: the plain depth range, all finite.
+    mesh_cfg = SamplerConfig(gripper=GripperConfig(mesh_file="gripper.stl"))
+    cm = sample_antipodal_image(scene["depth"], INTR, np.random.default_rng(0), None, mesh_cfg)
+    d_c = centre_depth(inpaint_depth(scene["depth"]), cm.row, cm.col)
+    assert len(cm) > 20 and np.all((cm.depth >= d_c + 0.005 - 1e-9) & (cm.depth <= d_c + 0.04))
     # Resampled (CEM) grasps are clipped the same way: a feature asking for 4 cm below the top.
     r, c = np.argwhere(scene["mask"]).mean(axis=0)
     d = scene["depth"][int(round(r)), int(round(c))]
