@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -101,9 +102,16 @@ def kernel_floor(variant: str, bf16: bool, steps: int = 5) -> float:
     _, step = _train_step(variant, bf16)
     for _ in range(3):
         step()
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
-        for _ in range(steps):
-            step()
+    saved = os.dup(2)  # the profiler's native library logs its start and stop to stderr
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            with profile(activities=[ProfilerActivity.CPU]) as prof:
+                for _ in range(steps):
+                    step()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
     total_us = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in KERNEL_OPS)
     return total_us / 1e3 / steps
 
