@@ -39,6 +39,7 @@ from dexgen.noise import apply_depth_noise  # noqa: E402
 from dexgen.procedural import generate_object  # noqa: E402
 from dexgen.render import DepthRenderer  # noqa: E402
 from dexgen.transforms import look_at, make_pose, rot_z  # noqa: E402
+from gqcnn.cpu import tune_cpu  # noqa: E402
 from gqcnn.model import GraspQualityModel, Normalization, build_model  # noqa: E402
 from gqcnn.policy import CEMPolicy  # noqa: E402
 
@@ -129,6 +130,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=["paper", "gqcnn", "small"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    tune_cpu()  # as `gqcnn plan` does
 
     t0 = time.perf_counter()
     scenes = make_scenes(args.scenes)

@@ -47,7 +47,8 @@ def plain_layers(model: nn.Module) -> nn.Module:
             continue
         for i, layer in enumerate(seq):
             if isinstance(layer, ChannelLRN):
-                seq[i] = nn.LocalResponseNorm(5, alpha=5 * 2e-5, beta=layer.beta, k=layer.k)
+                seq[i] = nn.LocalResponseNorm(layer.size, alpha=layer.alpha, beta=layer.beta,
+                                              k=layer.k)
             elif isinstance(layer, Linear):
                 plain = nn.Linear(layer.in_features, layer.out_features)
                 plain.load_state_dict(layer.state_dict())
@@ -96,7 +97,8 @@ KERNEL_OPS = ("aten::mkldnn_convolution", "aten::convolution_backward", "aten::m
 
 def kernel_floor(variant: str, bf16: bool, steps: int = 5) -> float:
     """Milliseconds per step (batch BATCH) spent in the convolution and matmul kernels alone:
-    the time no change outside those kernels can remove."""
+    the time no change outside those kernels can remove (it includes the LRN's banded channel
+    matmuls, ~3 ms of a paper step, a choice of this implementation)."""
     from torch.profiler import ProfilerActivity, profile
 
     _, step = _train_step(variant, bf16)

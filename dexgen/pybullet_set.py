@@ -68,6 +68,8 @@ def sources(root: Path | None = None) -> list[tuple[str, Path, str]]:
 def solidify_pieces(mesh: trimesh.Trimesh, grows: tuple[float, ...] = GROWS) -> trimesh.Trimesh:
     """One closed solid from a mesh of touching convex pieces: their convex hulls grown by the
     first of ``grows`` (fractions about each hull's centroid) that unites them, united."""
+    if not grows:
+        raise ValueError("solidify_pieces: grows must hold at least one growth fraction")
     pieces = mesh.split(only_watertight=False)
     if len(pieces) == 0:
         raise MeshError("no pieces")
@@ -96,7 +98,7 @@ def solidify_pieces(mesh: trimesh.Trimesh, grows: tuple[float, ...] = GROWS) -> 
         if bodies == 1:
             return merged
     raise MeshError(f"{len(pieces)} pieces stay {bodies} separate bodies after growing them by "
-                    f"{max(grows):.0%}")
+                    f"{grows[-1]:.0%}")
 
 
 def _pybullet_job(args) -> tuple[dict | None, dict | None]:

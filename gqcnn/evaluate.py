@@ -42,6 +42,7 @@ from dexgen.state import sample_state
 from dexgen.transforms import invert
 
 from .baseline import LogisticBaseline
+from .cpu import tune_cpu
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig, grasp_pose
 from .sampling import inpaint_depth, sample_antipodal_image
@@ -137,9 +138,11 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     from tqdm import tqdm
 
     cfg = cfg or EvalConfig()
-    if cfg.policy.sampler.gripper != cfg.gripper:
-        raise ValueError("EvalConfig: policy.sampler.gripper (the jaw clearance of the image "
-                         "sampler) must be the evaluated gripper")
+    if cfg.policy.sampler.gripper != cfg.gripper or \
+            cfg.policy.sampler.opening != cfg.gripper.max_width:
+        raise ValueError("EvalConfig: policy.sampler.gripper and .opening (the image sampler's "
+                         "jaw clearance) must be the evaluated gripper and its max_width")
+    tune_cpu()
     entries = read_meshes(meshes_dir)
     check_held_out(model_dir, entries)
     model = GraspQualityModel.load(model_dir)

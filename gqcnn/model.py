@@ -23,8 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-
-from .cpu import tune_cpu
+from torch.autograd.function import once_differentiable
 
 
 @dataclass(frozen=True)
@@ -56,7 +55,8 @@ class _LRNFunction(torch.autograd.Function):
     def forward(ctx, x: torch.Tensor, band: torch.Tensor, k: float, beta: float) -> torch.Tensor:
         n, c, h, w = x.shape
         a = x.permute(0, 2, 3, 1).reshape(-1, c)  # (N*H*W, C); a view for channels_last input
-        d = torch.addmm(torch.full((1, c), k, dtype=a.dtype), a * a, band.to(a.dtype))
+        d = torch.addmm(torch.full((1, c), k, dtype=a.dtype, device=a.device), a * a,
+                        band.to(a.dtype))
         if beta == 0.75:  # d^-3/4 = rsqrt(d) sqrt(rsqrt(d)): several times faster than pow
             r = torch.rsqrt(d)
             r.mul_(torch.sqrt(r))
@@ -67,6 +67,7 @@ class _LRNFunction(torch.autograd.Function):
         return (a * r).view(n, h, w, c).permute(0, 3, 1, 2)
 
     @staticmethod
+    @once_differentiable  # d and r are saved without their graph: no double backward
     def backward(ctx, g: torch.Tensor):
         # b_i = a_i r_i with r = d^-beta, d = k + B a^2 (B symmetric):
         # db/da_i = g_i r_i - 2 beta a_i sum_c B_ic g_c a_c r_c / d_c.
@@ -92,7 +93,7 @@ class ChannelLRN(nn.Module):
         idx = torch.arange(channels)
         band = (idx[:, None] - idx[None, :]).abs() <= size // 2
         self.register_buffer("band", band.float() * (alpha / size), persistent=False)
-        self.beta, self.k = beta, k
+        self.size, self.alpha, self.beta, self.k = size, alpha, beta, k
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (N, C, H, W), best in channels_last -> the same shape."""
@@ -111,8 +112,9 @@ class _LinearFunction(torch.autograd.Function):
     @staticmethod
     def backward(ctx, g: torch.Tensor):
         x, weight = ctx.saved_tensors
-        gx = g @ weight if ctx.needs_input_grad[0] else None
-        return gx, g.t().contiguous() @ x, g.sum(0)
+        need_x, need_w, need_b = ctx.needs_input_grad
+        return (g @ weight if need_x else None, g.t().contiguous() @ x if need_w else None,
+                g.sum(0) if need_b else None)
 
 
 class Linear(nn.Linear):
@@ -184,7 +186,7 @@ class GraspQualityModel:
 
     def __init__(self, model: GQCNN, variant: str, norm: Normalization,
                  threshold: float = 0.002, bf16: bool = False) -> None:
-        tune_cpu()  # flush subnormals, keep freed tensor memory in the heap
+        torch.set_flush_denormal(True)  # subnormals slow CPU kernels down by orders of magnitude
         self.model = model.eval()
         self.variant = variant
         self.norm = norm

@@ -24,6 +24,7 @@ import torch
 
 from dexgen.camera import Intrinsics
 
+from .cpu import tune_cpu
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PlanResult, PolicyConfig
 from .sampling import SamplerConfig
@@ -161,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
             if args.threads < 1:
                 raise ValueError(f"--threads must be >= 1, got {args.threads}")
             torch.set_num_threads(args.threads)
+        tune_cpu()
         cfg = PolicyConfig(sampler=SamplerConfig(num_samples=args.num_seeds,
                                                  opening=args.opening, clearance=args.clearance),
                            num_iters=args.iters)

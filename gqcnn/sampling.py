@@ -380,7 +380,7 @@ def _footprint(length_u: float, length_v: float, nu: int, nv: int) -> np.ndarray
 
 #: Clearance test resolution (m): footprint grid spacing of the jaws and of the palm, spacing of
 #: the levels of the swept column and its height above the lowest point.
-CLEARANCE_JAW_GRID, CLEARANCE_PALM_GRID = 0.005, 0.01
+CLEARANCE_JAW_GRID, CLEARANCE_PALM_GRID = 0.005, 0.006  # a 4 mm part is ~5 px after the 3 x 3 min
 CLEARANCE_STEP, CLEARANCE_HEIGHT = 0.005, 0.06
 
 
@@ -420,8 +420,8 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
     px = max(px, cfg.opening + 2 * t)
     tip = cfg.gripper.tip_depth
 
-    def grid(a: float, b: float, step: float) -> np.ndarray:
-        return _footprint(a, b, int(a / step) + 2, int(b / step) + 2)
+    def grid(a: float, b: float, step: float) -> np.ndarray:  # points at most `step` apart
+        return _footprint(a, b, math.ceil(a / step - 1e-9) + 1, math.ceil(b / step - 1e-9) + 1)
 
     shift = np.array([(cfg.opening + t) / 2.0, 0.0])
     jaw = grid(t, jw, CLEARANCE_JAW_GRID)
@@ -434,11 +434,13 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
         xy = z_ref[:, None, None] * ray[:, None] + offsets[None, :, :1] * u[:, None] + \
             offsets[None, :, 1:] * v[:, None]  # (n, P, 2) camera x, y
         zq = (z_ref + bottom)[:, None, None] - h[None, :, None]  # (n, L, 1)
-        c = np.round(intrinsics.fx * xy[:, None, :, 0] / zq + intrinsics.cx).astype(np.int64)
-        r = np.round(intrinsics.fy * xy[:, None, :, 1] / zq + intrinsics.cy).astype(np.int64)
-        np.clip(r, 0, H - 1, out=r)
-        np.clip(c, 0, W - 1, out=c)
-        s = surface[r, c] + h[None, :, None]  # (n, L, P)
+        front = zq > 1e-3  # levels behind the camera's plane are outside its view: free
+        zq = np.where(front, zq, 1.0)
+        c = np.round(intrinsics.fx * xy[:, None, :, 0] / zq + intrinsics.cx)
+        r = np.round(intrinsics.fy * xy[:, None, :, 1] / zq + intrinsics.cy)
+        r = np.clip(r, 0, H - 1).astype(np.int64)
+        c = np.clip(c, 0, W - 1).astype(np.int64)
+        s = np.where(front, surface[r, c] + h[None, :, None], np.inf)  # (n, L, P)
         deepest = np.minimum(deepest, s.min(axis=(1, 2)) - bottom - cfg.clearance_margin)
     out = np.minimum(deepest, hi)
     out[out < lo] = np.nan
@@ -456,18 +458,17 @@ def depth_range(filled: np.ndarray, surface: np.ndarray | None, p1: np.ndarray, 
     lo, hi = d_c + cfg.min_depth_offset, d_c + cfg.max_depth_offset
     if cfg.clearance and len(lo):
         if surface is None:
-            surface = clearance_surface(filled, cfg.smooth_sigma_px)
+            surface = clearance_surface(filled)
         hi = np.minimum(hi, clear_depth(surface, p1, p2, lo, hi, intrinsics, cfg))
     return lo, hi
 
 
-def clearance_surface(filled: np.ndarray, sigma_px: float) -> np.ndarray:
-    """(H, W) float32 — the filled depth image smoothed as for the edges (Gaussian, sigma_px:
-    against the noise), then its 3 x 3 minimum (smoothing moves depth edges back by about a
-    pixel: the nearest surface around each pixel keeps the jaws off an object's rim)."""
+def clearance_surface(filled: np.ndarray) -> np.ndarray:
+    """(H, W) float32 — the nearest observed surface around each pixel: the 3 x 3 minimum of the
+    filled depth image (H, W). Not smoothed: a smoothed image reads too deep on the near side of
+    every depth step and on thin parts (~7 % of the step at sigma 1 px, ~25 % at 2-3 px) and
+    lets jaws into the object; on noisy images the minimum is conservative."""
     d = np.asarray(filled, dtype=np.float32)
-    if sigma_px > 0:
-        d = cv2.GaussianBlur(d, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
     return cv2.erode(d, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
 
 
@@ -537,39 +538,46 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
                          dataclasses.replace(cfg, clearance=False))
     # The narrowest jaw distance is at the shallowest depth: pairs wider there never fit.
     fits = np.flatnonzero(inside & (jaw_width(p1, p2, lo, intrinsics) <= cfg.opening))
-    if cfg.clearance and len(fits):
-        # Clearance in random order, a few times num_samples at once, until enough are clear:
-        # the first num_samples clear ones are a uniform draw from all clear ones.
-        surface = clearance_surface(filled, sigma)
+    u = rng.uniform(0.0, 1.0, len(row))  # each pair's place in its depth range
+    depth = np.full(len(row), np.nan)
+
+    def draw(part: np.ndarray) -> np.ndarray:
+        """Depths of pairs ``part`` in their (capped) ranges; the indices that are valid."""
+        top = hi[part]
+        if cfg.clearance and cfg.gripper.mesh_file is None:
+            top = clear_depth(surface, p1[part], p2[part], lo[part], top, intrinsics, cfg)
+        ok = ~np.isnan(top)
+        depth[part] = lo[part] + u[part] * np.where(ok, top - lo[part], 0.0)
+        ok &= jaw_width(p1[part], p2[part], depth[part], intrinsics) <= cfg.opening
+        return part[ok]
+
+    if cfg.clearance and cfg.gripper.mesh_file is None and len(fits):
+        # Clearance in random order, a few times num_samples at once, until enough are valid:
+        # the first num_samples valid ones are a uniform draw from all valid ones.
+        surface = clearance_surface(filled)
         order = rng.permutation(fits)
-        hi_c = np.full(len(order), np.nan)
-        found, start = 0, 0
+        parts, found, start = [], 0, 0
         while start < len(order) and found < cfg.num_samples:
-            part = order[start:start + 2 * cfg.num_samples]
-            hi_c[start:start + len(part)] = clear_depth(surface, p1[part], p2[part], lo[part],
-                                                        hi[part], intrinsics, cfg)
-            found += int(np.sum(~np.isnan(hi_c[start:start + len(part)])))
-            start += len(part)
-        tested = order[:start]
-        hi[tested] = hi_c[:start]
-        candidates = tested[~np.isnan(hi_c[:start])]
-        num_unclear = start - len(candidates)
+            part = draw(order[start:start + 2 * cfg.num_samples])
+            parts.append(part)
+            found += len(part)
+            start += 2 * cfg.num_samples
+        idx = np.concatenate(parts)
+        num_tested = min(start, len(order))
     else:
-        candidates, num_unclear = fits, 0
-    depth = lo + rng.uniform(0.0, 1.0, len(row)) * np.nan_to_num(np.maximum(hi - lo, 0.0))
-    width = jaw_width(p1, p2, depth, intrinsics)
-    idx = candidates[width[candidates] <= cfg.opening]
+        idx = draw(fits)
+        num_tested = len(fits)
     num_valid = len(idx)
     if len(idx) > cfg.num_samples:
-        idx = np.sort(rng.choice(idx, cfg.num_samples, replace=False))
+        idx = rng.choice(idx, cfg.num_samples, replace=False)
     idx = np.sort(idx)
     d = p2[idx] - p1[idx]
     angle = wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1]))
-    log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d valid (%d tested "
-             "without jaw clearance), %d drawn", num_edges, len(pairs), num_antipodal, num_valid,
-             num_unclear, len(idx))
+    log.info("sampler: %d edge pixels, %d pairs in reach, %d antipodal, %d of %d tested valid, "
+             "%d drawn", num_edges, len(pairs), num_antipodal, num_valid, num_tested, len(idx))
     return ImageCandidates(p1[idx], p2[idx], n1[idx], n2[idx], row[idx], col[idx], angle,
-                           depth[idx], width[idx], num_edges, num_antipodal, sigma)
+                           depth[idx], jaw_width(p1[idx], p2[idx], depth[idx], intrinsics),
+                           num_edges, num_antipodal, sigma)
 
 
 def sample_antipodal_image(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,

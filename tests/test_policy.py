@@ -251,6 +251,28 @@ def test_candidates_clear_the_table_and_the_box_in_truth(scene):
                                                               cl.depth[0], INTR), 0.1, 0.005)
 
 
+def test_candidates_clear_a_thin_fin_under_a_tilted_camera():
+    """A 4 mm fin 10 cm tall beside a low box, seen 18 degrees off vertical: every candidate's
+    opened gripper clears both along its approach (python-fcl)."""
+    from dexgen.collision import approach_clear
+    from dexgen.gripper import GripperCollider, GripperConfig
+
+    fin = trimesh.creation.box(extents=(0.004, 0.08, 0.10))
+    fin.apply_translation([0.03, 0.0, 0.05])
+    low = trimesh.creation.box(extents=(0.03, 0.08, 0.02))
+    low.apply_translation([0.0, 0.0, 0.01])
+    mesh = trimesh.util.concatenate([low, fin])
+    X_WO = make_pose(rot_z(0.3), [0.0, 0.0, 0.0])
+    polar = 0.1 * np.pi
+    X_WC = look_at([0.7 * np.sin(polar), 0.0, 0.7 * np.cos(polar)], [0.0, 0.0, 0.0])
+    depth, _ = DepthRenderer(mesh).render(X_WO, X_WC, INTR)
+    cands = sample_antipodal_image(depth, INTR, np.random.default_rng(0))
+    assert len(cands) > 50
+    collider = GripperCollider(GripperConfig(), mesh, X_WO)
+    assert all(approach_clear(collider, X_WC @ grasp_pose(r, c, a, d, INTR), 0.1, 0.005)
+               for r, c, a, d in zip(cands.row, cands.col, cands.angle, cands.depth))
+
+
 def test_inpaint_fills_holes_and_keeps_readings(scene):
     holes = _holes(scene["depth"])[..., 0]
     d, _ = check_depth_image(holes, INTR)
