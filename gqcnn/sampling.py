@@ -540,21 +540,23 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
     fits = np.flatnonzero(inside & (jaw_width(p1, p2, lo, intrinsics) <= cfg.opening))
     u = rng.uniform(0.0, 1.0, len(row))  # each pair's place in its depth range
     depth = np.full(len(row), np.nan)
+    surface = None
+    if cfg.clearance and cfg.gripper.mesh_file is None and len(fits):
+        surface = clearance_surface(filled)
 
     def draw(part: np.ndarray) -> np.ndarray:
         """Depths of pairs ``part`` in their (capped) ranges; the indices that are valid."""
         top = hi[part]
-        if cfg.clearance and cfg.gripper.mesh_file is None:
+        if surface is not None:
             top = clear_depth(surface, p1[part], p2[part], lo[part], top, intrinsics, cfg)
         ok = ~np.isnan(top)
         depth[part] = lo[part] + u[part] * np.where(ok, top - lo[part], 0.0)
         ok &= jaw_width(p1[part], p2[part], depth[part], intrinsics) <= cfg.opening
         return part[ok]
 
-    if cfg.clearance and cfg.gripper.mesh_file is None and len(fits):
+    if surface is not None:
         # Clearance in random order, a few times num_samples at once, until enough are valid:
         # the first num_samples valid ones are a uniform draw from all valid ones.
-        surface = clearance_surface(filled)
         order = rng.permutation(fits)
         parts, found, start = [], 0, 0
         while start < len(order) and found < cfg.num_samples:

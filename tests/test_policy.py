@@ -394,7 +394,12 @@ def test_noisy_image_smooths_more_and_stays_on_the_box(scene, policy):
     _check_box_plan(result, scene, CONE_DEG + 20.0, z_tol=0.015)  # 3 sigma of the noise
 
 
-def test_no_grasp_is_a_result(scene, policy):
+def test_no_grasp_is_a_result(scene, policy, model):
+    # Antipodal pairs but no centre inside a 300 px margin: a result naming what is required.
+    narrow = CEMPolicy(model, PolicyConfig(sampler=SamplerConfig(border_margin_px=300)))
+    result = narrow.plan(scene["depth"], INTR, 0)
+    assert not result.found and "inside the image margin" in result.reason
+    assert "clear of the observed surface" in result.reason
     table = np.full((480, 640), 0.7, np.float32)
     result = policy.plan(table, INTR, 0)
     assert not result.found and result.reason.startswith("no grasp found")
