@@ -93,6 +93,7 @@ class SamplerConfig:
     # and palm (the evaluation's collision test, seen from the image).
     clearance: bool = True
     clearance_margin: float = 0.002
+    max_clearance_tests: int = 2000  # pairs tested at most per image (~55 us each)
     gripper: GripperConfig = GripperConfig()
 
     def __post_init__(self) -> None:
@@ -113,6 +114,8 @@ class SamplerConfig:
             raise ValueError("max_smoothing_rounds must be >= 1 and smooth_sigma_px >= 0")
         if self.clearance_margin < 0:
             raise ValueError(f"clearance_margin must be >= 0, got {self.clearance_margin}")
+        if self.max_clearance_tests < 1:
+            raise ValueError(f"max_clearance_tests must be >= 1, got {self.max_clearance_tests}")
 
     def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION) -> float:
         """The border margin of grasp centres in pixels."""
@@ -555,9 +558,10 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
         return part[ok]
 
     if surface is not None:
-        # Clearance in random order, a few times num_samples at once, until enough are valid:
-        # the first num_samples valid ones are a uniform draw from all valid ones.
-        order = rng.permutation(fits)
+        # Clearance in random order, a few times num_samples at once, until enough are valid
+        # (the first num_samples valid ones are a uniform draw from all valid ones) or
+        # max_clearance_tests pairs were tested (a bounded cost where most pairs are blocked).
+        order = rng.permutation(fits)[:cfg.max_clearance_tests]
         parts, found, start = [], 0, 0
         while start < len(order) and found < cfg.num_samples:
             part = draw(order[start:start + 2 * cfg.num_samples])
