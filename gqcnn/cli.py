@@ -19,17 +19,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gqcnn {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True)
-    from . import plan_cmd
+    from . import plan_cmd, train_cmd
 
     plan = sub.add_parser("plan", help="plan a parallel-jaw grasp on a depth image")
     plan_cmd.add_arguments(plan)
     plan.set_defaults(func=plan_cmd.run)
-    try:
-        from . import train_cmd
-    except ImportError:  # pragma: no cover - during development
-        train_cmd = None
-    if train_cmd is not None:
-        train_cmd.register(sub)
+    train_cmd.register(sub)
     return parser
 
 
