@@ -33,8 +33,7 @@ import torch  # noqa: E402
 import trimesh  # noqa: E402
 
 from dexgen.camera import Intrinsics  # noqa: E402
-from dexgen.config import MeshConfig  # noqa: E402
-from dexgen.meshes import MeshError, process_mesh  # noqa: E402
+from dexgen.meshes import MeshConfig, MeshError, process_mesh  # noqa: E402
 from dexgen.noise import apply_depth_noise  # noqa: E402
 from dexgen.procedural import generate_object  # noqa: E402
 from dexgen.render import DepthRenderer  # noqa: E402

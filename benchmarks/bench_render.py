@@ -63,25 +63,21 @@ def timed(fns: dict, repeats: int) -> dict:
                    statistics.median(ratios[name])) for name in fns}
 
 
-class _Recorder:
-    """Stands in for an Embree scene and keeps contiguous copies of the rays it is given."""
-
-    def __init__(self, scene):
-        self.scene, self.rays = scene, None
-
-    def run(self, origins, directions, **kwargs):
-        self.rays = (np.ascontiguousarray(origins), np.ascontiguousarray(directions))
-        return self.scene.run(origins, directions, **kwargs)
-
-
 def cast_rays(renderer: DepthRenderer, X_WO, X_WC, intr: Intrinsics):
-    """The float32 (origins (n, 3), directions (n, 3)) that ``renderer.render`` hands Embree."""
-    scene, renderer._scene = renderer._scene, _Recorder(renderer._scene)
+    """The float32 (origins (n, 3), directions (n, 3)) that ``renderer.render`` hands Embree,
+    as contiguous copies (recorded by shadowing its EmbreeMesh's ``intersect`` for one call)."""
+    mesh, rays = renderer.scene, []
+
+    def recording(origins, directions):
+        rays.append((np.ascontiguousarray(origins), np.ascontiguousarray(directions)))
+        return type(mesh).intersect(mesh, origins, directions)
+
+    mesh.intersect = recording
     try:
         renderer.render(X_WO, X_WC, intr)
-        return renderer._scene.rays
     finally:
-        renderer._scene = scene
+        del mesh.intersect
+    return rays[0]
 
 
 def main() -> None:
@@ -110,14 +106,14 @@ def main() -> None:
         def _cull_rect(self, X_CO, intrinsics):
             return full
 
-    unculled = Unculled(mesh)
+    unculled = Unculled(renderer.scene)  # the same EmbreeMesh: one BVH
     depth_u, mask_u = unculled.render(X_WO, X_WC, intr)
     assert np.array_equal(depth, depth_u) and np.array_equal(mask, mask_u)
     # The very rays render casts, as contiguous float32 arrays for the bare calls.
     o_cull, d_cull = cast_rays(renderer, X_WO, X_WC, intr)
     o_full, d_full = cast_rays(unculled, X_WO, X_WC, intr)
 
-    scene = renderer.scene
+    scene = renderer.scene.scene  # the bare embreex scene
     times = timed({
         "render": lambda: renderer.render(X_WO, X_WC, intr),
         "raw_cull": lambda: scene.run(o_cull, d_cull, output=1),

@@ -1,27 +1,4 @@
-variant: small
+# `make train`: what differs from gqcnn.train.TrainConfig's defaults (Dex-Net 2.0's recipe).
+# The label threshold is the dataset's own (its manifest's config.labels.threshold).
 epochs: 8
-batch_size: 64
-base_lr: 0.01
-momentum: 0.9
-decay_rate: 0.95
-decay_epochs: 0.66
-weight_decay: 0.0005
-threshold: 0.002
-require_collision_free: true
-weighted_loss: false
-split: object
-validation_fraction: 0.2
-seed: 0
-precision: auto
 threads: 2
-max_shards_in_memory: 2
-max_train_samples_per_epoch: 0
-tensorboard: false
-augment:
-  enabled: true
-  gamma_shape: 1000.0
-  gamma_scale: 0.001
-  gp_prob: 0.5
-  gp_sigma: 0.005
-  gp_bandwidth_px: 1.4142135623730951
-  rotate_flip: true

@@ -20,6 +20,7 @@ import sys
 import time
 
 from . import __version__
+from .command import command_parser, fail, run_command
 
 log = logging.getLogger("dexgen")
 
@@ -51,7 +52,7 @@ def _cmd_quality(args: argparse.Namespace) -> int:
 
 
 def _mesh_config(args: argparse.Namespace):
-    from .config import MeshConfig
+    from .meshes import MeshConfig
 
     extent = None if args.keep_scale else args.min_extent
     return MeshConfig(target_min_extent=extent, min_stable_probability=args.min_probability,
@@ -101,12 +102,12 @@ def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
 def _cmd_show_state(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .config import ConfigError, SceneConfig, load_config
+    from .config import ConfigError, load_config
     from .meshes import load_entry_mesh, read_manifest
     from .noise import apply_depth_noise
     from .pictures import save_state_picture
     from .render import DepthRenderer
-    from .state import sample_state
+    from .state import SceneConfig, sample_state
 
     try:
         cfg = load_config(SceneConfig, args.config)
@@ -129,9 +130,8 @@ def _cmd_show_state(args: argparse.Namespace) -> int:
 def _cmd_show_grasps(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .config import MeshConfig
     from .labels import LabelConfig, label_object
-    from .meshes import MeshError, load_mesh_file, process_mesh
+    from .meshes import MeshConfig, MeshError, load_mesh_file, process_mesh
     from .pictures import save_grasps_picture
 
     try:
@@ -255,62 +255,57 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    import h5py
     import numpy as np
 
+    from .labels import is_positive
     from .meshes import load_entry_mesh
     from .meshes import read_manifest as read_meshes
     from .pictures import save_dataset_picture
+    from .pipeline import dataset_config
     from .render import DepthRenderer
-    from .shards import ShardError, read_manifest, read_shard
+    from .shards import ShardError, read_manifest, read_shard, read_view_image, read_views
 
     try:
         manifest = read_manifest(args.dir)
+        cfg = dataset_config(manifest, f"{args.dir}/manifest.json")
         shard = manifest["shards"][0]
         data = read_shard(f"{args.dir}/{shard['file']}")
-    except (ShardError, IndexError) as exc:
+        views = read_views(args.dir)
+    except (ShardError, IndexError, ValueError) as exc:
         return _fail(f"{args.dir}: {exc}")
-    cfg = manifest["config"]
-    delta = cfg["labels"]["threshold"]
+    delta = cfg.labels.threshold
     rng = np.random.default_rng(args.seed)
     n = len(data["hand_poses"])
     pick = np.sort(rng.choice(n, size=min(args.count, n), replace=False))
     q = data["robust_ferrari_canny"]
-    pos = (q > delta) & (data["collision_free"] > 0)
+    pos = is_positive(q, data["collision_free"], delta)
     image = int(data["image_labels"][pick[0]])
     rows = np.flatnonzero(data["image_labels"] == image)
-    with h5py.File(f"{args.dir}/{manifest['views_file']}", "r") as f:
-        k = int(np.flatnonzero(f["image_labels"][()] == image)[0])
-        X_WO, X_WC = f["X_WO"][k], f["X_WC"][k]
-        obj = int(f["obj_labels"][k])
-        stored = f["depth"][k] if "depth" in f else None
-    if stored is None:
-        from .camera import Intrinsics
-
+    k = views.index(image)
+    stored = read_view_image(args.dir, k)
+    if stored is not None:
+        stored = stored[0]
+    else:
         entries = read_meshes(manifest["meshes_dir"])
-        ic = cfg["state"]["intrinsics"]
-        mesh = load_entry_mesh(manifest["meshes_dir"], entries[obj])
-        stored = DepthRenderer(mesh).render(X_WO, X_WC, Intrinsics(**ic))[0]
-    proj = cfg["projection"]
+        mesh = load_entry_mesh(manifest["meshes_dir"], entries[int(views.obj_labels[k])])
+        stored = DepthRenderer(mesh).render(views.X_WO[k], views.X_WC[k],
+                                            cfg.state.intrinsics)[0]
+    proj = cfg.projection
     title = (f"{args.dir}: {manifest['datapoints']} datapoints, positive rate "
              f"{manifest['positive_rate']:.1%} (robust epsilon > {delta} and collision-free)")
     save_dataset_picture(data["depth_ims_tf_table"][pick], data["hand_poses"][pick], q[pick],
                          pos[pick], stored, data["hand_poses"][rows], pos[rows],
-                         proj["out_size"] / proj["crop_size"], title, args.out)
+                         proj.out_size / proj.crop_size, title, args.out)
     sys.stderr.write(f"wrote {args.out}\n")
     return 0
 
 
 def _fail(message: str) -> int:
-    sys.stderr.write(f"dexgen: error: {message}\n")
-    return 2
+    return fail("dexgen", message)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dexgen", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"dexgen {__version__}")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser, sub = command_parser("dexgen", __doc__, __version__)
     q = sub.add_parser("quality", help="grasp quality measures of grasps given as JSON")
     q.add_argument("file", help="JSON file with one grasp or a list of grasps, or - for stdin")
     q.add_argument("--workers", type=int, default=None, help="processes for hulls (default: all)")
@@ -389,10 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
-    return int(args.func(args))
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":

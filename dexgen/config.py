@@ -1,63 +1,28 @@
-"""Typed configs: frozen dataclasses as the schema and a strict YAML loader.
+"""The typed config loader: frozen dataclasses are the schema, a YAML file holds what it overrides.
 
-The loader rejects unknown keys and missing keys, naming the key path and the file, checks the
-types of scalars, and builds nested dataclasses. ``to_dict`` gives back the resolved config, which
-is written next to every output it produced.
+Each config dataclass lives beside the code it configures (``dexgen.state.StateConfig``,
+``dexgen.labels.LabelConfig``, ``gqcnn.train.TrainConfig``, ...) and its field defaults are the
+one home of every setting. A YAML file (or mapping) names only what differs: the loader fills the
+missing keys from the dataclass defaults (as Drake's typed YAML loading does), rejects unknown keys
+and wrong types naming the key path and the file, and builds nested dataclasses. A field without
+a default is required. ``to_dict`` gives back the resolved config, which is written next to every
+output it produced.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 import typing
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
-from .camera import Intrinsics
+from .files import write_text
 
 
 class ConfigError(ValueError):
     """A config file is malformed; the message names the file and the key."""
-
-
-@dataclass(frozen=True)
-class MeshConfig:
-    """Mesh intake: scaling and stable poses."""
-
-    #: Scale so that the smallest extent is this many metres; null keeps the file's scale.
-    target_min_extent: float | None = 0.04
-    #: Stable poses with a lower probability are dropped.
-    min_stable_probability: float = 0.01
-    #: Holes with at most this many boundary edges are filled.
-    max_hole_edges: int = 64
-
-
-@dataclass(frozen=True)
-class StateConfig:
-    """The Dex-Net 2.0 state sampler; angles in radians, lengths in metres."""
-
-    friction_mean: float = 0.5
-    friction_std: float = 0.1
-    friction_min: float = 0.0
-    friction_max: float = 1.0
-    #: Draw the stable pose by its probability instead of uniformly over the kept poses.
-    pose_by_probability: bool = False
-    planar_translation: float = 0.1
-    camera_radius: tuple[float, float] = (0.65, 0.75)
-    camera_azimuth: tuple[float, float] = (0.0, 2.0 * math.pi)
-    camera_polar: tuple[float, float] = (0.05 * math.pi, 0.1 * math.pi)
-    intrinsics: Intrinsics = field(default_factory=Intrinsics)
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    """What ``dexgen show-state`` needs: the mesh folder and the state sampler."""
-
-    meshes_dir: str = "data/meshes/train"
-    state: StateConfig = field(default_factory=StateConfig)
 
 
 def _type_name(tp) -> str:
@@ -103,7 +68,7 @@ def _convert(value, tp, where: str, source: str):
     raise ConfigError(f"{source}: '{where}': unsupported type {_type_name(tp)}")
 
 
-def _build(cls, data, where: str, source: str, strict: bool = True):
+def _build(cls, data, where: str, source: str):
     prefix = f"{where}." if where else ""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: '{where or '<top>'}' must be a mapping, got {data!r}")
@@ -116,20 +81,26 @@ def _build(cls, data, where: str, source: str, strict: bool = True):
     kwargs = {}
     for f in dataclasses.fields(cls):
         if f.name not in data:
-            if strict:
-                raise ConfigError(f"{source}: missing key '{prefix}{f.name}'")
-            continue
+            required = (f.default is dataclasses.MISSING
+                        and f.default_factory is dataclasses.MISSING)
+            if required:
+                raise ConfigError(f"{source}: missing required key '{prefix}{f.name}'")
+            continue  # the dataclass default
         kwargs[f.name] = _convert(data[f.name], hints[f.name], prefix + f.name, source)
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as exc:  # a dataclass's own check (__post_init__)
+        raise ConfigError(f"{source}: '{where or '<top>'}': {exc}") from None
 
 
-def from_dict(cls, data: dict, source: str = "<config>", strict: bool = True):
-    """Build dataclass ``cls`` from a mapping; strict rejects missing keys too."""
-    return _build(cls, data, "", source, strict)
+def from_dict(cls, data: dict, source: str = "<config>"):
+    """Build dataclass ``cls`` from a mapping holding what differs from its defaults."""
+    return _build(cls, data, "", source)
 
 
-def load_config(cls, path: str | Path, strict: bool = True):
-    """Load a YAML file into dataclass ``cls``, rejecting unknown (and, if strict, missing) keys."""
+def load_config(cls, path: str | Path):
+    """Load a YAML file into dataclass ``cls``: missing keys take the defaults, unknown keys and
+    wrong types are a :class:`ConfigError` naming the file and the key."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -137,7 +108,7 @@ def load_config(cls, path: str | Path, strict: bool = True):
         raise ConfigError(f"{path}: cannot read config: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    return from_dict(cls, data if data is not None else {}, str(path), strict)
+    return from_dict(cls, data if data is not None else {}, str(path))
 
 
 def to_dict(cfg) -> dict:
@@ -153,4 +124,4 @@ def to_dict(cfg) -> dict:
 
 def dump_config(cfg, path: str | Path) -> None:
     """Write the resolved config as YAML."""
-    Path(path).write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    write_text(path, yaml.safe_dump(to_dict(cfg), sort_keys=False))

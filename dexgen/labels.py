@@ -1,11 +1,22 @@
-"""Grasp labels of one object: antipodal grasps, robust epsilon, collisions per stable pose.
+"""The ground truth: what happens to a grasp on an object in a state (Dex-Net's analytic rule).
 
-The costly, camera-independent work is done once per object: the grasps and their robust
-epsilon live in the object frame; the table-parallel and collision filters are per stable pose.
-Robust epsilon uses the mean state friction (0.5) perturbed by sigma = 0.1, the same spread as the
-state sampler's friction, so one label per grasp serves every state.
-A datapoint is positive when robust epsilon > ``threshold`` (Dex-Net's delta = 0.002) and the
-grasp is collision-free in its stable pose.
+A grasp succeeds when its jaws, closing along its axis, reach contacts whose robust epsilon
+(soft fingers, the state's friction perturbed as in :mod:`dexgen.robust`) exceeds the label
+``threshold`` (Dex-Net's delta = 0.002) and the opened gripper is clear of the object and the
+table at the grasp and along a straight approach (:mod:`dexgen.collision`, python-fcl).
+:func:`is_positive` is that rule, stated once; :class:`LabelConfig` is the one home of its
+settings, recorded with every dataset (its manifest's ``config.labels``) and read back from there
+by training and evaluation (:func:`dataset_labels`).
+
+Two callers, one set of parts:
+
+* :func:`label_object` — the dataset: grasps sampled on the mesh, robust epsilon once per object
+  at the mean state friction (0.5, perturbed by sigma 0.1, the same spread as the state sampler's
+  friction, so one label serves every state), table-parallel and collision filters per stable
+  pose (any of the approach directions clear);
+* :func:`grasp_outcomes` — the evaluation (and any later ground truth beside it): given 6-DoF
+  grasps ``X_WG`` on the object at ``X_WO`` and the state's friction, robust epsilon, the approach
+  along each grasp's own z and success.
 """
 
 from __future__ import annotations
@@ -18,10 +29,12 @@ import numpy as np
 import trimesh
 
 from .antipodal import AntipodalConfig, Grasps, sample_antipodal
-from .collision import CollisionConfig, collision_free
-from .gripper import GripperCollider, GripperConfig
-from .raycast import MeshRayCaster
+from .collision import CollisionConfig, approach_clear, collision_free
+from .config import ConfigError, from_dict
+from .gripper import GripperConfig
+from .objects import GraspObject
 from .robust import RobustConfig, RobustLabels, robust_epsilon
+from .transforms import invert
 
 log = logging.getLogger(__name__)
 
@@ -34,8 +47,30 @@ class LabelConfig:
     antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
     robust: RobustConfig = field(default_factory=RobustConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
+    #: The friction of the dataset's robust epsilon (the state sampler's mean).
     friction: float = 0.5
+    #: A grasp is positive when its robust epsilon exceeds this (and it is collision-free).
     threshold: float = 0.002
+
+
+def is_positive(robust_eps: np.ndarray, collision_free: np.ndarray | None,
+                threshold: float) -> np.ndarray:
+    """The label rule: robust epsilon (n,) > threshold and collision-free (n,) bool (None: not
+    required)."""
+    positive = np.asarray(robust_eps) > threshold
+    if collision_free is not None:
+        positive &= np.asarray(collision_free).astype(bool)
+    return positive
+
+
+def dataset_labels(manifest: dict, source: str = "manifest.json") -> LabelConfig:
+    """The label config recorded in a dataset manifest (``config.labels``)."""
+    try:
+        data = manifest["config"]["labels"]
+    except (KeyError, TypeError):
+        raise ConfigError(f"{source}: the dataset manifest records no label config "
+                          "(config.labels)") from None
+    return from_dict(LabelConfig, data, f"{source}: config.labels")
 
 
 @dataclass(frozen=True)
@@ -48,8 +83,8 @@ class ObjectLabels:
     collision_free: np.ndarray
 
     def positive(self, threshold: float) -> np.ndarray:
-        """(P, G) bool: robust epsilon > threshold and collision-free in the pose."""
-        return (self.robust.robust_epsilon[None, :] > threshold) & self.collision_free
+        """(P, G) bool: :func:`is_positive` per stable pose."""
+        return is_positive(self.robust.robust_epsilon[None, :], self.collision_free, threshold)
 
     def positive_rate(self, threshold: float) -> float:
         """Positives among the table-parallel (pose, grasp) pairs: the datapoints."""
@@ -57,30 +92,57 @@ class ObjectLabels:
         return float(self.positive(threshold).sum() / n) if n else float("nan")
 
 
-def label_object(mesh: trimesh.Trimesh, stable_poses: np.ndarray, rng: np.random.Generator,
-                 cfg: LabelConfig | None = None, caster: MeshRayCaster | None = None,
+def label_object(obj: GraspObject | trimesh.Trimesh, stable_poses: np.ndarray,
+                 rng: np.random.Generator, cfg: LabelConfig | None = None,
                  timings: dict[str, float] | None = None) -> ObjectLabels:
-    """Sample grasps on ``mesh`` (object frame) and label them for every stable pose (P, 4, 4).
+    """Sample grasps on ``obj`` (object frame; a mesh is wrapped in a :class:`GraspObject`) and
+    label them for every stable pose (P, 4, 4).
 
     ``timings``, when given, accumulates the seconds of ``grasps_labels`` and ``collisions``.
     """
     cfg = cfg or LabelConfig()
+    if not isinstance(obj, GraspObject):
+        obj = GraspObject(obj)
     t0 = time.perf_counter()
-    caster = caster or MeshRayCaster(mesh)
-    grasps = sample_antipodal(mesh, rng, cfg.gripper.max_width, cfg.antipodal, caster)
-    labels = robust_epsilon(caster, grasps.centers, grasps.axes, cfg.friction,
+    grasps = sample_antipodal(obj.mesh, rng, cfg.gripper.max_width, cfg.antipodal, obj.caster)
+    labels = robust_epsilon(obj.caster, grasps.centers, grasps.axes, cfg.friction,
                             cfg.gripper.max_width, rng, cfg.robust)
     t1 = time.perf_counter()
     poses = np.asarray(stable_poses, dtype=np.float64).reshape(-1, 4, 4)
     parallel = np.zeros((len(poses), len(grasps)), dtype=bool)
     free = np.zeros_like(parallel)
     for k, X_WO in enumerate(poses):
-        collider = GripperCollider(cfg.gripper, mesh, X_WO)
-        parallel[k], free[k] = collision_free(mesh, X_WO, grasps.centers, grasps.axes,
-                                              cfg.gripper, cfg.collision, collider)
+        parallel[k], free[k] = collision_free(obj.mesh, X_WO, grasps.centers, grasps.axes,
+                                              cfg.gripper, cfg.collision,
+                                              obj.collider(X_WO, cfg.gripper))
     if timings is not None:
         timings["grasps_labels"] = timings.get("grasps_labels", 0.0) + t1 - t0
         timings["collisions"] = timings.get("collisions", 0.0) + time.perf_counter() - t1
     if len(grasps) == 0:
         log.info("object has no antipodal grasp: no labels")
     return ObjectLabels(grasps, labels, parallel, free)
+
+
+@dataclass(frozen=True)
+class GraspOutcomes:
+    """Ground truth of n grasps: robust epsilon (n,), collision-free (n,) bool, success (n,)."""
+
+    robust_epsilon: np.ndarray
+    collision_free: np.ndarray
+    success: np.ndarray
+
+
+def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarray,
+                   rng: np.random.Generator, cfg: LabelConfig) -> GraspOutcomes:
+    """What happens to grasps X_WG (n, 4, 4) (x_G closing, z_G approach) on ``obj`` at X_WO
+    (4, 4) with friction ``mu``: robust epsilon at ``mu``, the approach of
+    ``cfg.collision.approach_dist`` along each z_G clear, and :func:`is_positive`."""
+    X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
+    X_OG = invert(X_WO)[None] @ X_WG
+    labels = robust_epsilon(obj.caster, X_OG[:, :3, 3], X_OG[:, :3, 0], mu,
+                            cfg.gripper.max_width, rng, cfg.robust)
+    collider = obj.collider(X_WO, cfg.gripper)
+    free = np.array([approach_clear(collider, X, cfg.collision.approach_dist,
+                                    cfg.collision.approach_step) for X in X_WG], dtype=bool)
+    return GraspOutcomes(labels.robust_epsilon, free,
+                         is_positive(labels.robust_epsilon, free, cfg.threshold))

@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -23,7 +22,8 @@ import numpy as np
 import trimesh
 
 from . import __version__
-from .config import MeshConfig, to_dict
+from .config import to_dict
+from .files import atomic_path, write_json
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +34,18 @@ MIN_EXTENT = 1e-6
 
 class MeshError(ValueError):
     """A mesh cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class MeshConfig:
+    """Mesh intake: scaling and stable poses."""
+
+    #: Scale so that the smallest extent is this many metres; null keeps the file's scale.
+    target_min_extent: float | None = 0.04
+    #: Stable poses with a lower probability are dropped.
+    min_stable_probability: float = 0.01
+    #: Holes with at most this many boundary edges are filled.
+    max_hole_edges: int = 64
 
 
 @dataclass(frozen=True)
@@ -204,9 +216,8 @@ def write_entry(mesh_id: str, mesh: trimesh.Trimesh, out_dir: Path, source: str,
     """Write ``mesh_id.ply`` atomically and return its manifest entry."""
     out_dir.mkdir(parents=True, exist_ok=True)
     name = f"{mesh_id}.ply"
-    tmp = out_dir / f".{name}.tmp"
-    tmp.write_bytes(mesh.export(file_type="ply"))
-    os.replace(tmp, out_dir / name)
+    with atomic_path(out_dir / name) as tmp:
+        tmp.write_bytes(mesh.export(file_type="ply"))
     return MeshEntry(mesh_id, name, source, source_sha, sha256_file(out_dir / name), scale,
                      float(mesh.volume), tuple(float(e) for e in mesh.extents), poses, probs)
 
@@ -267,7 +278,7 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
     manifest = {"kind": "dexgen-meshes", "version": __version__, "config": to_dict(cfg),
                 "meshes": sorted(entries, key=lambda e: e["id"]), "rejected": rejected,
                 **(extra or {})}
-    write_json_atomic(out_dir / MANIFEST, manifest)
+    write_json(out_dir / MANIFEST, manifest)
     log.info("%d meshes written, %d rejected, in %.1f s", len(entries), len(rejected),
              time.perf_counter() - t0)
     return manifest
@@ -281,12 +292,6 @@ def import_meshes(src_dir: str | Path, out_dir: str | Path, cfg: MeshConfig | No
     files = find_mesh_files(src)
     jobs = [(str(f), mesh_id_for(f, src), str(out), cfg) for f in files]
     return run_import(jobs, out, cfg, workers, {"source_dir": str(src)}, desc="import")
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 def read_manifest(mesh_dir: str | Path) -> list[MeshEntry]:

@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .shards import HAND_POSE  # noqa: E402
+
 
 def save_state_picture(depth: np.ndarray, mask: np.ndarray, title: str, path: str | Path) -> None:
     """Depth image (H, W) metres and object mask (H, W) side by side, with a title."""
@@ -80,7 +82,7 @@ def save_dataset_picture(crops: np.ndarray, hand_poses: np.ndarray, quality: np.
     for k in range(n):
         ax = fig.add_subplot(grid[k // cols, k % cols])
         ax.imshow(crops[k, :, :, 0], cmap="gray_r")
-        half = 0.5 * hand_poses[k, 6] * crop_scale
+        half = 0.5 * hand_poses[k, HAND_POSE["width_px"]] * crop_scale
         mid = (s - 1) / 2
         color = "lime" if positive[k] else "red"
         ax.plot([mid - half, mid + half], [mid, mid], color=color, lw=1.5)
@@ -92,13 +94,14 @@ def save_dataset_picture(crops: np.ndarray, hand_poses: np.ndarray, quality: np.
     valid = view_depth > 0
     lo, hi = (np.percentile(view_depth[valid], [1, 99]) if valid.any() else (0, 1))
     ax.imshow(np.where(valid, view_depth, np.nan), cmap="gray_r", vmin=lo, vmax=hi)
-    for hp, pos in zip(view_poses, view_positive):
-        r, c, _, a, _, _, w = hp
+    col = {name: view_poses[:, i] for name, i in HAND_POSE.items()}
+    for r, c, a, w, pos in zip(col["row"], col["col"], col["angle"], col["width_px"],
+                               view_positive):
         dx, dy = 0.5 * w * np.cos(a), 0.5 * w * np.sin(a)
         ax.plot([c - dx, c + dx], [r - dy, r + dy], color="lime" if pos else "red", lw=1)
         ax.plot(c, r, ".", color="yellow", ms=3)
     if len(view_poses):
-        r0, c0 = np.median(view_poses[:, 0]), np.median(view_poses[:, 1])
+        r0, c0 = np.median(col["row"]), np.median(col["col"])
         ax.set_xlim(c0 - 90, c0 + 90)
         ax.set_ylim(r0 + 90, r0 - 90)
     ax.set_title(f"one view, {len(view_poses)} projected grasps (green: positive)", fontsize=9)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 import time
 import zipfile
@@ -26,29 +25,32 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-from .config import StateConfig, to_dict
-from .labels import LabelConfig
-from .meshes import MeshEntry, load_entry_mesh
+from .config import from_dict, to_dict
+from .files import atomic_path, write_json
+from .labels import LabelConfig, is_positive
+from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
 from .project import ProjectionConfig, grasp_crops, project_grasps
 from .shards import (
     FIELDS,
     MANIFEST,
+    VIEWS,
     base_manifest,
+    hand_poses,
     read_manifest,
     shard_name,
     verify_dataset,
     write_manifest,
     write_shard,
+    write_views,
 )
+from .state import StateConfig
 from .transforms import pose_to_quaternion
 
 log = logging.getLogger(__name__)
 UNITS = ".units"
-VIEWS = "views.h5"
 STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "writing")
 
 
@@ -70,29 +72,45 @@ class DatasetConfig:
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
 
 
+def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:
+    """The resolved config a dataset was made with, as recorded in its manifest."""
+    return from_dict(DatasetConfig, manifest.get("config") or {}, f"{source}: config")
+
+
+@dataclass
+class Unit:
+    """All datapoints of one object: ``fields`` the arrays of :data:`dexgen.shards.FIELDS`
+    (image labels local, ``pose * views_per_pose + view``, until assembly), ``views`` the columns
+    of its rendered views, ``timings`` seconds per stage, ``grasps`` the grasps sampled."""
+
+    fields: dict[str, np.ndarray]
+    views: dict[str, np.ndarray]
+    timings: dict[str, float]
+    grasps: int
+
+    def __len__(self) -> int:
+        return len(self.fields["hand_poses"])
+
+
 def unit_seed(seed: int, object_id: str, *more: int) -> np.random.SeedSequence:
     """The random stream of a work unit (and its sub-streams)."""
     return np.random.SeedSequence([seed, zlib.crc32(object_id.encode("utf-8")), *more])
 
 
 def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
-                  cfg: DatasetConfig) -> dict:
-    """All datapoints of one object: a dict of arrays (Dex-Net names) plus ``views`` and
-    ``timings``. Image labels are local (pose * views_per_pose + view) until assembly."""
+                  cfg: DatasetConfig) -> Unit:
+    """All datapoints of one object (Dex-Net field names), from its own random streams."""
     from .labels import label_object
     from .noise import apply_depth_noise
-    from .raycast import MeshRayCaster
-    from .render import DepthRenderer
+    from .objects import GraspObject
     from .state import sample_view
 
     timings = dict.fromkeys(STAGES, 0.0)
     lc = cfg.labels
-    mesh = load_entry_mesh(mesh_dir, entry, verify=True)
-    renderer = DepthRenderer(mesh)
+    obj = GraspObject.load(mesh_dir, entry, verify=True)
     n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
-    labels = label_object(mesh, entry.stable_poses[:n_poses],
-                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc,
-                          MeshRayCaster(mesh, renderer.scene), timings)
+    labels = label_object(obj, entry.stable_poses[:n_poses],
+                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc, timings)
     grasps, robust = labels.grasps, labels.robust
     records: dict[str, list] = {k: [] for k in FIELDS}
     views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
@@ -108,18 +126,16 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             intr = state.intrinsics
             t1 = time.perf_counter()
             timings["states"] += t1 - t0
-            depth, mask = renderer.render(state.X_WO, state.X_WC, intr)
+            depth, mask = obj.render(state.X_WO, state.X_WC, intr)
             if cfg.noisy_images:
                 depth = apply_depth_noise(depth, vrng)
             t2 = time.perf_counter()
             timings["rendering"] += t2 - t1
             image = k * cfg.views_per_pose + v
-            views["image_labels"].append(image)
-            views["pose_labels"].append(k)
-            views["X_WO"].append(state.X_WO)
-            views["X_WC"].append(state.X_WC)
-            views["mu"].append(state.mu)
-            views["camera_intrs"].append([intr.fx, intr.fy, intr.cx, intr.cy])
+            intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
+            for key, value in (("image_labels", image), ("pose_labels", k), ("X_WO", state.X_WO),
+                               ("X_WC", state.X_WC), ("mu", state.mu), ("camera_intrs", intrs)):
+                views[key].append(value)
             if cfg.store_views:
                 views["depth"].append(depth)
                 views["mask"].append(mask)
@@ -128,22 +144,25 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             gi = sel[ig.index]
             n = len(gi)
             if n:
-                records["depth_ims_tf_table"].append(grasp_crops(depth, ig, cfg.projection))
-                records["hand_poses"].append(np.stack(
-                    [ig.row, ig.col, ig.depth, ig.angle, ig.row - intr.cy, ig.col - intr.cx,
-                     ig.width_px], axis=1))
-                records["robust_ferrari_canny"].append(robust.robust_epsilon[gi])
-                records["robust_ferrari_canny_std"].append(robust.robust_epsilon_std[gi])
-                records["ferrari_canny"].append(robust.epsilon[gi])
-                records["force_closure"].append(robust.force_closure[gi])
-                records["collision_free"].append(free[gi])
-                records["obj_labels"].append(np.full(n, object_index))
-                records["pose_labels"].append(np.full(n, k))
-                records["image_labels"].append(np.full(n, image))
-                records["camera_poses"].append(np.repeat(pose_to_quaternion(state.X_WC)[None], n,
-                                                         axis=0))
-                records["camera_intrs"].append(np.repeat(
-                    np.array([[intr.fx, intr.fy, intr.cx, intr.cy]]), n, axis=0))
+                rows = {
+                    "depth_ims_tf_table": grasp_crops(depth, ig, cfg.projection),
+                    "hand_poses": hand_poses(row=ig.row, col=ig.col, depth=ig.depth,
+                                             angle=ig.angle, row_minus_cy=ig.row - intr.cy,
+                                             col_minus_cx=ig.col - intr.cx,
+                                             width_px=ig.width_px),
+                    "robust_ferrari_canny": robust.robust_epsilon[gi],
+                    "robust_ferrari_canny_std": robust.robust_epsilon_std[gi],
+                    "ferrari_canny": robust.epsilon[gi],
+                    "force_closure": robust.force_closure[gi],
+                    "collision_free": free[gi],
+                    "obj_labels": np.full(n, object_index),
+                    "pose_labels": np.full(n, k),
+                    "image_labels": np.full(n, image),
+                    "camera_poses": np.repeat(pose_to_quaternion(state.X_WC)[None], n, axis=0),
+                    "camera_intrs": np.repeat(np.array([intrs]), n, axis=0),
+                }
+                for key, value in rows.items():
+                    records[key].append(value)
             timings["crops"] += time.perf_counter() - t2
     out = {}
     size = cfg.projection.out_size
@@ -152,41 +171,38 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
         parts = records[name]
         out[name] = (np.concatenate(parts).astype(dtype) if parts
                      else np.zeros((0, *shape), dtype=dtype))
-    out["views"] = {k: np.asarray(v) for k, v in views.items()}
-    out["timings"] = timings
-    out["grasps"] = len(grasps)
-    return out
+    return Unit(out, {k: np.asarray(v) for k, v in views.items()}, timings, len(grasps))
 
 
 def _unit_path(out: Path, index: int, object_id: str) -> Path:
     return out / UNITS / f"{index:05d}-{object_id}.npz"
 
 
-def save_unit(path: Path, unit: dict) -> float:
+def save_unit(path: Path, unit: Unit) -> float:
     """Write a unit atomically; returns the seconds it took."""
     t0 = time.perf_counter()
-    flat = {k: v for k, v in unit.items() if isinstance(v, np.ndarray)}
-    flat.update({f"views__{k}": v for k, v in unit["views"].items()})
-    flat["timings"] = np.array([unit["timings"][s] for s in STAGES])
-    flat["grasps"] = np.array(unit["grasps"])
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    np.savez(tmp, **flat)
-    os.replace(tmp, path)
+    flat = dict(unit.fields)
+    flat.update({f"views__{k}": v for k, v in unit.views.items()})
+    flat["timings"] = np.array([unit.timings[s] for s in STAGES])
+    flat["grasps"] = np.array(unit.grasps)
+    with atomic_path(path, ".npz") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **flat)
     return time.perf_counter() - t0
 
 
-def load_unit(path: Path) -> dict | None:
+def load_unit(path: Path) -> Unit | None:
     """A finished unit, or None when the file is missing or unreadable (then it is redone)."""
     try:
         with np.load(path) as z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
         return None
-    if not all(k in data for k in FIELDS):
+    if not all(k in data for k in (*FIELDS, "timings", "grasps")):
         return None
     views = {k[len("views__"):]: data.pop(k) for k in list(data) if k.startswith("views__")}
-    data["views"] = views
-    return data
+    timings = dict(zip(STAGES, (float(t) for t in data.pop("timings"))))
+    grasps = int(data.pop("grasps"))
+    return Unit({k: data[k] for k in FIELDS}, views, timings, grasps)
 
 
 def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: Path,
@@ -198,10 +214,10 @@ def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: 
     done_points = 0
     t_start = time.perf_counter()
 
-    def finish(entry: MeshEntry, index: int, unit: dict) -> None:
+    def finish(entry: MeshEntry, index: int, unit: Unit) -> None:
         nonlocal done_points
-        unit["timings"]["writing"] += save_unit(_unit_path(out, index, entry.id), unit)
-        done_points += len(unit["hand_poses"])
+        unit.timings["writing"] += save_unit(_unit_path(out, index, entry.id), unit)
+        done_points += len(unit)
         rate = done_points / max(time.perf_counter() - t_start, 1e-9)
         bar.set_postfix(datapoints=done_points, rate=f"{rate:.0f}/s")
         bar.update()
@@ -275,10 +291,11 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
         unit = load_unit(_unit_path(out, index, entry.id))
         if unit is None:
             raise RuntimeError(f"unit of {entry.id} is missing or unreadable after generation")
-        n = len(unit["hand_poses"])
-        unit["image_labels"] = (unit["image_labels"].astype(np.int64) + image_offset).astype(
+        n = len(unit)
+        fields = unit.fields
+        fields["image_labels"] = (fields["image_labels"].astype(np.int64) + image_offset).astype(
             np.uint32)
-        v = unit["views"]
+        v = unit.views
         v_img = v["image_labels"].astype(np.int64) + image_offset
         image_offset += cfg.views_per_pose * min(len(entry.stable_poses), cfg.max_stable_poses)
         view_rows.setdefault("image_labels", []).append(v_img.astype(np.uint32))
@@ -287,18 +304,18 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
             if key != "image_labels":
                 view_rows.setdefault(key, []).append(v[key])
         for k in FIELDS:
-            buffers[k].append(unit[k])
+            buffers[k].append(fields[k])
         buffered += n
-        for s, t in zip(STAGES, unit["timings"]):
-            timings[s] += float(t)
-        total_grasps += int(unit["grasps"])
-        pos = int(np.sum((unit["robust_ferrari_canny"] > cfg.labels.threshold)
-                         & (unit["collision_free"] > 0)))
+        for s in STAGES:
+            timings[s] += unit.timings[s]
+        total_grasps += unit.grasps
+        pos = int(np.sum(is_positive(fields["robust_ferrari_canny"], fields["collision_free"],
+                                     cfg.labels.threshold)))
         objects.append({"id": entry.id, "index": index, "datapoints": n, "positives": pos,
-                        "grasps": int(unit["grasps"])})
+                        "grasps": unit.grasps})
         flush()
     flush(final=True)
-    _write_views(out / VIEWS, view_rows)
+    write_views(out / VIEWS, view_rows)
     split = object_split([e.id for e in entries], cfg.seed, cfg.validation_fraction)
     val = set(split["validation"])
     for o in objects:
@@ -315,18 +332,6 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
                      "stage_seconds": timings})
     write_manifest(out, manifest)
     return manifest
-
-
-def _write_views(path: Path, rows: dict[str, list[np.ndarray]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as f:
-        for k, parts in sorted(rows.items()):
-            arr = np.concatenate([np.asarray(p) for p in parts]) if parts else np.zeros(0)
-            big = arr.ndim >= 3
-            f.create_dataset(k, data=arr, compression="gzip" if big else None,
-                             chunks=(1, *arr.shape[1:]) if big and len(arr) else None,
-                             track_times=False)
-    os.replace(tmp, path)
 
 
 def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
@@ -350,7 +355,7 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
             raise ValueError(f"{out}: an unfinished run with another config is here; "
                              "use a new folder or delete it")
     else:
-        stamp.write_text(json.dumps(cfg_dict, indent=1))
+        write_json(stamp, cfg_dict)
     for tmp in units.glob(".*.tmp*"):
         tmp.unlink()
     entries = read_mesh_manifest(cfg.meshes_dir)[: cfg.max_objects]

@@ -23,8 +23,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from .config import MeshConfig
-from .meshes import MeshError, process_mesh, run_import, write_entry
+from .meshes import MeshConfig, MeshError, process_mesh, run_import, write_entry
 
 FAMILIES = ("convex", "superquadric", "union", "extrusion")
 MAX_ATTEMPTS = 8

@@ -50,6 +50,12 @@ def wrap_axis_angle(angle: np.ndarray) -> np.ndarray:
     return np.where(a <= -np.pi / 2 + 1e-15, a + np.pi, a)
 
 
+def crop_margin_px(cfg: ProjectionConfig) -> float:
+    """The border margin (pixels) of a grasp centre whose crop fits inside the image: the half
+    diagonal of the ``crop_size`` square, since a rotated crop needs its diagonal."""
+    return float(cfg.crop_size / 2.0 * np.sqrt(2.0))
+
+
 def project_grasps(centers_O: np.ndarray, axes_O: np.ndarray, X_WO: np.ndarray,
                    X_WC: np.ndarray, intr: Intrinsics, opening: float, mask: np.ndarray,
                    cfg: ProjectionConfig) -> ImageGrasps:
@@ -63,7 +69,7 @@ def project_grasps(centers_O: np.ndarray, axes_O: np.ndarray, X_WO: np.ndarray,
     col = intr.fx * p_C[:, 0] / z_safe + intr.cx
     row = intr.fy * p_C[:, 1] / z_safe + intr.cy
     tilt_ok = np.abs(a_C[:, 2]) <= np.sin(np.radians(cfg.max_axis_tilt_deg))
-    half = cfg.crop_size / 2.0 * np.sqrt(2.0)  # a rotated crop needs its diagonal
+    half = crop_margin_px(cfg)
     inside = (row >= half) & (row < intr.height - half) & (col >= half) & (col < intr.width - half)
     ok = front & tilt_ok & inside
     r_px = np.clip(np.round(row).astype(np.int64), 0, intr.height - 1)

@@ -23,8 +23,8 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from .config import MeshConfig
 from .meshes import (
+    MeshConfig,
     MeshError,
     clean_mesh,
     load_mesh_file,

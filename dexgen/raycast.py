@@ -2,46 +2,46 @@
 
 Used by the grasp code: antipodal sampling casts rays from a surface point through the object,
 jaw closing casts rays along the grasp axis. The scene holds the mesh in its object frame and is
-built once; hits are refined on the float64 plane of the triangle Embree reports (as in
-:mod:`dexgen.render`).
+built once (:class:`dexgen.embree.EmbreeMesh`, which a :class:`dexgen.render.DepthRenderer` of the
+same mesh can share); hits are refined on the float64 plane of the triangle Embree reports, under
+the same rule as the renderer's (:func:`dexgen.embree.choose_refined`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
-_REFINE_RTOL = 1e-4
+from dexgen.embree import EmbreeMesh, choose_refined
 
 
 class MeshRayCaster:
     """Ray casting on one mesh in its object frame.
 
-    mesh : a watertight trimesh.Trimesh (object frame O).
-    scene : an Embree scene already built from the same mesh (e.g. ``DepthRenderer.scene``),
-        so that one object never builds two BVHs.
+    mesh : a watertight trimesh.Trimesh (object frame O), or an EmbreeMesh of it.
+    scene : the :class:`dexgen.embree.EmbreeMesh` of the same mesh (e.g.
+        ``DepthRenderer(mesh).scene``), so that one object never builds two BVHs.
     """
 
-    def __init__(self, mesh: trimesh.Trimesh,
-                 scene: rtcore_scene.EmbreeScene | None = None) -> None:
-        self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
-        self.faces = np.asarray(mesh.faces, dtype=np.int64)
-        v0, v1, v2 = (self.vertices[self.faces[:, i]] for i in range(3))
-        n = np.cross(v1 - v0, v2 - v0)
-        length = np.linalg.norm(n, axis=1)
-        #: Outward unit normals (F, 3) of the faces and their plane offsets n . p = w.
-        self.face_normals = n / np.where(length > 0, length, 1.0)[:, None]
-        self.plane_offsets = np.einsum("ij,ij->i", self.face_normals, v0)
+    def __init__(self, mesh: trimesh.Trimesh | EmbreeMesh,
+                 scene: EmbreeMesh | None = None) -> None:
         if scene is None:
-            scene = rtcore_scene.EmbreeScene()
-            TriangleMesh(scene, self.vertices.astype(np.float32), self.faces.astype(np.int32))
-            scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
-        self._scene = scene
+            scene = EmbreeMesh.of(mesh)
+        elif not isinstance(scene, EmbreeMesh):
+            raise TypeError(f"scene must be a dexgen.embree.EmbreeMesh (DepthRenderer.scene), "
+                            f"got {type(scene).__name__}")
+        elif not scene.same_mesh(mesh):
+            raise ValueError("scene was built from another mesh")
+        self.scene = scene
+        self.vertices = scene.vertices
+        self.faces = scene.faces
+        #: Outward unit normals (F, 3) of the faces and their plane offsets n . p = w.
+        self.face_normals = scene.normals
+        self.plane_offsets = scene.offsets
 
     def __reduce__(self):
-        return (type(self), (trimesh.Trimesh(self.vertices, self.faces, process=False),))
+        # The EmbreeMesh pickles by its mesh and rebuilds its scene.
+        return (type(self), (self.scene,))
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -59,15 +59,13 @@ class MeshRayCaster:
         face = np.full(len(o), -1, dtype=np.int64)
         if len(o) == 0:
             return t, face
-        hits = self._scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
-        idx = np.flatnonzero(hits["primID"] >= 0)
-        f = hits["primID"][idx].astype(np.int64)
-        t_e = hits["tfar"][idx].astype(np.float64)
+        prim, tfar = self.scene.intersect(o.astype(np.float32), d.astype(np.float32))
+        idx = np.flatnonzero(prim >= 0)
+        f = prim[idx].astype(np.int64)
         n = self.face_normals[f]
         denom = np.einsum("ij,ij->i", n, d[idx])
         with np.errstate(divide="ignore", invalid="ignore"):
             t_r = (self.plane_offsets[f] - np.einsum("ij,ij->i", n, o[idx])) / denom
-        good = np.isfinite(t_r) & (np.abs(t_r - t_e) <= _REFINE_RTOL * np.maximum(t_e, 1e-3))
-        t[idx] = np.where(good, t_r, t_e)
+        t[idx] = choose_refined(t_r, tfar[idx])
         face[idx] = f
         return t, face

@@ -12,12 +12,12 @@ The Embree scene holds the mesh in its *object* frame and is built once. For a p
 camera ``X_WC`` the rays are moved into the object frame (``X_OC = X_WO^-1 X_WC``), so no pose ever
 rebuilds the scene; rigid motions keep the ray parameter, so ``t`` is still camera z.
 
-Precision: Embree works in float32, so its hit distance carries an error of ~1e-7 relative (and
-more for grazing rays). Each hit is therefore refined in float64 by intersecting the exact
-(float64) ray with the plane of the triangle Embree reports, ``t = n . (v0 - o) / (n . d)``
-(flat faces come out exact to rounding, ~1e-16 m). The refined value is kept only when it agrees
-with Embree's to 1e-4 relative (it does unless the ray grazes the triangle), else Embree's value
-is kept. Depth images are float32 by default (``dtype=np.float64`` keeps the float64 result).
+Precision: Embree works in float32 (~1e-7 relative error on its hit distance, more for grazing
+rays). Each hit is therefore refined in float64 on the plane of the triangle Embree reports
+(:mod:`dexgen.embree`: the mesh's float64 unit-normal planes and the one rule, shared with the ray
+caster, for when the refined distance is trusted over Embree's). Here the plane is intersected
+along the exact pixel ray in the camera frame (flat faces come out exact to rounding, ~1e-16 m).
+Depth images are float32 by default (``dtype=np.float64`` keeps the float64 result).
 
 The table is the world plane z = 0 (the world is the table frame, z up); it is intersected
 analytically in float64, ``t = -o_W.z / d_W.z``, so table pixels are exact. An object hit nearer
@@ -30,26 +30,19 @@ take the table's depth. If a box corner lies behind the camera, every pixel is c
 Embree's ``scene.run`` loops over the rays on the calling thread, holding the GIL; rendering is
 single-threaded (Embree's BVH build may use its own threads, once, when the scene is committed),
 so parallelism comes from processes (a renderer pickles by its mesh and rebuilds its scene).
+One :class:`dexgen.embree.EmbreeMesh` can serve a renderer and a ray caster (one BVH per object).
 ``benchmarks/bench_render.py`` times it against the bare Embree call.
 """
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
 from dexgen.camera import Intrinsics
+from dexgen.embree import EmbreeMesh, choose_refined
 from dexgen.transforms import invert, transform_points
 
-log = logging.getLogger(__name__)
-
-# A refined (float64 plane) hit is trusted when it is this close to Embree's float32 hit.
-_REFINE_RTOL = 1e-4
-_REFINE_ATOL = 1e-6
 # Margin in pixels around the projected bounding box of the object.
 _CULL_MARGIN_PX = 1
 
@@ -68,8 +61,9 @@ class DepthRenderer:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        The object, in its object frame O (metres).
+    mesh : trimesh.Trimesh or dexgen.embree.EmbreeMesh
+        The object, in its object frame O (metres); an EmbreeMesh is used as it is (its scene
+        is shared, not rebuilt).
 
     Examples
     --------
@@ -77,42 +71,31 @@ class DepthRenderer:
     >>> depth, mask = renderer.render(X_WO, X_WC, Intrinsics())  # doctest: +SKIP
     """
 
-    def __init__(self, mesh: trimesh.Trimesh):
-        vertices_O = np.asarray(mesh.vertices, dtype=np.float64)
-        faces = np.asarray(mesh.faces, dtype=np.int64)
-        if vertices_O.ndim != 2 or vertices_O.shape[1] != 3 or len(vertices_O) == 0:
-            raise ValueError(f"mesh vertices must be (n, 3) with n > 0, got {vertices_O.shape}")
-        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-            raise ValueError(f"mesh faces must be (m, 3) with m > 0, got {faces.shape}")
-        if faces.min() < 0 or faces.max() >= len(vertices_O):
-            raise ValueError("mesh faces index vertices out of range")
-        if not np.all(np.isfinite(vertices_O)):
-            raise ValueError("mesh vertices must be finite")
-
-        self.vertices_O = vertices_O
-        self.faces = faces
-        # Triangle planes in float64: n . p = w for points p on the face (n not normalised).
-        v0, v1, v2 = (vertices_O[faces[:, i]] for i in range(3))
-        n_O = np.cross(v1 - v0, v2 - v0)
-        self._planes_O = np.column_stack([n_O, np.einsum("ij,ij->i", n_O, v0)])  # (m, 4)
-        lo, hi = vertices_O.min(axis=0), vertices_O.max(axis=0)
+    def __init__(self, mesh: trimesh.Trimesh | EmbreeMesh):
+        self._mesh = EmbreeMesh.of(mesh)
+        lo, hi = self.vertices_O.min(axis=0), self.vertices_O.max(axis=0)
         self._corners_O = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                                     for z in (lo[2], hi[2])])
 
-        self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._scene, vertices_O.astype(np.float32), faces.astype(np.int32))
-        # The scene is committed (BVH built) on the first run: do it now with one dummy ray.
-        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
-        log.debug("embree scene built: %d vertices, %d faces", len(vertices_O), len(faces))
-
     def __reduce__(self):
-        # The Embree scene cannot be pickled: rebuild it from the mesh (for process pools).
-        return (type(self), (trimesh.Trimesh(self.vertices_O, self.faces, process=False),))
+        # The Embree scene cannot be pickled; the EmbreeMesh pickles by its mesh (process pools).
+        return (type(self), (self._mesh,))
 
     @property
-    def scene(self) -> rtcore_scene.EmbreeScene:
-        """The committed Embree scene (object frame), for callers that cast their own rays."""
-        return self._scene
+    def scene(self) -> EmbreeMesh:
+        """The mesh's committed Embree scene and planes (object frame), for callers that cast
+        their own rays: ``MeshRayCaster(mesh, renderer.scene)`` shares the BVH."""
+        return self._mesh
+
+    @property
+    def vertices_O(self) -> np.ndarray:
+        """(n, 3) float64 vertices in the object frame."""
+        return self._mesh.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        """(m, 3) int64 faces."""
+        return self._mesh.faces
 
     def _cull_rect(self, X_CO: np.ndarray, intrinsics: Intrinsics) -> tuple[int, int, int, int]:
         """Pixel rectangle (row0, row1, col0, col1), half-open, that can see the object."""
@@ -196,9 +179,9 @@ class DepthRenderer:
                          (R_OC[k, 0] * x_r).astype(np.float32), out=planes[k])
         d_O = planes.reshape(3, -1).T
         origins_O = np.broadcast_to(o_O.astype(np.float32), d_O.shape)
-        hits = self._scene.run(origins_O, d_O, output=1)
+        prim, tfar = self._mesh.intersect(origins_O, d_O)
 
-        hit = np.flatnonzero(hits["primID"] >= 0)
+        hit = np.flatnonzero(prim >= 0)
         if len(hit) == 0:
             return depth, mask
         # Row and column in the rectangle; floor((i + 0.5) / w) in float64 is exact here (i + 0.5
@@ -206,7 +189,7 @@ class DepthRenderer:
         rows = ((hit + 0.5) * (1.0 / (c1 - c0))).astype(np.int64)
         cols = hit - rows * (c1 - c0)
         x_hit, y_hit = x_r[cols], y_r[rows]
-        t_obj = self._refine(hits["primID"][hit], hits["tfar"][hit], X_OC, x_hit, y_hit)
+        t_obj = self._refine(prim[hit], tfar[hit], X_OC, x_hit, y_hit)
         pixel = (rows + r0) * W + (cols + c0)
         if table:
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -221,12 +204,12 @@ class DepthRenderer:
                 y: np.ndarray) -> np.ndarray:
         """Hit distances (k,) float64 along the exact pixel rays d_C = (x, y, 1) (x, y: (k,)),
         from the float64 planes of the hit triangles ``face`` (k,) where they agree with
-        Embree's ``tfar`` (k,) float32.
+        Embree's ``tfar`` (k,) float32 (:func:`dexgen.embree.choose_refined`).
 
         The plane n . p_O = w of a face, seen along the ray p_O = o_O + t R_OC d_C, is met at
         t = (w - n . o_O) / ((R_OC^T n) . d_C): n is taken into the camera frame per hit.
         """
-        plane = np.take(self._planes_O, face, axis=0)  # (k, 4): n_O, w; take: ~10x [face]
+        plane = np.take(self._mesh.planes, face, axis=0)  # (k, 4): n_O, w; take: ~10x [face]
         n_C = X_OC[:3, :3].T @ plane[:, :3].T  # (3, k): R_OC^T n_O, one contiguous row per axis
         t = plane[:, 3] - plane[:, :3] @ X_OC[:3, 3]
         den = n_C[0] * x
@@ -234,11 +217,8 @@ class DepthRenderer:
         den += n_C[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             t /= den
-        t_embree = tfar.astype(np.float64)
         # Keep Embree's distance where the plane's disagrees (grazing rays, degenerate faces).
-        bad = ~(np.abs(t - t_embree) <= _REFINE_RTOL * t_embree + _REFINE_ATOL)
-        t[bad] = t_embree[bad]
-        return t
+        return choose_refined(t, tfar)
 
 
 def render_depth(mesh: trimesh.Trimesh, X_WO: np.ndarray, X_WC: np.ndarray,

@@ -3,25 +3,35 @@
 A dataset folder holds ``shard_00000.h5`` ... (each a fixed number of datapoints, the last one
 possibly fewer; every field a chunked, gzip-compressed dataset named as in Dex-Net 2.0) and
 ``manifest.json`` (resolved config, seed, package and schema versions, each shard's count, sha256
-and objects, and the object-wise train/validation split). Shards are written under a temporary
-name and renamed when complete; HDF5 object times are not stored, so the same data give the same
-bytes.
+and objects, and the object-wise train/validation split), and ``views.h5``, a table of every
+rendered view (:func:`write_views` / :func:`read_views`). Files are written under a temporary
+name and renamed when complete (:mod:`dexgen.files`); HDF5 object times are not stored, so the
+same data give the same bytes. ``hand_poses`` columns are named in :data:`HAND_POSE_COLUMNS`;
+readers index them through :data:`HAND_POSE`.
 """
 
 from __future__ import annotations
 
 import json
-import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from . import __version__
+from .files import atomic_path, write_json
 from .meshes import sha256_file
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
+VIEWS = "views.h5"
+
+#: The columns of ``hand_poses`` (Dex-Net 2.0's order): the grasp centre pixel, its camera z (m),
+#: the axis angle in the image (rad), the centre relative to the principal point (px) and the
+#: gripper opening in pixels at that depth.
+HAND_POSE_COLUMNS = ("row", "col", "depth", "angle", "row_minus_cy", "col_minus_cx", "width_px")
+HAND_POSE = {name: i for i, name in enumerate(HAND_POSE_COLUMNS)}
 
 #: field -> (per-datapoint shape, dtype)
 FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
@@ -48,24 +58,33 @@ def shard_name(index: int) -> str:
     return f"shard_{index:05d}.h5"
 
 
+def hand_poses(**columns: np.ndarray) -> np.ndarray:
+    """(n, 7) ``hand_poses`` rows from the named columns (n,) of :data:`HAND_POSE_COLUMNS`."""
+    missing = set(HAND_POSE_COLUMNS) - set(columns)
+    if missing or len(columns) != len(HAND_POSE_COLUMNS):
+        raise ValueError(f"hand_poses needs exactly the columns {HAND_POSE_COLUMNS}")
+    return np.stack([columns[c] for c in HAND_POSE_COLUMNS], axis=1)
+
+
 def write_shard(path: str | Path, data: dict[str, np.ndarray]) -> str:
     """Write one shard atomically (temporary name, then rename); returns its sha256."""
     path = Path(path)
     n = len(data["hand_poses"])
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w", track_order=False) as f:
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["count"] = n
-        for name in sorted(data):
-            arr = np.ascontiguousarray(data[name])
-            if len(arr) != n:
-                raise ValueError(f"field {name} has {len(arr)} rows, expected {n}")
-            chunk_rows = max(1, min(n, 1024 if arr.ndim == 1 else 256))
-            f.create_dataset(name, data=arr, chunks=(chunk_rows, *arr.shape[1:]) if n else None,
-                             compression="gzip" if n else None, compression_opts=4 if n else None,
-                             shuffle=bool(n), track_times=False)
-    digest = sha256_file(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w", track_order=False) as f:
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["count"] = n
+            for name in sorted(data):
+                arr = np.ascontiguousarray(data[name])
+                if len(arr) != n:
+                    raise ValueError(f"field {name} has {len(arr)} rows, expected {n}")
+                chunk_rows = max(1, min(n, 1024 if arr.ndim == 1 else 256))
+                f.create_dataset(name, data=arr,
+                                 chunks=(chunk_rows, *arr.shape[1:]) if n else None,
+                                 compression="gzip" if n else None,
+                                 compression_opts=4 if n else None, shuffle=bool(n),
+                                 track_times=False)
+        digest = sha256_file(tmp)
     return digest
 
 
@@ -81,9 +100,7 @@ def read_shard(path: str | Path, fields: list[str] | None = None) -> dict[str, n
 
 
 def write_manifest(out_dir: Path, manifest: dict) -> None:
-    tmp = out_dir / f".{MANIFEST}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, out_dir / MANIFEST)
+    write_json(Path(out_dir) / MANIFEST, manifest)
 
 
 def read_manifest(out_dir: str | Path) -> dict:
@@ -119,7 +136,83 @@ def verify_dataset(out_dir: str | Path) -> list[str]:
     return problems
 
 
+def dataset_meshes(manifest: dict) -> list[dict]:
+    """(id, sha256) of every object of a dataset (both splits), sorted by id; the sha256 is ""
+    where the mesh folder is gone. For held-out checks of the models trained on it."""
+    from .meshes import read_manifest as read_meshes
+
+    ids = {o["id"] for o in manifest["objects"]}
+    try:
+        shas = {e.id: e.sha256 for e in read_meshes(manifest["meshes_dir"]) if e.id in ids}
+    except (FileNotFoundError, ValueError):
+        shas = {}
+    return [{"id": i, "sha256": shas.get(i, "")} for i in sorted(ids)]
+
+
 def base_manifest(config: dict, seed: int) -> dict:
     return {"kind": "dexgen-dataset", "package_version": __version__,
             "schema_version": SCHEMA_VERSION, "seed": seed, "config": config, "fields":
             {k: {"shape": list(s), "dtype": d} for k, (s, d) in FIELDS.items()}}
+
+
+def write_views(path: str | Path, rows: dict[str, list[np.ndarray]]) -> None:
+    """Write the view table: per column its per-object parts, concatenated (images gzip'd)."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        for k, parts in sorted(rows.items()):
+            arr = np.concatenate([np.asarray(p) for p in parts]) if parts else np.zeros(0)
+            big = arr.ndim >= 3
+            f.create_dataset(k, data=arr, compression="gzip" if big else None,
+                             chunks=(1, *arr.shape[1:]) if big and len(arr) else None,
+                             track_times=False)
+
+
+@dataclass(frozen=True)
+class Views:
+    """The rendered views of a dataset, (V, ...) each: image and pose labels, object index,
+    object and camera poses X_WO, X_WC (V, 4, 4), friction mu, intrinsics (fx, fy, cx, cy); the
+    depth images and masks (V, H, W) when the dataset stored them (else None)."""
+
+    image_labels: np.ndarray
+    pose_labels: np.ndarray
+    obj_labels: np.ndarray
+    X_WO: np.ndarray
+    X_WC: np.ndarray
+    mu: np.ndarray
+    camera_intrs: np.ndarray
+    depth: np.ndarray | None = None
+    mask: np.ndarray | None = None
+
+    def index(self, image: int) -> int:
+        """The row of image label ``image``."""
+        rows = np.flatnonzero(self.image_labels == image)
+        if not len(rows):
+            raise KeyError(f"no view with image label {image}")
+        return int(rows[0])
+
+
+def read_views(dataset_dir: str | Path, images: bool = False) -> Views:
+    """The view table of a dataset folder; ``images`` also loads the stored depth images and
+    masks (all of them: :func:`read_view_image` reads one)."""
+    path = Path(dataset_dir) / VIEWS
+    try:
+        with h5py.File(path, "r") as f:
+            cols = {k: f[k][()] for k in f.keys() if images or k not in ("depth", "mask")}
+    except OSError as exc:
+        raise ShardError(f"{path}: cannot read the view table ({exc})") from None
+    try:
+        return Views(**cols)
+    except TypeError as exc:
+        raise ShardError(f"{path}: not a view table ({exc})") from None
+
+
+def read_view_image(dataset_dir: str | Path, row: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The stored depth image and mask (H, W) of view ``row``, or None when the dataset did not
+    store its views."""
+    path = Path(dataset_dir) / VIEWS
+    try:
+        with h5py.File(path, "r") as f:
+            if "depth" not in f:
+                return None
+            return f["depth"][row], f["mask"][row]
+    except OSError as exc:
+        raise ShardError(f"{path}: cannot read the view table ({exc})") from None

@@ -14,16 +14,41 @@ A state is everything that fixes one rendered view of one object on the table:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .camera import Intrinsics
-from .config import StateConfig
 from .meshes import MeshEntry
 from .transforms import look_at, make_pose, rot_z
 
 MAX_TRUNCATION_DRAWS = 64
+
+
+@dataclass(frozen=True)
+class StateConfig:
+    """The Dex-Net 2.0 state sampler; angles in radians, lengths in metres."""
+
+    friction_mean: float = 0.5
+    friction_std: float = 0.1
+    friction_min: float = 0.0
+    friction_max: float = 1.0
+    #: Draw the stable pose by its probability instead of uniformly over the kept poses.
+    pose_by_probability: bool = False
+    planar_translation: float = 0.1
+    camera_radius: tuple[float, float] = (0.65, 0.75)
+    camera_azimuth: tuple[float, float] = (0.0, 2.0 * math.pi)
+    camera_polar: tuple[float, float] = (0.05 * math.pi, 0.1 * math.pi)
+    intrinsics: Intrinsics = field(default_factory=Intrinsics)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What ``dexgen show-state`` needs: the mesh folder and the state sampler."""
+
+    meshes_dir: str = "data/meshes/train"
+    state: StateConfig = field(default_factory=StateConfig)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 Accuracy and error rate at P > 0.5, precision-recall (average precision) and ROC (area) curves,
 calibration (reliability diagram, expected calibration error over 10 equal-width bins), training
 curves, and example crops of true/false positives/negatives; PNGs and ``analysis.json`` in the
-model directory. The baseline (:mod:`gqcnn.baseline`) is trained on the same training split.
+model directory, for the GQ-CNN and for the logistic-regression baseline that training fitted on
+the same training split (:mod:`gqcnn.baseline`, ``baseline_logistic.json``).
 """
 
 from __future__ import annotations
@@ -26,10 +27,13 @@ from sklearn.metrics import (  # noqa: E402
     roc_curve,
 )
 
-from .baseline import LogisticBaseline, fit_logistic  # noqa: E402
-from .data import ShardDataset  # noqa: E402
+from dexgen.config import from_dict  # noqa: E402
+from dexgen.files import write_json  # noqa: E402
+
+from .baseline import LogisticBaseline  # noqa: E402
+from .data import collect  # noqa: E402
 from .model import GraspQualityModel  # noqa: E402
-from .train import cpu_has_bf16, predict_split  # noqa: E402
+from .train import TrainConfig, cpu_has_bf16, predict_split, split_datasets  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -61,51 +65,42 @@ def classification_metrics(p: np.ndarray, y: np.ndarray) -> dict:
             "positive_rate": float(y.mean()), "count": int(len(y))}
 
 
-def _collect(ds: ShardDataset, limit: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    ims, zs, ys, n = [], [], [], 0
-    for b in ds.batches(8192):
-        ims.append(b.images)
-        zs.append(b.depths)
-        ys.append(b.labels)
-        n += len(b.labels)
-        if n >= limit:
-            break
-    return np.concatenate(ims)[:limit], np.concatenate(zs)[:limit], np.concatenate(ys)[:limit]
+def training_config(model_dir: str | Path) -> TrainConfig:
+    """The training config saved with a model (its ``model.json``), as a :class:`TrainConfig`."""
+    path = Path(model_dir) / GraspQualityModel.META
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the model record ({exc})") from None
+    if "config" not in meta:
+        raise ValueError(f"{path}: the model does not record its training config")
+    return from_dict(TrainConfig, meta["config"], f"{path}: config")
 
 
-def analyze(model_dir: str | Path, dataset_dir: str | Path, baseline_rows: int = 100_000,
-            examples: int = 8) -> dict:
+def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8) -> dict:
     """Write the plots and ``analysis.json`` into ``model_dir``; returns the summary."""
     out = Path(model_dir)
     qm = GraspQualityModel.load(out)
-    meta = json.loads((out / GraspQualityModel.META).read_text())
-    tc = meta.get("config", {})
-    common = dict(split_kind=tc.get("split", "object"), threshold=qm.threshold,
-                  require_collision_free=tc.get("require_collision_free", True),
-                  validation_fraction=tc.get("validation_fraction", 0.2),
-                  seed=tc.get("seed", 0))
-    train_ds = ShardDataset(dataset_dir, "train", **common)
-    val_ds = ShardDataset(dataset_dir, "validation", **common)
+    tc = training_config(out)
+    base = LogisticBaseline.load(out)
+    train_ds, val_ds = split_datasets(tc, dataset_dir)
     t0 = time.perf_counter()
-    p32, y, _ = predict_split(qm.model, val_ds, qm.norm, bf16=False)
+    p32, y, _ = predict_split(qm, val_ds, bf16=False)
     summary: dict = {"model": str(out), "dataset": str(dataset_dir), "variant": qm.variant,
-                     "split": common["split_kind"], "gqcnn": classification_metrics(p32, y)}
+                     "split": tc.split, "gqcnn": classification_metrics(p32, y)}
     if cpu_has_bf16():
-        pbf, _, _ = predict_split(qm.model, val_ds, qm.norm, bf16=True)
+        pbf, _, _ = predict_split(qm, val_ds, bf16=True)
         summary["gqcnn_bf16"] = classification_metrics(pbf, y)
         summary["bf16_max_abs_probability_difference"] = float(np.abs(pbf - p32).max())
     log.info("GQ-CNN evaluated on %d validation rows in %.1f s", len(y), time.perf_counter() - t0)
-    im_t, z_t, y_t = _collect(train_ds, baseline_rows)
-    base = fit_logistic(im_t, z_t, y_t)
-    base.save(out / "baseline_logistic.json")
-    im_v, z_v, y_v = _collect(val_ds, len(val_ds))
+    im_v, z_v, y_v = collect(val_ds)
     pb = base.predict(im_v, z_v)
     summary["logistic_baseline"] = classification_metrics(pb, y_v)
-    summary["logistic_baseline"]["train_rows"] = int(len(y_t))
+    summary["logistic_baseline"]["train_rows"] = min(tc.baseline_rows, len(train_ds))
     _plots(out, {"GQ-CNN": (p32, y), "logistic regression": (pb, y_v)})
     _training_curves(out)
     _examples(out, im_v, z_v, y_v, p32, examples)
-    (out / "analysis.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / "analysis.json", summary)
     return summary
 
 
@@ -175,5 +170,3 @@ def _examples(out: Path, im: np.ndarray, z: np.ndarray, y: np.ndarray, p: np.nda
     plt.close(fig)
 
 
-def load_baseline(model_dir: str | Path) -> LogisticBaseline:
-    return LogisticBaseline.load(Path(model_dir) / "baseline_logistic.json")

@@ -16,6 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from dexgen.files import write_json
+
+#: The baseline's file in a model directory, written by training (or ``gqcnn baseline``).
+BASELINE_FILE = "baseline_logistic.json"
+
 
 def sigmoid(t: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * t))
@@ -63,14 +68,23 @@ class LogisticBaseline:
         return sigmoid(self.features(images, depths) @ self.theta)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps({"grid": self.grid, "mean": self.mean.tolist(),
-                                          "std": self.std.tolist(),
-                                          "theta": self.theta.tolist()}))
+        write_json(path, {"grid": self.grid, "mean": self.mean.tolist(),
+                          "std": self.std.tolist(), "theta": self.theta.tolist()}, indent=None)
 
     @classmethod
     def load(cls, path: str | Path) -> LogisticBaseline:
-        d = json.loads(Path(path).read_text())
-        return cls(np.array(d["mean"]), np.array(d["std"]), np.array(d["theta"]), d["grid"])
+        """The baseline saved at ``path`` (a file, or a model directory holding one)."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / BASELINE_FILE
+        try:
+            d = json.loads(path.read_text())
+            return cls(np.array(d["mean"]), np.array(d["std"]), np.array(d["theta"]), d["grid"])
+        except FileNotFoundError:
+            raise ValueError(f"{path}: missing; train the model again or run `gqcnn baseline "
+                             "MODEL DATASET`") from None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: not a logistic baseline ({exc})") from None
 
 
 def fit_logistic(images: np.ndarray, depths: np.ndarray, labels: np.ndarray, grid: int = 8,
@@ -84,3 +98,12 @@ def fit_logistic(images: np.ndarray, depths: np.ndarray, labels: np.ndarray, gri
     for _ in range(iterations):
         theta = gradient_step(theta, x, y, beta / len(y))
     return LogisticBaseline(mean, std, theta, grid)
+
+
+def fit_baseline(ds, rows: int = 100_000) -> LogisticBaseline:
+    """The baseline fitted on the first ``rows`` rows (shard order) of a training split
+    (a :class:`gqcnn.data.ShardDataset`)."""
+    from .data import collect
+
+    images, depths, labels = collect(ds, rows)
+    return fit_logistic(images, depths, labels)

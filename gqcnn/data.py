@@ -5,7 +5,8 @@
 * Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
   memory trains with bounded memory.
-* Labels: robust epsilon > threshold (and collision-free unless disabled).
+* Labels: :func:`dexgen.labels.is_positive` with the threshold of the dataset's own label config
+  (its manifest), collision-free required unless disabled.
 * Augmentation (Dex-Net 2.0): image and grasp depth multiplied by alpha ~ Gamma(1000, 0.001),
   Gaussian-process noise (sigma 0.005 m, bandwidth sqrt(2) px) on half of the crops, random 180 deg
   rotations and flips (all keep the grasp axis horizontal and centred).
@@ -21,8 +22,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
-from dexgen.shards import read_manifest
+from dexgen.shards import HAND_POSE, read_manifest
 
 from .model import Normalization
 
@@ -48,15 +50,16 @@ class ShardDataset:
     loaded_max = 0
 
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
-                 threshold: float = 0.002, require_collision_free: bool = True,
-                 validation_fraction: float = 0.2, seed: int = 0, max_shards: int = 2) -> None:
+                 require_collision_free: bool = True, validation_fraction: float = 0.2,
+                 seed: int = 0, max_shards: int = 2) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
             raise ValueError(f"split kind must be one of {SPLITS}, got {split_kind!r}")
         self.dir = Path(dataset_dir)
         self.manifest = read_manifest(self.dir)
-        self.threshold = threshold
+        #: The label threshold of the dataset (its label config, recorded in the manifest).
+        self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
         self.max_shards = max(1, max_shards)
         self.files = [self.dir / s["file"] for s in self.manifest["shards"]]
@@ -80,12 +83,10 @@ class ShardDataset:
         rows = self.rows[k]
         with h5py.File(self.files[k], "r") as f:
             im = f["depth_ims_tf_table"][()][rows, :, :, 0]
-            z = f["hand_poses"][()][rows, 2]
+            z = f["hand_poses"][()][rows, HAND_POSE["depth"]]
             q = f["robust_ferrari_canny"][()][rows]
             cf = f["collision_free"][()][rows] > 0
-        label = q > self.threshold
-        if self.require_cf:
-            label &= cf
+        label = is_positive(q, cf if self.require_cf else None, self.threshold)
         return {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
 
     def label_balance(self) -> float:
@@ -129,6 +130,24 @@ class ShardDataset:
                 ShardDataset.loaded_now -= len(window)
         if carry is not None and not drop_last:
             yield Batch(carry["images"], carry["depths"], carry["labels"], carry["quality"])
+
+
+def collect(ds: ShardDataset, limit: int | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """The first ``limit`` rows (all by default) of a split in shard order: images (n, S, S),
+    depths (n,), labels (n,)."""
+    limit = len(ds) if limit is None else limit
+    ims, zs, ys, n = [], [], [], 0
+    for b in ds.batches(8192):
+        ims.append(b.images)
+        zs.append(b.depths)
+        ys.append(b.labels)
+        n += len(b.labels)
+        if n >= limit:
+            break
+    if not ims:
+        raise ValueError(f"{ds.dir}: the split has no rows")
+    return np.concatenate(ims)[:limit], np.concatenate(zs)[:limit], np.concatenate(ys)[:limit]
 
 
 def _hashed_fraction(obj: np.ndarray, key: np.ndarray, seed: int, kind: str) -> np.ndarray:

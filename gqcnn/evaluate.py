@@ -9,15 +9,18 @@ depth image, adds the Dex-Net noise, and plans with every policy on that same im
 * ``oracle`` — the candidate with the best ground-truth quality (an upper bound for any ranking
   of the sampled candidates).
 
-Ground truth (Dex-Net's analytic criterion): the planned image grasp becomes a 3-D grasp
-(``X_WG = X_WC X_CG``, approach along the camera's z), its jaws close on the true mesh, its
-robust epsilon is computed at the state's friction (:mod:`dexgen.robust`), and the opened
-gripper is checked against the object and the table at the grasp and along a 0.1 m approach
-(python-fcl). Success = robust epsilon > delta and collision-free.
+Ground truth (:func:`dexgen.labels.grasp_outcomes`, the rule the dataset's labels follow): the
+planned image grasp becomes a 3-D grasp (``X_WG = X_WC X_CG``, approach along the camera's z),
+its jaws close on the true mesh, its robust epsilon is computed at the state's friction, and the
+opened gripper is checked against the object and the table at the grasp and along the approach
+(python-fcl). Success = robust epsilon > delta and collision-free. The label settings (threshold,
+gripper, robust epsilon, approach) are those of the model's training dataset unless the config
+names its own; the image sampler uses the same gripper.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -27,25 +30,24 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgen.collision import approach_clear
-from dexgen.config import StateConfig
-from dexgen.gripper import GripperCollider, GripperConfig
-from dexgen.meshes import MeshEntry, load_entry_mesh
+from dexgen.config import from_dict
+from dexgen.files import write_json, write_text
+from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes
+from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import apply_depth_noise
-from dexgen.project import ProjectionConfig, grasp_crops
-from dexgen.raycast import MeshRayCaster
-from dexgen.render import DepthRenderer
-from dexgen.robust import RobustConfig, robust_epsilon
+from dexgen.objects import ObjectCache
+from dexgen.project import grasp_crops
+from dexgen.shards import dataset_meshes
 from dexgen.shards import read_manifest as read_dataset
-from dexgen.state import sample_state
-from dexgen.transforms import invert
+from dexgen.state import StateConfig, sample_state
 
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
+from .depth_image import check_depth_image, inpaint_depth
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig, grasp_pose
-from .sampling import inpaint_depth, sample_antipodal_image
+from .sampling import sample_antipodal_filled
 
 log = logging.getLogger(__name__)
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
@@ -57,13 +59,12 @@ class EvalConfig:
 
     trials: int = 100
     seed: int = 0
-    threshold: float = 0.002
+    #: Add the Dex-Net noise (:func:`dexgen.noise.apply_depth_noise`) to the planning images.
     noise: bool = True
-    approach_dist: float = 0.1
-    approach_step: float = 0.005
     state: StateConfig = field(default_factory=StateConfig)
-    gripper: GripperConfig = field(default_factory=GripperConfig)
-    robust: RobustConfig = field(default_factory=RobustConfig)
+    #: The ground truth; None takes the label config of the model's training dataset.
+    labels: LabelConfig | None = None
+    #: The policy; its image sampler's gripper is always the ground truth's.
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
 
@@ -71,21 +72,35 @@ class HeldOutError(ValueError):
     """A held-out mesh is part of the model's training data."""
 
 
-def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
-    """Ids and mesh sha256s of the objects of the model's training dataset."""
-    meta = json.loads((Path(model_dir) / GraspQualityModel.META).read_text())
-    if "training_meshes" in meta:
-        rows = meta["training_meshes"]
-        return {r["id"] for r in rows}, {r["sha256"] for r in rows if r["sha256"]}
+def _model_record(model_dir: str | Path) -> dict:
+    path = Path(model_dir) / GraspQualityModel.META
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the model record ({exc})") from None
+
+
+def model_labels(model_dir: str | Path) -> LabelConfig:
+    """The label config of the model's training dataset (recorded with the model, or read from
+    the dataset's manifest for models that predate that record)."""
+    meta = _model_record(model_dir)
+    if "labels" in meta:
+        return from_dict(LabelConfig, meta["labels"], f"{model_dir}/model.json: labels")
     if "dataset" not in meta:
         raise ValueError(f"{model_dir}: the model does not record its training data")
-    manifest = read_dataset(meta["dataset"])
-    ids = {o["id"] for o in manifest["objects"]}
-    try:
-        shas = {e.sha256 for e in read_meshes(manifest["meshes_dir"]) if e.id in ids}
-    except FileNotFoundError:
-        shas = set()
-    return ids, shas
+    return dataset_labels(read_dataset(meta["dataset"]), f"{meta['dataset']}/manifest.json")
+
+
+def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
+    """Ids and mesh sha256s of the objects of the model's training dataset."""
+    meta = _model_record(model_dir)
+    if "training_meshes" in meta:
+        rows = meta["training_meshes"]
+    elif "dataset" in meta:
+        rows = dataset_meshes(read_dataset(meta["dataset"]))
+    else:
+        raise ValueError(f"{model_dir}: the model does not record its training data")
+    return {r["id"] for r in rows}, {r["sha256"] for r in rows if r["sha256"]}
 
 
 def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
@@ -96,28 +111,6 @@ def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
         more = f" (and {len(seen) - 10} more)" if len(seen) > 10 else ""
         raise HeldOutError(f"{len(seen)} of the {len(entries)} meshes are in the model's "
                            f"training data: {', '.join(seen[:10])}{more}")
-
-
-class GroundTruth:
-    """Ground-truth outcome of grasps on one object in one state."""
-
-    def __init__(self, mesh, X_WO: np.ndarray, mu: float, cfg: EvalConfig,
-                 caster: MeshRayCaster | None = None) -> None:
-        self.caster = caster or MeshRayCaster(mesh)
-        self.collider = GripperCollider(cfg.gripper, mesh, X_WO)
-        self.X_OW = invert(X_WO)
-        self.mu, self.cfg = mu, cfg
-
-    def outcomes(self, X_WG: np.ndarray, rng: np.random.Generator
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Robust epsilon, collision-free and success (n,) of grasps X_WG (n, 4, 4)."""
-        X_OG = self.X_OW[None] @ X_WG
-        labels = robust_epsilon(self.caster, X_OG[:, :3, 3], X_OG[:, :3, 0], self.mu,
-                                self.cfg.gripper.max_width, rng, self.cfg.robust)
-        free = np.array([approach_clear(self.collider, X, self.cfg.approach_dist,
-                                        self.cfg.approach_step) for X in X_WG], dtype=bool)
-        success = (labels.robust_epsilon > self.cfg.threshold) & free
-        return labels.robust_epsilon, free, success
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -138,57 +131,49 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     from tqdm import tqdm
 
     cfg = cfg or EvalConfig()
-    if cfg.policy.sampler.gripper != cfg.gripper or \
-            cfg.policy.sampler.opening != cfg.gripper.max_width:
-        raise ValueError("EvalConfig: policy.sampler.gripper and .opening (the image sampler's "
-                         "jaw clearance) must be the evaluated gripper and its max_width")
     tune_cpu()
     entries = read_meshes(meshes_dir)
     check_held_out(model_dir, entries)
+    labels = cfg.labels or model_labels(model_dir)
     model = GraspQualityModel.load(model_dir)
-    baseline_path = Path(model_dir) / "baseline_logistic.json"
-    if not baseline_path.exists():
-        raise ValueError(f"{baseline_path}: missing; run `gqcnn analyze` on the model first")
-    baseline = LogisticBaseline.load(baseline_path)
-    policy = CEMPolicy(model, cfg.policy)
-    projection = ProjectionConfig()
-    meshes: dict[int, tuple] = {}
+    baseline = LogisticBaseline.load(model_dir)
+    policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
+        cfg.policy.sampler, gripper=labels.gripper))
+    policy = CEMPolicy(model, policy_cfg)
+    objects = ObjectCache(meshes_dir, entries)
     trials, gallery = [], []
     for t in tqdm(range(cfg.trials), desc="trials", unit="trial", disable=None):
         ss = np.random.SeedSequence([cfg.seed, t])
         r_state, r_noise, r_plan, r_cand, r_pick, r_gt = (np.random.default_rng(s)
                                                           for s in ss.spawn(6))
         state = sample_state(r_state, entries, cfg.state)
-        if state.object_index not in meshes:
-            mesh = load_entry_mesh(meshes_dir, entries[state.object_index], verify=True)
-            renderer = DepthRenderer(mesh)
-            meshes[state.object_index] = (mesh, renderer, MeshRayCaster(mesh, renderer.scene))
-        mesh, renderer, caster = meshes[state.object_index]
+        obj = objects[state.object_index]
         intr = state.intrinsics
-        depth, mask = renderer.render(state.X_WO, state.X_WC, intr)
+        depth, mask = obj.render(state.X_WO, state.X_WC, intr)
         image = apply_depth_noise(depth, r_noise) if cfg.noise else depth
-        truth = GroundTruth(mesh, state.X_WO, state.mu, cfg, caster)
         row = {"trial": t, "object": state.object_id, "mu": state.mu}
         t0 = time.perf_counter()
-        plan = policy.plan(image, intr, r_plan, mask)
+        d, m = check_depth_image(image, intr, mask)
+        filled = inpaint_depth(d, policy_cfg.sampler.inpaint_scale)  # once, for every policy
+        t_fill = time.perf_counter() - t0
+        plan = policy.plan_filled(filled, intr, r_plan, m, observed=d > 0)
         row["gqcnn"] = {"found": plan.found, "seconds": time.perf_counter() - t0,
                         "q": plan.q if plan.found else None}
-        chosen = {}
-        if plan.found:
-            chosen["gqcnn"] = plan.X_CG
         t0 = time.perf_counter()
-        cands = sample_antipodal_image(image, intr, r_cand, mask, cfg.policy.sampler)
-        t_cand = time.perf_counter() - t0
+        cands = sample_antipodal_filled(filled, intr, r_cand, m, policy_cfg.sampler,
+                                        observed=d > 0)
+        t_cand = t_fill + time.perf_counter() - t0
         n = len(cands)
         row["candidates"] = n
-        eps_all = free_all = succ_all = None
         if n:
             X_C = np.stack([grasp_pose(cands.row[i], cands.col[i], cands.angle[i],
                                        cands.depth[i], intr) for i in range(n)])
-            eps_all, free_all, succ_all = truth.outcomes(state.X_WC[None] @ X_C, r_gt)
-            filled = inpaint_depth(image)
-            crops = grasp_crops(filled, cands.image_grasps(intr, cfg.gripper.max_width),
-                                projection)
+            truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_C, r_gt,
+                                   labels)
+            eps_all, free_all, succ_all = truth.robust_epsilon, truth.collision_free, \
+                truth.success
+            crops = grasp_crops(filled, cands.image_grasps(intr, labels.gripper.max_width),
+                                policy_cfg.projection)
             t0 = time.perf_counter()
             q_lr = baseline.predict(crops[..., 0], cands.depth)
             k_lr = int(np.argmax(q_lr))
@@ -208,25 +193,27 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
         if plan.found:
-            eps, free, succ = truth.outcomes(state.X_WC[None] @ plan.X_CG[None], r_gt)
-            row["gqcnn"].update(robust_epsilon=float(eps[0]), collision_free=bool(free[0]),
-                                success=bool(succ[0]))
+            g = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ plan.X_CG[None],
+                               r_gt, labels)
+            row["gqcnn"].update(robust_epsilon=float(g.robust_epsilon[0]),
+                                collision_free=bool(g.collision_free[0]),
+                                success=bool(g.success[0]))
         else:
             row["gqcnn"].update(success=False, reason=plan.reason)
         trials.append(row)
         if len(gallery) < 12:
             gallery.append((image, plan, row))
-    report = summarize(trials, cfg)
+    report = summarize(trials, cfg, labels.threshold)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
-    (out / "report.json").write_text(json.dumps({**report, "trials": trials}, indent=1))
-    (out / "report.md").write_text(markdown(report))
+    write_json(out / "report.json", {**report, "trials": trials})
+    write_text(out / "report.md", markdown(report))
     _plots(out, report, gallery)
     return report
 
 
-def summarize(trials: list[dict], cfg: EvalConfig) -> dict:
+def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
     """Per policy: success rate with its 95 % interval, precision at q > 0.5, no-grasp rate,
     planning time median/p95; and a per-object table."""
     n = len(trials)
@@ -252,7 +239,7 @@ def summarize(trials: list[dict], cfg: EvalConfig) -> dict:
         o["trials"] += 1
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
-    return {"trials_run": n, "seed": cfg.seed, "threshold": cfg.threshold,
+    return {"trials_run": n, "seed": cfg.seed, "threshold": threshold,
             "policies": policies, "objects": objects}
 
 

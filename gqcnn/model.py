@@ -25,6 +25,8 @@ import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
+from dexgen.files import atomic_path, write_json
+
 
 @dataclass(frozen=True)
 class Architecture:
@@ -179,6 +181,20 @@ class Normalization:
     z_std: float
 
 
+def network_inputs(norm: Normalization, crops: np.ndarray,
+                   depths: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """The network's inputs from crops (N, S, S) or (N, S, S, 1) and grasp depths (N,), metres:
+    (N, 1, S, S) float32 channels_last images and (N, 1) depths, normalised by ``norm``. The one
+    place that normalises, for training and inference alike."""
+    im = np.asarray(crops, dtype=np.float32)
+    if im.ndim == 4:
+        im = im[..., 0]
+    im_t = torch.from_numpy((im - norm.im_mean) / norm.im_std).unsqueeze(1)
+    z_t = torch.from_numpy(((np.asarray(depths, dtype=np.float32) - norm.z_mean) / norm.z_std)
+                           .reshape(-1, 1))
+    return im_t.contiguous(memory_format=torch.channels_last), z_t
+
+
 class GraspQualityModel:
     """A trained GQ-CNN with its normalisation: ``predict(crops, depths) -> P(success)``."""
 
@@ -194,15 +210,8 @@ class GraspQualityModel:
         self.bf16 = bf16
 
     def inputs(self, crops: np.ndarray, depths: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """Normalised network inputs from crops (N, S, S) or (N, S, S, 1) and depths (N,)."""
-        im = np.asarray(crops, dtype=np.float32)
-        if im.ndim == 4:
-            im = im[..., 0]
-        n = self.norm
-        im_t = torch.from_numpy((im - n.im_mean) / n.im_std).unsqueeze(1)
-        z_t = torch.from_numpy(((np.asarray(depths, dtype=np.float32) - n.z_mean) / n.z_std)
-                               .reshape(-1, 1))
-        return im_t.contiguous(memory_format=torch.channels_last), z_t
+        """Normalised network inputs (:func:`network_inputs`) of crops and depths."""
+        return network_inputs(self.norm, crops, depths)
 
     @torch.no_grad()
     def predict(self, crops: np.ndarray, depths: np.ndarray, batch: int = 512) -> np.ndarray:
@@ -220,12 +229,11 @@ class GraspQualityModel:
     def save(self, model_dir: str | Path, extra: dict | None = None) -> None:
         d = Path(model_dir)
         d.mkdir(parents=True, exist_ok=True)
-        tmp = d / f".{self.WEIGHTS}.tmp"
-        torch.save(self.model.state_dict(), tmp)
-        tmp.replace(d / self.WEIGHTS)
+        with atomic_path(d / self.WEIGHTS) as tmp:
+            torch.save(self.model.state_dict(), tmp)
         meta = {"variant": self.variant, "normalization": asdict(self.norm),
                 "threshold": self.threshold, "bf16": self.bf16, **(extra or {})}
-        (d / self.META).write_text(json.dumps(meta, indent=1))
+        write_json(d / self.META, meta)
 
     @classmethod
     def load(cls, model_dir: str | Path) -> GraspQualityModel:

@@ -1,9 +1,13 @@
-"""``gqcnn plan MODEL --depth D.npy --intrinsics F [--segmask M.png] [--out PLAN.png]``.
+"""``gqcnn plan MODEL --depth D.npy --intrinsics F [--segmask M.png] [--out PLAN.png]
+[--config POLICY.yaml]``.
 
 Plans a grasp with the CEM policy on a depth image (``.npy``, metres, (H, W) or (H, W, 1), holes
 as 0 or NaN), prints it as JSON on standard output and, with ``--out``, writes a PNG of the depth
 image with the grasp drawn. The intrinsics are our JSON (fx, fy, cx, cy, width, height) or a
 gqcnn / perception ``.intr`` file; the mask is an image whose nonzero pixels are the object.
+``--config`` reads a :class:`~gqcnn.policy.PolicyConfig` YAML (keys left out keep their defaults,
+e.g. ``sampler: {num_samples: 100}``); ``--num-seeds``, ``--iters``, ``--opening`` (the gripper's
+``max_width``) and ``--[no-]clearance``, when given, override it.
 
 Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on bad inputs
 (``gqcnn: error: ...`` on standard error). :func:`plan_files` is the same as a function.
@@ -12,6 +16,7 @@ Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import sys
@@ -23,11 +28,11 @@ import numpy as np
 import torch
 
 from dexgen.camera import Intrinsics
+from dexgen.config import ConfigError, load_config
 
 from .cpu import tune_cpu
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PlanResult, PolicyConfig
-from .sampling import SamplerConfig
 
 log = logging.getLogger(__name__)
 
@@ -43,13 +48,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--segmask", metavar="MASK.png", help="object mask (nonzero = object)")
     parser.add_argument("--out", metavar="PLAN.png", help="write the grasp drawn on the depth")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--num-seeds", type=int, default=SamplerConfig().num_samples,
-                        help="seed candidates (default %(default)s)")
-    parser.add_argument("--iters", type=int, default=PolicyConfig().num_iters,
-                        help="CEM iterations (default %(default)s)")
-    parser.add_argument("--opening", type=float, default=SamplerConfig().opening,
-                        help="gripper opening in metres (default %(default)s)")
-    parser.add_argument("--clearance", action=argparse.BooleanOptionalAction, default=True,
+    parser.add_argument("--config", metavar="POLICY.yaml",
+                        help="policy config (YAML, a PolicyConfig; missing keys take the "
+                             "defaults); the flags below, when given, override it")
+    parser.add_argument("--num-seeds", type=int, default=None,
+                        help=f"seed candidates (default {DEFAULT_POLICY.sampler.num_samples})")
+    parser.add_argument("--iters", type=int, default=None,
+                        help=f"CEM iterations (default {DEFAULT_POLICY.num_iters})")
+    parser.add_argument("--opening", type=float, default=None,
+                        help="gripper opening (its max_width) in metres (default "
+                             f"{DEFAULT_POLICY.sampler.gripper.max_width})")
+    parser.add_argument("--clearance", action=argparse.BooleanOptionalAction, default=None,
                         help="cap grasp depths so the opened gripper clears the observed surface "
                              "(default on)")
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
@@ -156,6 +165,25 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
     return result
 
 
+def policy_config(args: argparse.Namespace) -> PolicyConfig:
+    """The policy of ``gqcnn plan``: ``--config`` (or the defaults) with the flags given on top;
+    raises ``ConfigError`` for a bad file (naming it and the key), ``ValueError`` for a bad
+    flag value."""
+    cfg = DEFAULT_POLICY if args.config is None else load_config(PolicyConfig, args.config)
+    sampler = cfg.sampler
+    if args.num_seeds is not None:
+        sampler = dataclasses.replace(sampler, num_samples=args.num_seeds)
+    if args.clearance is not None:
+        sampler = dataclasses.replace(sampler, clearance=args.clearance)
+    if args.opening is not None:
+        sampler = dataclasses.replace(
+            sampler, gripper=dataclasses.replace(sampler.gripper, max_width=args.opening))
+    cfg = dataclasses.replace(cfg, sampler=sampler)
+    if args.iters is not None:
+        cfg = dataclasses.replace(cfg, num_iters=args.iters)
+    return cfg
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         if args.threads is not None:
@@ -163,11 +191,12 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(f"--threads must be >= 1, got {args.threads}")
             torch.set_num_threads(args.threads)
         tune_cpu()
-        cfg = PolicyConfig(sampler=SamplerConfig(num_samples=args.num_seeds,
-                                                 opening=args.opening, clearance=args.clearance),
-                           num_iters=args.iters)
+        cfg = policy_config(args)
         result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
                             args.seed, cfg, args.bf16)
+    except ConfigError as exc:  # names the file and the key
+        print(f"gqcnn: error: bad --config: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2

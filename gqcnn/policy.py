@@ -1,6 +1,7 @@
 """The cross-entropy (CEM) grasping policy of Dex-Net 2.0 on a depth image.
 
-1. Validate the image (:func:`gqcnn.sampling.check_depth_image`) and inpaint its holes.
+1. Validate the image (:func:`gqcnn.depth_image.check_depth_image`) and inpaint its holes
+   (:meth:`CEMPolicy.plan`; :meth:`CEMPolicy.plan_filled` starts from an inpainted image).
 2. Draw ``sampler.num_samples`` (250) antipodal seed candidates
    (:func:`gqcnn.sampling.sample_antipodal_filled`).
 3. Score them with the GQ-CNN: each candidate's grasp-aligned crop is cut exactly as the training
@@ -9,9 +10,10 @@
    batch, normalised by the model's statistics, with the grasp depth as the pose input.
 4. ``num_iters`` (3) times: keep the top ``elite_frac`` (25 %) of the last batch, fit a Gaussian
    mixture of ``ceil(gmm_component_frac x elites)`` components (sklearn, full covariances, a
-   seed drawn from the policy's generator) over the standardised features (jaw endpoints and
-   depth), draw ``num_gmm_samples`` (50) new candidates, drop the invalid ones (outside the image
-   margin or the mask, wider than the opening; capped redraws) and score them.
+   seed drawn from the policy's generator) over the standardised features (:func:`cem_features`:
+   jaw endpoints and depth), draw ``num_gmm_samples`` (50) new candidates, drop the invalid ones
+   (:func:`candidates_from_features`: outside the image margin or the mask, wider than the
+   gripper's opening, no clear depth; capped redraws) and score them.
 5. Return the best grasp scored in any iteration (gqcnn returns the best of the last batch; the
    best of all is never worse), as a :class:`PlanResult`: centre pixel, angle, depth, width, q,
    the 6-DoF pose ``X_CG`` in the camera frame and its crop; or ``found=False`` with a reason.
@@ -43,22 +45,20 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import ThreadpoolController
 
 from dexgen.camera import Intrinsics
-from dexgen.project import ProjectionConfig, grasp_crops
+from dexgen.project import ProjectionConfig, grasp_crops, wrap_axis_angle
 
+from .candidates import ImageCandidates, concat_candidates, empty_candidates
+from .depth_image import check_depth_image, inpaint_depth
+from .edges import jaw_width, valid_centres
 from .model import GraspQualityModel
-from .sampling import (
-    ImageCandidates,
-    SamplerConfig,
-    candidates_from_features,
-    check_depth_image,
-    inpaint_depth,
-    sample_antipodal_filled,
-)
+from .sampling import DEFAULT_PROJECTION, SamplerConfig, depth_range, sample_antipodal_filled
 
 log = logging.getLogger(__name__)
 
 #: Smallest standard deviation of each CEM feature (px, px, px, px, m) when standardising.
 FEATURE_STD_FLOOR = np.array([1.0, 1.0, 1.0, 1.0, 1e-3])
+
+DEFAULT_SAMPLER = SamplerConfig()
 
 
 @dataclass(frozen=True)
@@ -147,6 +147,48 @@ def grasp_pose(row: float, col: float, angle: float, depth: float,
     return X
 
 
+def cem_features(cands: ImageCandidates) -> np.ndarray:
+    """(n, 5) float64 — (p1 row, p1 col, p2 row, p2 col, depth) of candidates, Dex-Net's CEM
+    features, the endpoints ordered along the axis direction (cos angle, sin angle)."""
+    c, s = np.cos(cands.angle), np.sin(cands.angle)
+    forward = (cands.p2[:, 1] - cands.p1[:, 1]) * c + (cands.p2[:, 0] - cands.p1[:, 0]) * s >= 0
+    a = np.where(forward[:, None], cands.p1, cands.p2)
+    b = np.where(forward[:, None], cands.p2, cands.p1)
+    return np.column_stack([a, b, cands.depth])
+
+
+def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,
+                             mask: np.ndarray | None = None,
+                             cfg: SamplerConfig = DEFAULT_SAMPLER,
+                             projection: ProjectionConfig = DEFAULT_PROJECTION,
+                             surface: np.ndarray | None = None) -> ImageCandidates:
+    """The valid candidates among CEM feature vectors (n, 5) (:func:`cem_features`) in a filled
+    depth image (H, W), with an optional mask (H, W) bool.
+
+    Each grasp's depth is clipped into :func:`gqcnn.sampling.depth_range` at its new centre (the
+    range the seeds were drawn from; ``surface``, the :func:`gqcnn.clearance.clearance_surface`
+    of ``filled``, made when None); it is kept when some depth clears the scene, its endpoints
+    are at least ``min_dist_px`` apart, its jaw width at that depth fits the gripper's opening
+    and its centre lies inside the border margin and the mask. The normals are zero (the
+    endpoints of a resampled grasp need not lie on an edge).
+    """
+    f = np.asarray(features, dtype=np.float64).reshape(-1, 5)
+    f = f[np.all(np.isfinite(f), axis=1)]
+    p1, p2 = f[:, 0:2], f[:, 2:4]
+    row, col = (p1[:, 0] + p2[:, 0]) / 2.0, (p1[:, 1] + p2[:, 1]) / 2.0
+    lo, hi = depth_range(filled, surface, p1, p2, intrinsics, cfg)
+    clear = ~np.isnan(hi)
+    depth = np.clip(f[:, 4], lo, np.where(clear, np.maximum(hi, lo), lo))
+    width = jaw_width(p1, p2, depth, intrinsics)
+    dist = np.linalg.norm(p2 - p1, axis=1)
+    ok = (dist >= cfg.min_dist_px) & (width <= cfg.gripper.max_width) & clear
+    ok &= valid_centres(row, col, filled.shape, cfg.margin_px(projection), mask)
+    d = p2[ok] - p1[ok]
+    zeros = np.zeros_like(d)
+    return ImageCandidates(p1[ok], p2[ok], zeros, zeros.copy(), row[ok], col[ok],
+                           wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1])), depth[ok], width[ok])
+
+
 def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> GraspQualityModel:
     """The model as the policy runs it; ``bf16`` (default: the model's setting) picks the
     precision. In bf16 the network is a bf16 copy run under the model's bf16 autocast: the same
@@ -185,13 +227,15 @@ def _no_candidate_reason(cands: ImageCandidates, cfg: SamplerConfig, masked: boo
     if cands.num_pairs == 0:
         return (f"{cands.num_edge_pixels} edge pixels{where} but no antipodal pair under "
                 f"mu = {cfg.friction_coef} within the opening")
-    return (f"{cands.num_pairs} antipodal pairs, none narrower than the {cfg.opening} m opening "
-            "with its centre inside the image margin" + (" and the mask" if masked else "")
+    return (f"{cands.num_pairs} antipodal pairs, none narrower than the "
+            f"{cfg.gripper.max_width} m opening with its centre inside the image margin"
+            + (" and the mask" if masked else "")
             + (" and the opened gripper clear of the observed surface" if cfg.clearance else ""))
 
 
 class CEMPolicy:
-    """Dex-Net 2.0's cross-entropy policy: ``plan(depth, intrinsics, rng, mask) -> PlanResult``.
+    """Dex-Net 2.0's cross-entropy policy: ``plan(depth, intrinsics, rng, mask) -> PlanResult``
+    (or ``plan_filled`` on an image already checked and inpainted).
 
     ``model`` scores the crops, in bf16 or fp32 as ``bf16`` says (default: as the model was
     saved; see :func:`inference_model`).
@@ -205,7 +249,7 @@ class CEMPolicy:
     def score(self, filled: np.ndarray, cands: ImageCandidates,
               intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
         """(q (n,) float32, crops (n, 32, 32, 1) float32) of candidates in a filled image."""
-        ig = cands.image_grasps(intrinsics, self.cfg.sampler.opening)
+        ig = cands.image_grasps(intrinsics, self.cfg.sampler.gripper.max_width)
         crops = grasp_crops(filled, ig, self.cfg.projection)
         with torch.inference_mode():
             q = self.model.predict(crops, ig.depth.astype(np.float32), batch=self.cfg.batch)
@@ -231,7 +275,7 @@ class CEMPolicy:
                 gmm.fit(x)
             except ValueError as exc:  # a degenerate fit (sklearn's message): stop refining
                 log.info("GMM fit failed (%s): no resampling", exc)
-                return candidates_from_features(np.zeros((0, 5)), filled, intrinsics)
+                return empty_candidates()
         parts: list[ImageCandidates] = []
         count = 0
         for _ in range(cfg.max_resample_rounds):
@@ -246,8 +290,8 @@ class CEMPolicy:
             if count >= cfg.num_gmm_samples:
                 break
         if not parts:
-            return candidates_from_features(np.zeros((0, 5)), filled, intrinsics)
-        return _concat(parts)
+            return empty_candidates()
+        return concat_candidates(parts)
 
     def plan(self, depth: np.ndarray, intrinsics: Intrinsics,
              rng: np.random.Generator | int | None = 0,
@@ -263,17 +307,31 @@ class CEMPolicy:
 
         Raises ``ValueError`` on bad inputs; returns ``found=False`` when there is no grasp.
         """
+        d, m = check_depth_image(depth, intrinsics, mask)
+        filled = inpaint_depth(d, self.cfg.sampler.inpaint_scale)
+        return self.plan_filled(filled, intrinsics, rng, m, observed=d > 0)
+
+    def plan_filled(self, filled: np.ndarray, intrinsics: Intrinsics,
+                    rng: np.random.Generator | int | None = 0, mask: np.ndarray | None = None,
+                    observed: np.ndarray | None = None) -> PlanResult:
+        """Plan a grasp on a checked, inpainted depth image (as :meth:`plan` after
+        :func:`~gqcnn.depth_image.check_depth_image` and
+        :func:`~gqcnn.depth_image.inpaint_depth`; the inputs are trusted).
+
+        filled : (H, W) float32 — metres, every pixel > 0; intrinsics : of this image;
+        rng : a Generator or a seed; mask : (H, W) bool, optional — the object;
+        observed : (H, W) bool, optional — the pixels that had a reading (``depth > 0`` before
+        inpainting): contacts are only taken there.
+        """
         cfg = self.cfg
         if not isinstance(rng, np.random.Generator):
             rng = np.random.default_rng(rng)
-        d, m = check_depth_image(depth, intrinsics, mask)
-        if m is not None and not m.any():
+        if mask is not None and not mask.any():
             return _not_found("the segmentation mask is empty")
-        filled = inpaint_depth(d, cfg.sampler.inpaint_scale)
-        cands = sample_antipodal_filled(filled, intrinsics, rng, m, cfg.sampler, cfg.projection,
-                                        observed=d > 0)
+        cands = sample_antipodal_filled(filled, intrinsics, rng, mask, cfg.sampler,
+                                        cfg.projection, observed=observed)
         if len(cands) == 0:
-            return _not_found(_no_candidate_reason(cands, cfg.sampler, m is not None))
+            return _not_found(_no_candidate_reason(cands, cfg.sampler, mask is not None))
         num_candidates = len(cands)
         q, crops = self.score(filled, cands, intrinsics)
         evaluations = len(q)
@@ -283,7 +341,7 @@ class CEMPolicy:
         for _ in range(cfg.num_iters):
             n_elite = max(math.ceil(cfg.elite_frac * len(cands)), 1)
             elite = np.argsort(-q, kind="stable")[:n_elite]
-            new = self._resample(cands.features()[elite], filled, intrinsics, m, rng)
+            new = self._resample(cem_features(cands)[elite], filled, intrinsics, mask, rng)
             if len(new) == 0:
                 log.info("CEM iteration %d: no valid sample, stopping", iterations + 1)
                 break
@@ -298,15 +356,10 @@ class CEMPolicy:
         g, q_best, crop = best
         row, col, angle, z = float(g.row[0]), float(g.col[0]), float(g.angle[0]), float(g.depth[0])
         return PlanResult(True, "ok", row, col, angle, z, float(g.width[0]),
-                          cfg.sampler.opening * intrinsics.fx / z, q_best,
+                          cfg.sampler.gripper.max_width * intrinsics.fx / z, q_best,
                           g.p1[0].copy(), g.p2[0].copy(),
                           grasp_pose(row, col, angle, z, intrinsics), crop.copy(),
                           num_candidates, evaluations, iterations)
-
-
-def _concat(parts: list[ImageCandidates]) -> ImageCandidates:
-    names = ("p1", "p2", "n1", "n2", "row", "col", "angle", "depth", "width")
-    return ImageCandidates(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
 
 
 def plan_grasp(model: GraspQualityModel, depth: np.ndarray, intrinsics: Intrinsics,

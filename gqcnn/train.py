@@ -1,13 +1,15 @@
 """Training a GQ-CNN with Dex-Net 2.0's recipe, checkpoints and resume.
 
 SGD with momentum 0.9, base learning rate 0.01 decayed by 0.95 every ``decay_epochs`` (0.66) of an
-epoch (staircase), L2 weight decay 5e-4, batch 64, cross-entropy on label = robust epsilon > 0.002
-(and collision-free), optionally class-weighted. Every epoch draws its shard order and its
+epoch (staircase), L2 weight decay 5e-4, batch 64, cross-entropy on the dataset's own label
+(robust epsilon above the threshold of its label config, and collision-free), optionally
+class-weighted. Every epoch draws its shard order and its
 augmentation from ``SeedSequence([seed, epoch, ...])`` and the weights start from
 ``torch.manual_seed(seed)``, so a run resumed from the checkpoint of epoch k ends with the same
 weights as an uninterrupted one. The model directory holds ``model.pt`` / ``model.json`` (weights,
 variant, normalisation), ``config.yaml`` (the resolved config), ``history.csv`` (per-epoch
-metrics) and ``checkpoint.pt`` (the last epoch's full state).
+metrics), ``checkpoint.pt`` (the last epoch's full state) and ``baseline_logistic.json``, the
+logistic-regression baseline fitted on the same training split when training ends.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from __future__ import annotations
 import csv
 import logging
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,10 +26,14 @@ import torch
 from torch import nn
 
 from dexgen.config import dump_config, to_dict
+from dexgen.files import atomic_path
+from dexgen.labels import dataset_labels
+from dexgen.shards import dataset_meshes
 
+from .baseline import BASELINE_FILE, fit_baseline
 from .cpu import tune_cpu
-from .data import AugmentConfig, Batch, ShardDataset, augment, normalization
-from .model import GraspQualityModel, Normalization, build_model
+from .data import AugmentConfig, ShardDataset, augment, normalization
+from .model import GraspQualityModel, Normalization, build_model, network_inputs
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +50,6 @@ class TrainConfig:
     decay_rate: float = 0.95
     decay_epochs: float = 0.66
     weight_decay: float = 0.0005
-    threshold: float = 0.002
     require_collision_free: bool = True
     weighted_loss: bool = False
     split: str = "object"
@@ -57,6 +61,8 @@ class TrainConfig:
     max_shards_in_memory: int = 2
     max_train_samples_per_epoch: int = 0
     tensorboard: bool = False
+    #: Training rows (shard order) that the logistic-regression baseline is fitted on.
+    baseline_rows: int = 100_000
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
@@ -75,25 +81,26 @@ def use_bf16(precision: str) -> bool:
     return precision == "bf16" or (precision == "auto" and cpu_has_bf16())
 
 
-def to_tensors(batch: Batch, norm: Normalization) -> tuple[torch.Tensor, torch.Tensor,
-                                                           torch.Tensor]:
-    im = torch.from_numpy((batch.images.astype(np.float32) - norm.im_mean) / norm.im_std)
-    z = torch.from_numpy(((batch.depths.astype(np.float32) - norm.z_mean) / norm.z_std)[:, None])
-    return (im.unsqueeze(1).contiguous(memory_format=torch.channels_last), z,
-            torch.from_numpy(batch.labels))
+def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardDataset,
+                                                                       ShardDataset]:
+    """The (train, validation) splits of a dataset as the training config defines them."""
+    common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
+                  validation_fraction=cfg.validation_fraction, seed=cfg.seed,
+                  max_shards=cfg.max_shards_in_memory)
+    return (ShardDataset(dataset_dir, "train", **common),
+            ShardDataset(dataset_dir, "validation", **common))
 
 
-@torch.no_grad()
-def predict_split(model: nn.Module, ds: ShardDataset, norm: Normalization, bf16: bool,
+def predict_split(model: GraspQualityModel, ds: ShardDataset, bf16: bool | None = None,
                   batch_size: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """P(success), labels and robust epsilon of every row of a split, in shard order."""
-    model.eval()
+    """P(success), labels and robust epsilon of every row of a split, in shard order
+    (``bf16``: the precision, default the model's)."""
+    if bf16 is not None and bf16 != model.bf16:
+        model = GraspQualityModel(model.model, model.variant, model.norm, model.threshold, bf16)
+    model.model.eval()
     probs, labels, quality = [], [], []
     for b in ds.batches(batch_size):
-        im, z, y = to_tensors(b, norm)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            logits = model(im, z)
-        probs.append(torch.softmax(logits.float(), 1)[:, 1].numpy())
+        probs.append(model.predict(b.images, b.depths, batch=batch_size))
         labels.append(b.labels)
         quality.append(b.quality)
     if not probs:
@@ -102,9 +109,8 @@ def predict_split(model: nn.Module, ds: ShardDataset, norm: Normalization, bf16:
 
 
 def _save_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
 
 
 def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
@@ -119,12 +125,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         torch.set_num_threads(cfg.threads)
     tune_cpu()  # subnormals flushed to zero; freed activations kept in the heap
     bf16 = use_bf16(cfg.precision)
-    common = dict(split_kind=cfg.split, threshold=cfg.threshold,
-                  require_collision_free=cfg.require_collision_free,
-                  validation_fraction=cfg.validation_fraction, seed=cfg.seed,
-                  max_shards=cfg.max_shards_in_memory)
-    train_ds = ShardDataset(dataset_dir, "train", **common)
-    val_ds = ShardDataset(dataset_dir, "validation", **common)
+    train_ds, val_ds = split_datasets(cfg, dataset_dir)
+    labels = dataset_labels(train_ds.manifest, str(Path(dataset_dir) / "manifest.json"))
     if len(train_ds) == 0:
         raise ValueError(f"{dataset_dir}: the training split is empty")
     ckpt_path = out / "checkpoint.pt"
@@ -161,7 +163,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     if cfg.weighted_loss and 0 < positive < 1:
         weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
     dump_config(cfg, out / "config.yaml")
-    seen_meshes = _training_meshes(train_ds.manifest)
+    seen_meshes = dataset_meshes(train_ds.manifest)
     writer = None
     if cfg.tensorboard:
         try:
@@ -170,7 +172,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             writer = SummaryWriter(str(out / "tensorboard"))
         except ImportError:
             log.warning("tensorboard is not installed: no TensorBoard logs")
+    trained = False
     for epoch in range(start, cfg.epochs):
+        trained = True
         model.train()
         rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, epoch, 0]))
         aug_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, epoch, 1]))
@@ -182,7 +186,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             if seen >= per_epoch:
                 break
             b = augment(b, aug_rng, cfg.augment)
-            im, z, y = to_tensors(b, norm)
+            im, z = network_inputs(norm, b.images, b.depths)
+            y = torch.from_numpy(b.labels)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 logits = model(im, z)
             loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
@@ -198,7 +203,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             bar.set_postfix(loss=f"{loss_sum / seen:.4f}", acc=f"{correct / seen:.3f}")
         bar.close()
         train_time = time.perf_counter() - t0
-        p, lab, _ = predict_split(model, val_ds, norm, bf16)
+        current = GraspQualityModel(model, cfg.variant, norm, labels.threshold, bf16)
+        p, lab, _ = predict_split(current, val_ds)
         eps = 1e-7
         val_loss = float(-np.mean(lab * np.log(p + eps) + (1 - lab) * np.log(1 - p + eps))) \
             if len(p) else float("nan")
@@ -213,10 +219,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             for k, v in row.items():
                 writer.add_scalar(k, v, epoch + 1)
         _write_history(out / "history.csv", history)
-        GraspQualityModel(model, cfg.variant, norm, cfg.threshold, bf16).save(
-            out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
-                  "train_positive_rate": positive, "epochs_done": epoch + 1,
-                  "training_meshes": seen_meshes})
+        current.save(out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
+                           "labels": to_dict(labels), "train_positive_rate": positive,
+                           "epochs_done": epoch + 1, "training_meshes": seen_meshes})
         _save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
                                      "scheduler": sched.state_dict(), "history": history,
                                      "epoch": epoch + 1, "config": to_dict(cfg),
@@ -225,27 +230,16 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             break
     if writer is not None:
         writer.close()
+    if history and history[-1]["epoch"] == cfg.epochs and (
+            trained or not (out / BASELINE_FILE).exists()):
+        fit_baseline(train_ds, cfg.baseline_rows).save(out / BASELINE_FILE)
     return {"history": history, "normalization": asdict(norm), "bf16": bf16,
             "train_positive_rate": positive, "train_rows": len(train_ds),
             "validation_rows": len(val_ds)}
 
 
-def _training_meshes(manifest: dict) -> list[dict]:
-    """(id, sha256) of every object of the dataset (both splits), for held-out checks."""
-    from dexgen.meshes import read_manifest as read_meshes
-
-    ids = {o["id"] for o in manifest["objects"]}
-    try:
-        shas = {e.id: e.sha256 for e in read_meshes(manifest["meshes_dir"]) if e.id in ids}
-    except (FileNotFoundError, ValueError):
-        shas = {}
-    return [{"id": i, "sha256": shas.get(i, "")} for i in sorted(ids)]
-
-
 def _write_history(path: Path, history: list[dict]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(history[0]))
         w.writeheader()
         w.writerows(history)
-    os.replace(tmp, path)

@@ -1,4 +1,4 @@
-"""The ``gqcnn train`` and ``gqcnn analyze`` subcommands."""
+"""The ``gqcnn train``, ``baseline``, ``analyze`` and ``evaluate`` subcommands."""
 
 from __future__ import annotations
 
@@ -6,10 +6,11 @@ import argparse
 import json
 import sys
 
+from dexgen.command import fail
+
 
 def _fail(message: str) -> int:
-    sys.stderr.write(f"gqcnn: error: {message}\n")
-    return 2
+    return fail("gqcnn", message)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -28,6 +29,21 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _baseline(args: argparse.Namespace) -> int:
+    from .analysis import training_config
+    from .baseline import BASELINE_FILE, fit_baseline
+    from .train import split_datasets
+
+    try:
+        tc = training_config(args.model)
+        fit_baseline(split_datasets(tc, args.dataset)[0], tc.baseline_rows).save(
+            f"{args.model}/{BASELINE_FILE}")
+    except (ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    sys.stderr.write(f"wrote {args.model}/{BASELINE_FILE}\n")
+    return 0
+
+
 def _analyze(args: argparse.Namespace) -> int:
     from .analysis import analyze
 
@@ -42,9 +58,17 @@ def _analyze(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from dexgen.config import ConfigError, load_config
+
     from .evaluate import EvalConfig, HeldOutError, evaluate
 
-    cfg = dataclasses.replace(EvalConfig(), trials=args.trials, seed=args.seed)
+    try:
+        cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
+        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed))
+                     if v is not None}
+        cfg = dataclasses.replace(cfg, **overrides)
+    except ConfigError as exc:
+        return _fail(str(exc))
     try:
         report = evaluate(args.model, args.meshes, args.out, cfg)
     except HeldOutError as exc:
@@ -66,14 +90,21 @@ def register(sub) -> None:
     t.add_argument("--out", required=True, help="model directory")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     t.set_defaults(func=_train)
-    a = sub.add_parser("analyze", help="validation metrics, plots and the baseline")
+    b = sub.add_parser("baseline", help="(re)fit the logistic-regression baseline of a model "
+                       "(training does this when it ends)")
+    b.add_argument("model")
+    b.add_argument("dataset")
+    b.set_defaults(func=_baseline)
+    a = sub.add_parser("analyze", help="validation metrics and plots of a model and its baseline")
     a.add_argument("model")
     a.add_argument("dataset")
     a.set_defaults(func=_analyze)
     e = sub.add_parser("evaluate", help="evaluate the policy and baselines on held-out meshes")
     e.add_argument("model")
     e.add_argument("--meshes", required=True, help="a mesh folder (dexgen meshes import/generate)")
-    e.add_argument("--trials", type=int, default=100)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--config", metavar="YAML", help="an evaluation config (EvalConfig: trials, "
+                   "seed, noise, state, labels, policy); what it omits takes the defaults")
+    e.add_argument("--trials", type=int, default=None, help="trials (default: the config's, 100)")
+    e.add_argument("--seed", type=int, default=None, help="seed (default: the config's, 0)")
     e.add_argument("--out", default="data/evaluations/default")
     e.set_defaults(func=_evaluate)

@@ -1,10 +1,13 @@
 """Strict config loading and the scene commands of the ``dexgen`` CLI."""
 
+import dataclasses
+
 import pytest
 import yaml
 
 from dexgen.cli import main
-from dexgen.config import ConfigError, SceneConfig, dump_config, load_config, to_dict
+from dexgen.config import ConfigError, dump_config, from_dict, load_config, to_dict
+from dexgen.state import SceneConfig
 
 
 def test_strict_loader_names_key_and_file(tmp_path):
@@ -16,14 +19,66 @@ def test_strict_loader_names_key_and_file(tmp_path):
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=r"scene.yaml: unknown key 'state.colour'"):
         load_config(SceneConfig, path)
-    del data["state"]["colour"], data["state"]["friction_std"]
-    path.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match=r"missing key 'state.friction_std'"):
-        load_config(SceneConfig, path)
+    del data["state"]["colour"]
     data["state"]["friction_std"] = "wide"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=r"'state.friction_std' must be a number"):
         load_config(SceneConfig, path)
+
+
+def test_missing_keys_take_the_defaults(tmp_path):
+    path = tmp_path / "partial.yaml"
+    path.write_text("state:\n  friction_std: 0.2\n")
+    cfg = load_config(SceneConfig, path)
+    assert cfg.state.friction_std == 0.2
+    assert cfg.state.friction_mean == SceneConfig().state.friction_mean
+    assert cfg.meshes_dir == SceneConfig().meshes_dir
+    path.write_text("")  # an empty file is every default
+    assert load_config(SceneConfig, path) == SceneConfig()
+
+
+def test_required_fields_and_dataclass_checks_are_config_errors():
+    @dataclasses.dataclass(frozen=True)
+    class Needs:
+        size: int
+        rate: float = 0.5
+
+        def __post_init__(self):
+            if self.rate <= 0:
+                raise ValueError(f"rate must be positive, got {self.rate}")
+
+    with pytest.raises(ConfigError, match=r"x.yaml: missing required key 'size'"):
+        from_dict(Needs, {"rate": 1.0}, "x.yaml")
+    with pytest.raises(ConfigError, match=r"x.yaml: .*rate must be positive"):
+        from_dict(Needs, {"size": 1, "rate": -1.0}, "x.yaml")
+
+
+def test_shipped_configs_hold_only_overrides():
+    from dexgen.pipeline import DatasetConfig
+    from gqcnn.train import TrainConfig
+
+    default = load_config(DatasetConfig, "configs/default.yaml")
+    assert default == DatasetConfig()
+    smoke = load_config(DatasetConfig, "configs/smoke.yaml")
+    assert smoke.labels.robust.num_samples == 10 and smoke.labels.gripper == default.labels.gripper
+    shipped = (("configs/default.yaml", DatasetConfig), ("configs/smoke.yaml", DatasetConfig),
+               ("configs/train.yaml", TrainConfig), ("configs/scene.yaml", SceneConfig))
+    for path, cls in shipped:
+        written = yaml.safe_load(open(path)) or {}
+        assert not _repeated_defaults(written, to_dict(cls())), path
+    assert _repeated_defaults({"epochs": 10, "augment": {"enabled": True}},
+                              to_dict(TrainConfig())) == [".epochs", ".augment.enabled"]
+
+
+def _repeated_defaults(data: dict, ref: dict, where: str = "") -> list[str]:
+    """The keys of ``data`` whose value is the default ``ref`` holds."""
+    out = []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out += _repeated_defaults(v, ref[k], f"{where}.{k}")
+        elif v == ref[k]:
+            out.append(f"{where}.{k}")
+    return out
 
 
 def test_shipped_scene_config_loads():

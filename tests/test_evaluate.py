@@ -3,39 +3,14 @@
 import dataclasses
 import json
 
-import numpy as np
 import pytest
-import trimesh
 
-from dexgen.transforms import make_pose
-from gqcnn.baseline import fit_logistic
-from gqcnn.data import ShardDataset
-from gqcnn.evaluate import EvalConfig, GroundTruth, HeldOutError, evaluate, wilson_interval
+from dexgen.labels import dataset_labels
+from dexgen.shards import read_manifest
+from gqcnn.baseline import BASELINE_FILE, LogisticBaseline
+from gqcnn.evaluate import EvalConfig, HeldOutError, evaluate, model_labels, wilson_interval
 from gqcnn.policy import PolicyConfig
 from gqcnn.train import TrainConfig, train
-
-
-def grasp_frame(center, axis, approach=(0.0, 0.0, -1.0)):
-    x = np.asarray(axis, float) / np.linalg.norm(axis)
-    z = np.asarray(approach, float)
-    return make_pose(np.stack([x, np.cross(z, x), z], axis=1), center)
-
-
-def test_success_of_known_grasps_on_a_box():
-    box = trimesh.creation.box((0.03, 0.08, 0.04))  # 3 cm across, 8 cm long, 4 cm tall
-    X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])
-    truth = GroundTruth(box, X_WO, 0.5, EvalConfig())
-    rng = np.random.default_rng(0)
-    X = np.stack([grasp_frame([0, 0, 0.025], [1, 0, 0]),  # across the 3 cm side: success
-                  grasp_frame([0, 0, 0.025], [0, 1, 0]),  # along the 8 cm side: too wide
-                  grasp_frame([0, 0, 0.002], [1, 0, 0]),  # fingertips through the table
-                  grasp_frame([0, 0, 0.025], [1, 1, 0])])  # jaws on the vertical edges
-    eps, free, success = truth.outcomes(X, rng)
-    assert success.tolist() == [True, False, False, False]
-    assert eps[0] > 0.002 and free[0]
-    assert eps[1] == 0.0  # the jaws cannot close on 8 cm
-    assert not free[2] and eps[2] > 0.002  # good contacts, but the gripper hits the table
-    assert eps[3] < 0.002
 
 
 def test_wilson_interval():
@@ -49,10 +24,17 @@ def tiny_model(smoke_dataset, tmp_path_factory):
     data, meshes = smoke_dataset
     out = tmp_path_factory.mktemp("model")
     train(TrainConfig(variant="small", epochs=1, batch_size=16, precision="fp32"), data, out)
-    ds = ShardDataset(data, "train")
-    b = next(ds.batches(len(ds)))
-    fit_logistic(b.images, b.depths, b.labels, iterations=50).save(out / "baseline_logistic.json")
     return out
+
+
+def test_training_leaves_the_baseline_and_the_dataset_labels(tiny_model, smoke_dataset):
+    data, _ = smoke_dataset
+    assert (tiny_model / BASELINE_FILE).exists()
+    base = LogisticBaseline.load(tiny_model)  # a model folder or the file itself
+    assert base.theta.shape == (8 * 8 + 2,)
+    labels = dataset_labels(read_manifest(data))
+    assert model_labels(tiny_model) == labels
+    assert labels.robust.num_samples == 10  # the smoke config's, not the default 25
 
 
 def test_refuses_meshes_of_the_training_data(tiny_model, smoke_dataset, tmp_path):

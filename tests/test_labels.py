@@ -7,7 +7,8 @@ import trimesh
 from dexgen.antipodal import AntipodalConfig, close_jaws, is_antipodal, sample_antipodal
 from dexgen.collision import approach_frames, collision_free
 from dexgen.gripper import GripperCollider, GripperConfig, gripper_boxes
-from dexgen.labels import LabelConfig, label_object
+from dexgen.labels import LabelConfig, grasp_outcomes, is_positive, label_object
+from dexgen.objects import GraspObject
 from dexgen.raycast import MeshRayCaster
 from dexgen.robust import RobustConfig, contact_epsilon, robust_epsilon
 from dexgen.transforms import make_pose
@@ -123,3 +124,33 @@ def test_same_seed_same_grasps_and_labels():
     assert np.array_equal(a.collision_free, b.collision_free)
     assert not np.array_equal(a.grasps.centers, c.grasps.centers)
     assert a.table_parallel.any() and a.collision_free.any()
+
+
+def _grasp_frame(center, axis, approach=(0.0, 0.0, -1.0)):
+    x = np.asarray(axis, float) / np.linalg.norm(axis)
+    z = np.asarray(approach, float)
+    return make_pose(np.stack([x, np.cross(z, x), z], axis=1), center)
+
+
+def test_ground_truth_of_known_grasps_on_a_box():
+    box = trimesh.creation.box((0.03, 0.08, 0.04))  # 3 cm across, 8 cm long, 4 cm tall
+    X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])
+    X = np.stack([_grasp_frame([0, 0, 0.025], [1, 0, 0]),  # across the 3 cm side: success
+                  _grasp_frame([0, 0, 0.025], [0, 1, 0]),  # along the 8 cm side: too wide
+                  _grasp_frame([0, 0, 0.002], [1, 0, 0]),  # fingertips through the table
+                  _grasp_frame([0, 0, 0.025], [1, 1, 0])])  # jaws on the vertical edges
+    obj = GraspObject(box)
+    out = grasp_outcomes(obj, X_WO, 0.5, X, np.random.default_rng(0), LabelConfig())
+    eps, free = out.robust_epsilon, out.collision_free
+    assert out.success.tolist() == [True, False, False, False]
+    assert eps[0] > 0.002 and free[0]
+    assert eps[1] == 0.0  # the jaws cannot close on 8 cm
+    assert not free[2] and eps[2] > 0.002  # good contacts, but the gripper hits the table
+    assert eps[3] < 0.002
+    assert np.array_equal(out.success, is_positive(eps, free, LabelConfig().threshold))
+    # A stricter threshold in the one label config turns the success into a failure.
+    strict = LabelConfig(threshold=1.0)
+    out2 = grasp_outcomes(obj, X_WO, 0.5, X[:1], np.random.default_rng(0), strict)
+    assert not out2.success[0]
+    # The collider of a pose is built once per object and gripper.
+    assert obj.collider(X_WO, LabelConfig().gripper) is obj.collider(X_WO, LabelConfig().gripper)

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen.config import MeshConfig
-from dexgen.meshes import import_meshes, load_entry_mesh, read_manifest
+from dexgen.meshes import MeshConfig, import_meshes, load_entry_mesh, read_manifest
 from dexgen.procedural import FAMILIES, generate_meshes, generate_object
 
 

@@ -1,5 +1,6 @@
-"""The image antipodal sampler and the CEM policy on rendered scenes: a box on the table, seen from
-above by a Primesense camera; holes; bad inputs; the ``gqcnn plan`` command.
+"""The CEM policy on rendered scenes: a box on the table, seen from above by a Primesense camera;
+holes; noise; bad inputs; the ``gqcnn plan`` command (and its ``--config``). The sampler's pieces
+are tested in ``test_sampling.py``.
 
 The GQ-CNN is the untrained 'small' network (seeded): it scores, but without training its choice
 among the candidates is arbitrary, so the box checks test what the sampler and the opening
@@ -18,14 +19,14 @@ import cv2
 import numpy as np
 import pytest
 import torch
-import trimesh
+from box_scene import BOX, INTR, OPENING, axis_error_deg, box_scene, with_holes
 
 from dexgen.camera import Intrinsics
 from dexgen.noise import apply_depth_noise
-from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops, project_grasps
-from dexgen.render import DepthRenderer
-from dexgen.transforms import invert, look_at, make_pose, rot_z, transform_points
+from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
+from dexgen.transforms import invert, transform_points
 from gqcnn.cli import main
+from gqcnn.depth_image import check_depth_image, inpaint_depth
 from gqcnn.model import GraspQualityModel, Normalization, build_model
 from gqcnn.policy import (
     CEMPolicy,
@@ -34,39 +35,15 @@ from gqcnn.policy import (
     inference_model,
     plan_grasp,
 )
-from gqcnn.sampling import (
-    SamplerConfig,
-    candidates_from_features,
-    centre_depth,
-    check_depth_image,
-    depth_edges,
-    inpaint_depth,
-    sample_antipodal_image,
-)
+from gqcnn.sampling import SamplerConfig, sample_antipodal_filled, sample_antipodal_image
 
-INTR = Intrinsics()  # Primesense, 640 x 480
-BOX = np.array([0.03, 0.08, 0.03])  # the 8 cm side cannot fit the 5 cm opening
-YAW = 0.5
-OPENING = 0.05
 TRAINED = Path(__file__).resolve().parents[1] / "data" / "models" / "default"
 CONE_DEG = math.degrees(math.atan(0.8))  # the sampling friction cone
 
 
-def _axis_error_deg(angle: np.ndarray, reference: float) -> np.ndarray:
-    """Angle between undirected image axes, degrees in [0, 90]."""
-    return np.degrees(np.abs((np.asarray(angle) - reference + np.pi / 2) % np.pi - np.pi / 2))
-
-
 @pytest.fixture(scope="module")
 def scene():
-    X_WO = make_pose(rot_z(YAW), [0.02, -0.01, BOX[2] / 2])
-    X_WC = look_at([0.0, 0.0, 0.65], [0.0, 0.0, 0.0])
-    depth, mask = DepthRenderer(trimesh.creation.box(extents=BOX)).render(X_WO, X_WC, INTR)
-    # The box's short side (object x) as an image grasp, by the dataset's projection.
-    ig = project_grasps(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), X_WO, X_WC, INTR,
-                        OPENING, np.ones_like(mask), ProjectionConfig())
-    return {"depth": depth, "mask": mask, "X_WO": X_WO, "X_WC": X_WC,
-            "short_angle": float(ig.angle[0])}
+    return box_scene()
 
 
 @pytest.fixture(scope="module")
@@ -78,17 +55,6 @@ def model():
 @pytest.fixture(scope="module")
 def policy(model):
     return CEMPolicy(model)
-
-
-def _holes(depth: np.ndarray, seed: int = 0) -> np.ndarray:
-    """A sensor-like copy: 5 % dropped pixels (0), a NaN patch over the box edge and the table,
-    a zero shadow band, as (H, W, 1)."""
-    rng = np.random.default_rng(seed)
-    d = depth.copy()
-    d[rng.random(d.shape) < 0.05] = 0.0
-    d[230:250, 300:330] = np.nan
-    d[100:110, :] = 0.0
-    return d[..., None]
 
 
 def _noisy(depth: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -103,187 +69,12 @@ def _check_box_plan(result, scene, max_axis_error_deg: float, z_tol: float = 0.0
     r, c = int(round(result.row)), int(round(result.col))
     assert scene["mask"][r, c], "the grasp centre is not on the box"
     assert 0 < result.width <= OPENING
-    assert _axis_error_deg(result.angle, scene["short_angle"]) <= max_axis_error_deg
+    assert axis_error_deg(result.angle, scene["short_angle"]) <= max_axis_error_deg
     # The 3-D centre lies inside the box's footprint, not above its top (up to the noise of the
     # depth reading at the centre pixel).
     p_O = transform_points(invert(scene["X_WO"]) @ scene["X_WC"], result.X_CG[:3, 3])
     assert abs(p_O[0]) <= BOX[0] / 2 + 1e-3 and abs(p_O[1]) <= BOX[1] / 2 + 1e-3
     assert p_O[2] <= BOX[2] / 2 + z_tol
-
-
-# --- the sampler -------------------------------------------------------------------------------
-
-
-def test_depth_edges_match_numpy_gradient(scene):
-    depth = scene["depth"]
-    edges, normals = depth_edges(depth, 0.0025, 1.0)
-    smooth = cv2.GaussianBlur(depth, (0, 0), 1.0, borderType=cv2.BORDER_REPLICATE)
-    g_row, g_col = np.gradient(smooth.astype(np.float64))
-    mag = np.hypot(g_row, g_col)
-    ref = np.argwhere(mag > 0.0025)
-    assert len(ref) > 200 and np.array_equal(edges, ref)
-    ref_n = np.stack([g_row, g_col], -1)[ref[:, 0], ref[:, 1]] / mag[ref[:, 0], ref[:, 1], None]
-    np.testing.assert_allclose(normals, ref_n, atol=1e-4)
-    # Box edges are on the box or right next to it; normals point away from it (depth grows).
-    assert cv2.dilate(scene["mask"].astype(np.uint8), np.ones((5, 5)))[tuple(edges.T)].all()
-
-
-@pytest.mark.parametrize("mu", [0.8, 0.3])
-def test_every_candidate_is_antipodal(scene, mu):
-    depth, mask = scene["depth"], scene["mask"]
-    cfg = SamplerConfig(friction_coef=mu)
-    cands = sample_antipodal_image(depth, INTR, np.random.default_rng(1), mask, cfg)
-    assert len(cands) == cfg.num_samples
-    # The stored normals are the image's edge normals at the contacts.
-    edges, normals = depth_edges(depth, cfg.depth_grad_thresh, cfg.smooth_sigma_px)
-    lookup = {tuple(p): n for p, n in zip(edges.tolist(), normals)}
-    for p, n in ((cands.p1, cands.n1), (cands.p2, cands.n2)):
-        np.testing.assert_allclose(np.array([lookup[tuple(q)] for q in p.astype(int).tolist()]),
-                                   n)
-    # Antipodal under mu, by angles: n1 within atan(mu) of -v, n2 of v.
-    v = cands.p2 - cands.p1
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    half_cone = math.atan(mu)
-    assert np.all(np.arccos(np.clip(np.sum(cands.n1 * -v, 1), -1, 1)) <= half_cone + 1e-9)
-    assert np.all(np.arccos(np.clip(np.sum(cands.n2 * v, 1), -1, 1)) <= half_cone + 1e-9)
-    # Within the opening at the grasp depth, centres on the box and inside the crop margin.
-    assert np.all(cands.width <= cfg.opening)
-    px_dist = np.linalg.norm(cands.p2 - cands.p1, axis=1)
-    assert np.all(px_dist <= cfg.opening * INTR.fx / cands.depth + 1e-9)
-    assert mask[np.round(cands.row).astype(int), np.round(cands.col).astype(int)].all()
-    margin = cfg.margin_px()
-    assert np.all((cands.row >= margin) & (cands.row < INTR.height - margin))
-    assert np.all((cands.col >= margin) & (cands.col < INTR.width - margin))
-    # Grasp depth in [d_centre + 0.005, d_centre + 0.04], below the top of the box.
-    offset = cands.depth - centre_depth(depth, cands.row, cands.col)
-    assert np.all((offset >= 0.005 - 1e-9) & (offset <= 0.04 + 1e-9))
-    # Antipodal pairs on a 3 x 8 cm box run across its short side.
-    error = _axis_error_deg(cands.angle, scene["short_angle"])
-    assert np.median(error) < math.degrees(half_cone)
-    assert error.max() < 50.0
-
-
-def test_antipodal_pairs_match_brute_force(scene):
-    """The k-d tree pair search finds exactly the antipodal pairs of an all-pairs search."""
-    depth, mask = scene["depth"], scene["mask"]
-    cfg = SamplerConfig(max_pairs=10**7)  # no thinning
-    cands = sample_antipodal_image(depth, INTR, np.random.default_rng(0), mask, cfg)
-    edges, normals = depth_edges(depth, cfg.depth_grad_thresh, cfg.smooth_sigma_px)
-    near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-    keep = near[edges[:, 0], edges[:, 1]]
-    p, n = edges[keep].astype(float), normals[keep]
-    assert cands.num_edge_pixels == len(p) < cfg.max_edge_pixels
-    i, j = np.triu_indices(len(p), 1)
-    d = p[j] - p[i]
-    dist = np.linalg.norm(d, axis=1)
-    radius = cfg.opening * INTR.fx / (np.quantile(depth, 0.001) + cfg.min_depth_offset)
-    v = d / dist[:, None]
-    cone = math.atan(cfg.friction_coef)
-    ok = (dist <= radius) & (dist >= cfg.min_dist_px)
-    ok &= np.arccos(np.clip(np.sum(n[i] * -v, 1), -1, 1)) <= cone
-    ok &= np.arccos(np.clip(np.sum(n[j] * v, 1), -1, 1)) <= cone
-    assert cands.num_pairs == int(ok.sum()) > 1000
-
-
-def test_sampler_is_bounded_on_noise():
-    """Every pixel an edge: the caps bound the work, the candidates stay antipodal."""
-    rng = np.random.default_rng(0)
-    noise = rng.uniform(0.5, 0.7, (480, 640)).astype(np.float32)
-    # (no jaw clearance: on pure noise there is a near surface under every jaw)
-    cfg = SamplerConfig(smooth_sigma_px=0.0, max_smoothing_rounds=1, max_edge_pixels=3000,
-                        max_pairs=50_000, clearance=False)
-    cands = sample_antipodal_image(noise, INTR, rng, None, cfg)
-    assert cands.num_edge_pixels > 100_000 and cands.num_pairs <= cfg.max_pairs
-    assert 0 < len(cands) <= cfg.num_samples
-    v = cands.p2 - cands.p1
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    cos_cone = math.cos(math.atan(cfg.friction_coef))
-    assert np.all(np.sum(cands.n1 * -v, 1) >= cos_cone - 1e-12)
-    assert np.all(np.sum(cands.n2 * v, 1) >= cos_cone - 1e-12)
-
-
-def test_resampled_candidates_are_validated(scene):
-    depth, mask = scene["depth"], scene["mask"]
-    r, c = np.argwhere(mask).mean(axis=0)
-    # On the box across it (kept), too wide (dropped), off the box (dropped), in the margin.
-    f = np.array([[r, c - 10, r, c + 10, 0.0],
-                  [r, c - 40, r, c + 40, 0.63],
-                  [r + 80, c - 10, r + 80, c + 10, 0.63],
-                  [5.0, 5.0, 5.0, 25.0, 0.63],
-                  [np.nan, c, r, c + 5, 0.63]])
-    cands = candidates_from_features(f, depth, INTR, mask)
-    assert len(cands) == 1
-    # The depth is clipped into [d_centre + 0.005, d_centre + 0.04].
-    assert cands.depth[0] == pytest.approx(depth[int(round(r)), int(round(c))] + 0.005)
-    assert cands.angle[0] == pytest.approx(0.0)
-
-
-def test_candidates_clear_the_table_and_the_box_in_truth(scene):
-    """With jaw clearance (default) every sampled grasp's opened gripper clears the box and the
-    table along its approach (python-fcl, the evaluation's test); without it, grasp depths down
-    to 4 cm below the box top put jaws into the table."""
-    from dexgen.collision import approach_clear
-    from dexgen.gripper import GripperCollider, GripperConfig
-
-    collider = GripperCollider(GripperConfig(), trimesh.creation.box(extents=BOX), scene["X_WO"])
-    free = {}
-    for clearance in (True, False):
-        cfg = SamplerConfig(clearance=clearance)
-        cands = sample_antipodal_image(scene["depth"], INTR, np.random.default_rng(0), None, cfg)
-        assert len(cands) > 20
-        free[clearance] = np.array([
-            approach_clear(collider, scene["X_WC"] @ grasp_pose(r, c, a, d, INTR), 0.1, 0.005)
-            for r, c, a, d in zip(cands.row, cands.col, cands.angle, cands.depth)])
-    assert free[True].all()
-    assert free[False].mean() < 0.9
-    # A mesh gripper has no box footprint: the plain depth range, all finite.
-    mesh_cfg = SamplerConfig(gripper=GripperConfig(mesh_file="gripper.stl"))
-    cm = sample_antipodal_image(scene["depth"], INTR, np.random.default_rng(0), None, mesh_cfg)
-    d_c = centre_depth(inpaint_depth(scene["depth"]), cm.row, cm.col)
-    assert len(cm) > 20 and np.all((cm.depth >= d_c + 0.005 - 1e-9) & (cm.depth <= d_c + 0.04))
-    # Resampled (CEM) grasps are clipped the same way: a feature asking for 4 cm below the top.
-    r, c = np.argwhere(scene["mask"]).mean(axis=0)
-    d = scene["depth"][int(round(r)), int(round(c))]
-    f = np.array([[r, c - 12, r, c + 12, d + 0.04]])
-    cl = candidates_from_features(f, scene["depth"], INTR, scene["mask"])
-    assert len(cl) == 1 and cl.depth[0] < d + 0.03
-    assert approach_clear(collider, scene["X_WC"] @ grasp_pose(cl.row[0], cl.col[0], cl.angle[0],
-                                                              cl.depth[0], INTR), 0.1, 0.005)
-
-
-def test_candidates_clear_a_thin_fin_under_a_tilted_camera():
-    """A 4 mm fin 10 cm tall beside a low box, seen 18 degrees off vertical: every candidate's
-    opened gripper clears both along its approach (python-fcl)."""
-    from dexgen.collision import approach_clear
-    from dexgen.gripper import GripperCollider, GripperConfig
-
-    fin = trimesh.creation.box(extents=(0.004, 0.08, 0.10))
-    fin.apply_translation([0.03, 0.0, 0.05])
-    low = trimesh.creation.box(extents=(0.03, 0.08, 0.02))
-    low.apply_translation([0.0, 0.0, 0.01])
-    mesh = trimesh.util.concatenate([low, fin])
-    X_WO = make_pose(rot_z(0.3), [0.0, 0.0, 0.0])
-    polar = 0.1 * np.pi
-    X_WC = look_at([0.7 * np.sin(polar), 0.0, 0.7 * np.cos(polar)], [0.0, 0.0, 0.0])
-    depth, _ = DepthRenderer(mesh).render(X_WO, X_WC, INTR)
-    cands = sample_antipodal_image(depth, INTR, np.random.default_rng(0))
-    assert len(cands) > 50
-    collider = GripperCollider(GripperConfig(), mesh, X_WO)
-    assert all(approach_clear(collider, X_WC @ grasp_pose(r, c, a, d, INTR), 0.1, 0.005)
-               for r, c, a, d in zip(cands.row, cands.col, cands.angle, cands.depth))
-
-
-def test_inpaint_fills_holes_and_keeps_readings(scene):
-    holes = _holes(scene["depth"])[..., 0]
-    d, _ = check_depth_image(holes, INTR)
-    filled = inpaint_depth(d)
-    assert np.all(np.isfinite(filled) & (filled > 0))
-    valid = d > 0
-    assert np.array_equal(filled[valid], d[valid])
-    # Holes on the flat table are filled with the table's depth.
-    table_hole = ~valid & ~cv2.dilate(scene["mask"].astype(np.uint8), np.ones((15, 15))).astype(
-        bool)
-    assert np.abs(filled[table_hole] - scene["depth"][table_hole]).max() < 2e-3
 
 
 # --- the network and the policy ----------------------------------------------------------------
@@ -320,7 +111,7 @@ def test_plan_axis_with_a_narrow_cone(scene, model):
     for seed in range(4):
         result = pol.plan(scene["depth"], INTR, seed, scene["mask"])
         _check_box_plan(result, scene, 20.0)
-        errors.append(_axis_error_deg(result.angle, scene["short_angle"]))
+        errors.append(axis_error_deg(result.angle, scene["short_angle"]))
     assert np.median(errors) <= 15.0
 
 
@@ -353,7 +144,7 @@ def test_plan_pose_and_crop(scene, policy):
     assert X[2, 3] == pytest.approx(result.depth)
     # The closing axis seen in the image is the plan's angle.
     tip = INTR.project(X[:3, 3] + 0.01 * X[:3, 0])
-    assert _axis_error_deg(math.atan2(tip[1] - uv[1], tip[0] - uv[0]), result.angle) < 1e-6
+    assert axis_error_deg(math.atan2(tip[1] - uv[1], tip[0] - uv[0]), result.angle) < 1e-6
     np.testing.assert_allclose(grasp_pose(result.row, result.col, result.angle, result.depth,
                                           INTR), X)
     # The crop is exactly the training crop of this grasp.
@@ -374,8 +165,28 @@ def test_same_seed_same_plan(scene, model, policy):
     assert c.to_dict() != a.to_dict()
 
 
+def test_plan_filled_is_plan_on_the_inpainted_image(scene, policy):
+    """A caller that inpaints once (the evaluation) gets the plan of ``plan`` from
+    ``plan_filled`` and the seeds of the sampler from the same filled image."""
+    holes = with_holes(scene["depth"])
+    d, m = check_depth_image(holes, INTR, scene["mask"])
+    filled = inpaint_depth(d, policy.cfg.sampler.inpaint_scale)
+    for mask in (None, m):
+        a = policy.plan(holes, INTR, 5, mask)
+        b = policy.plan_filled(filled, INTR, np.random.default_rng(5), mask, observed=d > 0)
+        assert a.found and a.to_dict() == b.to_dict()
+        np.testing.assert_array_equal(a.crop, b.crop)
+    c = sample_antipodal_filled(filled, INTR, np.random.default_rng(1), m, policy.cfg.sampler,
+                                observed=d > 0)
+    ref = sample_antipodal_image(holes, INTR, np.random.default_rng(1), scene["mask"],
+                                 policy.cfg.sampler)
+    np.testing.assert_array_equal(c.p1, ref.p1)
+    np.testing.assert_array_equal(c.depth, ref.depth)
+    empty = policy.plan_filled(filled, INTR, 0, np.zeros_like(m))
+    assert not empty.found and "mask is empty" in empty.reason
+
 def test_plan_with_holes_and_table(scene, policy):
-    holes = _holes(scene["depth"])
+    holes = with_holes(scene["depth"])
     assert holes.shape == (480, 640, 1) and np.isnan(holes).any() and (holes == 0).any()
     for mask in (None, scene["mask"]):
         result = policy.plan(holes, INTR, 0, mask)
@@ -429,7 +240,7 @@ def test_bad_inputs_raise(policy, depth, intr, mask, message):
 def files(tmp_path_factory, scene, model):
     d = tmp_path_factory.mktemp("plan")
     model.save(d / "model")
-    np.save(d / "depth.npy", _holes(scene["depth"]))
+    np.save(d / "depth.npy", with_holes(scene["depth"]))
     cv2.imwrite(str(d / "mask.png"), scene["mask"].astype(np.uint8) * 255)
     (d / "camera.json").write_text(json.dumps(INTR.to_dict()))
     intr = {"_frame": "primesense_overhead", "_fx": INTR.fx, "_fy": INTR.fy, "_cx": INTR.cx,
@@ -498,3 +309,34 @@ def test_cli_no_grasp(capsys, files, tmp_path):
     out, _ = capsys.readouterr()
     assert status == 1 and json.loads(out)["found"] is False
     assert (tmp_path / "none.png").is_file()
+
+
+def test_cli_config_file(capsys, files, tmp_path):
+    """``--config`` takes a partial PolicyConfig YAML (the rest default); flags override it; an
+    unknown key or a bad value exits 2 naming the key or the file."""
+    partial = tmp_path / "policy.yaml"
+    partial.write_text("sampler: {num_samples: 100}\nnum_gmm_samples: 20\n")
+    status, out, err = _plan_cli(capsys, files, "--config", partial)
+    assert status == 0, err
+    plan = json.loads(out)
+    assert plan["num_candidates"] <= 100 and plan["num_evaluations"] <= 100 + 3 * 20
+    assert plan["iterations"] == 3
+    status, out, err = _plan_cli(capsys, files, "--config", partial, "--iters", 1,
+                                 "--num-seeds", 30, "--opening", 0.045)
+    assert status == 0, err
+    plan = json.loads(out)
+    assert plan["iterations"] == 1 and plan["num_evaluations"] <= 30 + 20
+    assert plan["width"] <= 0.045 and plan["width_px"] == pytest.approx(
+        0.045 * INTR.fx / plan["depth"])
+    for text, message in (("sampler: {num_samples: 100, bogus: 1}\n", "'sampler.bogus'"),
+                          ("num_iterations: 2\n", "'num_iterations'"),
+                          ("sampler: {num_samples: 0}\n", "num_samples must be >= 1"),
+                          ("sampler: [1, 2]\n", "'sampler'")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        status, out, err = _plan_cli(capsys, files, "--config", bad)
+        assert status == 2 and out == "", err
+        assert err.startswith("gqcnn: error: ") and message in err and "bad.yaml" in err, err
+        assert "Traceback" not in err
+    status, _, err = _plan_cli(capsys, files, "--config", tmp_path / "missing.yaml")
+    assert status == 2 and "missing.yaml" in err

@@ -1,5 +1,6 @@
 """Ray-cast depth against analytic references: a box (slab intersection), the table plane, a
-sphere's silhouette, masks and determinism."""
+sphere's silhouette, masks and determinism; the Embree scene the renderer shares with the ray
+caster (one BVH, pickling, the hit-refinement rule)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from dexgen import embree
 from dexgen.camera import Intrinsics
+from dexgen.embree import EmbreeMesh
+from dexgen.raycast import MeshRayCaster
 from dexgen.render import DepthRenderer, render_depth
 from dexgen.transforms import invert, look_at, make_pose, rot_z
 
@@ -224,3 +228,111 @@ def test_bad_inputs_raise(box_scene):
         renderer.render(X_WO, X_WC, INTR.K)
     with pytest.raises(ValueError, match="dtype"):
         renderer.render(X_WO, X_WC, INTR, dtype=np.int32)
+
+
+# The shared Embree scene (dexgen.embree): one BVH for the renderer and the ray caster.
+
+
+def test_one_bvh_shared_by_renderer_and_caster(monkeypatch):
+    import dexgen.embree as embree_module
+
+    built = []
+    scene_class = embree_module.rtcore_scene.EmbreeScene
+
+    def counting_scene():
+        built.append(1)
+        return scene_class()
+
+    monkeypatch.setattr(embree_module.rtcore_scene, "EmbreeScene", counting_scene)
+    mesh = trimesh.creation.box(extents=EXTENTS)
+    renderer = DepthRenderer(mesh)
+    caster = MeshRayCaster(mesh, renderer.scene)
+    assert len(built) == 1 and isinstance(renderer.scene, EmbreeMesh)
+    assert caster.scene is renderer.scene
+    # An EmbreeMesh given to either is used as it is.
+    shared = EmbreeMesh(mesh)
+    assert DepthRenderer(shared).scene is shared and MeshRayCaster(shared).scene is shared
+    assert MeshRayCaster(mesh, shared).scene is shared
+    assert len(built) == 2
+    with pytest.raises(ValueError, match="another mesh"):
+        MeshRayCaster(trimesh.creation.box(extents=2 * EXTENTS), shared)
+    with pytest.raises(TypeError, match="EmbreeMesh"):
+        MeshRayCaster(mesh, shared.scene)
+
+
+def test_caster_and_renderer_agree(box_scene):
+    # The pixel rays of a view cast by the ray caster (unit directions, object frame) meet the
+    # box where the renderer's depth says: t |d_C| = camera z.
+    renderer, X_WO, X_WC = box_scene
+    caster = MeshRayCaster(renderer.scene.to_trimesh(), renderer.scene)
+    depth, mask = renderer.render(X_WO, X_WC, INTR, table=False, dtype=np.float64)
+    X_OC = invert(X_WO) @ X_WC
+    d_C = INTR.pixel_rays()[mask]
+    length = np.linalg.norm(d_C, axis=1)
+    d_O = (d_C / length[:, None]) @ X_OC[:3, :3].T
+    t, face = caster.first_hits(np.broadcast_to(X_OC[:3, 3], d_O.shape), d_O)
+    assert np.all(face >= 0)
+    np.testing.assert_allclose(t / length, depth[mask], rtol=0, atol=1e-12)
+
+
+def test_embree_mesh_pickles_by_its_mesh(box_scene):
+    renderer, X_WO, X_WC = box_scene
+    mesh = renderer.scene
+    copy = pickle.loads(pickle.dumps(mesh))
+    assert copy is not mesh and copy.scene is not mesh.scene
+    for name in ("vertices", "faces", "planes"):
+        assert np.array_equal(getattr(copy, name), getattr(mesh, name))
+    rng = np.random.default_rng(0)
+    o = rng.uniform(-0.1, 0.1, (1000, 3)).astype(np.float32)
+    d = rng.normal(size=(1000, 3)).astype(np.float32)
+    for a, b in zip(mesh.intersect(o, d), copy.intersect(o, d)):
+        assert np.array_equal(a, b)
+    # A renderer and a caster pickled together still share one scene.
+    caster = MeshRayCaster(mesh.to_trimesh(), mesh)
+    r2, c2 = pickle.loads(pickle.dumps((renderer, caster)))
+    assert r2.scene is c2.scene
+    t1, f1 = caster.first_hits(o.astype(np.float64), d / np.linalg.norm(d, axis=1)[:, None])
+    t2, f2 = c2.first_hits(o.astype(np.float64), d / np.linalg.norm(d, axis=1)[:, None])
+    assert np.array_equal(t1, t2) and np.array_equal(f1, f2)
+    assert np.array_equal(renderer.render(X_WO, X_WC, INTR)[0], r2.render(X_WO, X_WC, INTR)[0])
+
+
+def test_planes_are_unit_and_hold_the_vertices():
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    emb = EmbreeMesh(mesh)
+    assert emb.planes.shape == (len(mesh.faces), 4)
+    np.testing.assert_allclose(np.linalg.norm(emb.normals, axis=1), 1.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(emb.normals, mesh.face_normals, atol=1e-12)  # outward
+    for i in range(3):
+        p = emb.vertices[emb.faces[:, i]]
+        np.testing.assert_allclose(np.einsum("ij,ij->i", emb.normals, p), emb.offsets,
+                                   rtol=0, atol=1e-16)
+    caster = MeshRayCaster(emb)
+    assert np.array_equal(caster.face_normals, emb.normals)
+    assert np.array_equal(caster.plane_offsets, emb.offsets)
+
+
+def test_accept_rule():
+    rtol, floor = embree.REFINE_RTOL, embree.REFINE_MIN_T
+    te = np.array([0.5, 0.5, 0.5, 1e-6, 1e-6, 0.5, 0.5])
+    t = np.array([0.5, 0.5 * (1 + 0.9 * rtol), 0.5 * (1 + 1.1 * rtol),
+                  1e-6 + 0.9 * rtol * floor, 1e-6 + 1.1 * rtol * floor, np.nan, np.inf])
+    accepted = embree.accept_refined(t, te)
+    assert accepted.tolist() == [True, True, False, True, False, False, False]
+    chosen = embree.choose_refined(t.copy(), te.astype(np.float32))
+    assert np.array_equal(chosen[accepted], t[accepted])
+    assert np.array_equal(chosen[~accepted], te.astype(np.float32).astype(np.float64)[~accepted])
+
+
+def test_embree_mesh_validates_the_mesh():
+    box = trimesh.creation.box(extents=EXTENTS)
+    bad_vertices = box.vertices.copy()
+    bad_vertices[0, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        DepthRenderer(trimesh.Trimesh(bad_vertices, box.faces, process=False))
+    with pytest.raises(ValueError, match="out of range"):
+        MeshRayCaster(trimesh.Trimesh(box.vertices, box.faces + 100, process=False))
+    with pytest.raises(ValueError, match="faces"):
+        EmbreeMesh(trimesh.Trimesh(box.vertices, np.zeros((0, 3), int), process=False))
+    with pytest.raises(TypeError, match="float32"):
+        EmbreeMesh(box).intersect(np.zeros((1, 3)), np.ones((1, 3)))

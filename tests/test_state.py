@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from dexgen.config import StateConfig
 from dexgen.meshes import MeshEntry
-from dexgen.state import sample_state
+from dexgen.state import StateConfig, sample_state
 
 
 def fake_entries():

@@ -144,7 +144,7 @@ def test_tiny_dataset_is_fit(smoke_dataset, tmp_path):
     result = train(cfg, folder, tmp_path / "m")
     assert len(result["history"]) == 6
     model = GraspQualityModel.load(tmp_path / "m")
-    labels = merged["robust_ferrari_canny"] > cfg.threshold
+    labels = merged["robust_ferrari_canny"] > model.threshold  # the dataset's threshold
     assert 0.1 < labels.mean() < 0.9
     pred = model.predict(merged["depth_ims_tf_table"], merged["hand_poses"][:, 2]) > 0.5
     assert np.mean(pred == labels) > 0.95

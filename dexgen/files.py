@@ -1,0 +1,45 @@
+"""Atomic file writes: every output is written under a hidden temporary name beside its final
+path and renamed onto it only when complete, so a killed run never leaves a half-written file
+under a real name (a rename within one folder is atomic on POSIX file systems).
+
+``atomic_path`` serves writers that take a path (h5py, ``torch.save``, ``np.savez`` with a file
+handle); ``write_text`` and ``write_json`` cover text. A failed write removes its temporary file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+def temp_name(path: str | Path, suffix: str = "") -> Path:
+    """The hidden temporary name of ``path``: ``DIR/.NAME.tmp`` (+ ``suffix``)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.tmp{suffix}")
+
+
+@contextmanager
+def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces ``path``, on error it is removed."""
+    path = Path(path)
+    tmp = temp_name(path, suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_json(path: str | Path, obj, indent: int | None = 1) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically."""
+    write_text(path, json.dumps(obj, indent=indent))
