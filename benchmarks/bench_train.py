@@ -153,7 +153,7 @@ def main() -> None:
         for precision in ("fp32", "bf16"):
             with tempfile.TemporaryDirectory() as tmp:
                 r = train(dataclasses.replace(base, precision=precision), args.dataset, tmp)
-            h = r["history"][-1]
+            h = r.history[-1]
             print(f"small, {args.samples} samples, {precision}: validation accuracy "
                   f"{h['val_accuracy']:.4f}, {h['samples_per_s']:.0f} samples/s end to end")
 

@@ -38,11 +38,12 @@ def _sha(data: bytes) -> str:
 
 
 def _files(folder: Path) -> dict[str, str]:
-    """sha256 of every file; the manifest's without its timings (``stage_seconds``)."""
+    """sha256 of every file; the manifest's without its timings (``stage_seconds``) and with the
+    temporary folder's name taken out of its paths."""
     out = {}
     for p in sorted(folder.iterdir()):
         if p.name == "manifest.json":
-            manifest = json.loads(p.read_text())
+            manifest = json.loads(p.read_text().replace(str(folder.parent), "<root>"))
             manifest.pop("stage_seconds", None)
             out[p.name] = _sha(json.dumps(manifest, sort_keys=True).encode())
         elif p.is_file():
@@ -83,7 +84,7 @@ def training(root: Path) -> dict:
     state = torch.load(root / "model" / "model.pt", weights_only=True)
     weights = {k: _sha(v.numpy().tobytes()) for k, v in state.items()}
     history = [{k: v for k, v in row.items() if k not in ("samples_per_s", "seconds")}
-               for row in result["history"]]
+               for row in result.history]
     analyze(root / "model", root / "data")
     base = json.loads((root / "model" / "baseline_logistic.json").read_text())
     return {"weights": weights, "history": _jsonable(history),

@@ -201,11 +201,12 @@ class GraspQualityModel:
     WEIGHTS, META = "model.pt", "model.json"
 
     def __init__(self, model: GQCNN, variant: str, norm: Normalization,
-                 threshold: float = 0.002, bf16: bool = False) -> None:
+                 threshold: float | None = None, bf16: bool = False) -> None:
         torch.set_flush_denormal(True)  # subnormals slow CPU kernels down by orders of magnitude
         self.model = model.eval()
         self.variant = variant
         self.norm = norm
+        #: The label threshold of the training dataset (recorded; None when unknown).
         self.threshold = threshold
         self.bf16 = bf16
 
@@ -247,4 +248,4 @@ class GraspQualityModel:
         model.load_state_dict(state)
         model = model.to(memory_format=torch.channels_last)
         return cls(model, meta["variant"], Normalization(**meta["normalization"]),
-                   meta.get("threshold", 0.002), meta.get("bf16", False))
+                   meta.get("threshold"), meta.get("bf16", False))

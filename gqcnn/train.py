@@ -66,6 +66,19 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
 
+@dataclass(frozen=True)
+class TrainResult:
+    """What a training run reports: the per-epoch rows of ``history.csv``, the normalisation,
+    whether it trained in bf16, the training split's positive rate and the split sizes."""
+
+    history: list[dict]
+    normalization: Normalization
+    bf16: bool
+    train_positive_rate: float
+    train_rows: int
+    validation_rows: int
+
+
 def cpu_has_bf16() -> bool:
     """Whether this CPU runs bf16 natively (AMX tiles or AVX-512 BF16)."""
     try:
@@ -114,7 +127,7 @@ def _save_checkpoint(path: Path, state: dict) -> None:
 
 
 def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
-          resume: bool = False, stop_after_epoch: int | None = None) -> dict:
+          resume: bool = False, stop_after_epoch: int | None = None) -> TrainResult:
     """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``
     ends the run early after that epoch (for tests of resuming)."""
     from tqdm import tqdm
@@ -233,9 +246,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     if history and history[-1]["epoch"] == cfg.epochs and (
             trained or not (out / BASELINE_FILE).exists()):
         fit_baseline(train_ds, cfg.baseline_rows).save(out / BASELINE_FILE)
-    return {"history": history, "normalization": asdict(norm), "bf16": bf16,
-            "train_positive_rate": positive, "train_rows": len(train_ds),
-            "validation_rows": len(val_ds)}
+    return TrainResult(history, norm, bf16, positive, len(train_ds), len(val_ds))
 
 
 def _write_history(path: Path, history: list[dict]) -> None:

@@ -23,9 +23,9 @@ def _train(args: argparse.Namespace) -> int:
         result = train(cfg, args.dataset, args.out, resume=args.resume)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
-    last = result["history"][-1] if result["history"] else {}
-    sys.stderr.write(f"{args.out}: {len(result['history'])} epochs, validation accuracy "
-                     f"{last.get('val_accuracy', float('nan')):.3f} (bf16 {result['bf16']})\n")
+    last = result.history[-1] if result.history else {}
+    sys.stderr.write(f"{args.out}: {len(result.history)} epochs, validation accuracy "
+                     f"{last.get('val_accuracy', float('nan')):.3f} (bf16 {result.bf16})\n")
     return 0
 
 

@@ -21,7 +21,15 @@ from dexgen.pipeline import DatasetConfig, generate_dataset
 from dexgen.procedural import generate_meshes
 from dexgen.project import ProjectionConfig, grasp_crops, project_grasps
 from dexgen.render import DepthRenderer
-from dexgen.shards import FIELDS, read_shard, sha256_file, write_shard
+from dexgen.shards import (
+    FIELDS,
+    HAND_POSE,
+    read_shard,
+    read_view_image,
+    read_views,
+    sha256_file,
+    write_shard,
+)
 from dexgen.transforms import look_at, make_pose
 
 DATA_FILES = ("shard_*.h5", "views.h5")
@@ -102,8 +110,21 @@ def test_workers_give_identical_datasets_and_inspect(smoke, capsys):
     d = read_shard(root / "w1" / m1["shards"][0]["file"])
     assert d["depth_ims_tf_table"].shape[1:] == (32, 32, 1)
     assert np.all(d["robust_ferrari_canny"] >= 0)
-    assert np.all(np.abs(d["hand_poses"][:, 3]) <= np.pi / 2 + 1e-6)
+    assert np.all(np.abs(d["hand_poses"][:, HAND_POSE["angle"]]) <= np.pi / 2 + 1e-6)
     assert set(np.unique(d["obj_labels"])) <= set(range(5))
+    # Named hand_poses columns agree with the camera intrinsics of each row.
+    hp, intr = d["hand_poses"], d["camera_intrs"]
+    assert np.allclose(hp[:, HAND_POSE["row_minus_cy"]], hp[:, HAND_POSE["row"]] - intr[:, 3],
+                       atol=1e-3)
+    assert np.allclose(hp[:, HAND_POSE["col_minus_cx"]], hp[:, HAND_POSE["col"]] - intr[:, 2],
+                       atol=1e-3)
+    # The view table's reader: one row per rendered view, every datapoint's view among them.
+    views = read_views(root / "w1")
+    assert len(views.image_labels) == m1["images"] and views.depth is None
+    k = views.index(int(d["image_labels"][0]))
+    assert views.obj_labels[k] == d["obj_labels"][0]
+    assert np.allclose(views.camera_intrs[k], d["camera_intrs"][0])
+    assert read_view_image(root / "w1", k) is None  # views were not stored
     # Same command again: nothing to do.
     assert generate_dataset(cfg, root / "w1", workers=1)["datapoints"] == m1["datapoints"]
 
@@ -168,3 +189,14 @@ def test_changed_config_is_refused(smoke, tmp_path):
         generate_dataset(dataclasses.replace(cfg, views_per_pose=3), tmp_path / "a")
     h = hashlib.sha256((tmp_path / "a" / "manifest.json").read_bytes()).hexdigest()
     assert h
+
+
+def test_stored_views_read_back(smoke, tmp_path):
+    root, cfg = smoke
+    m = generate_dataset(dataclasses.replace(cfg, store_views=True, max_objects=2),
+                         tmp_path / "sv")
+    views = read_views(tmp_path / "sv", images=True)
+    assert views.depth.shape == (m["images"], 480, 640) and views.mask.shape == views.depth.shape
+    depth, mask = read_view_image(tmp_path / "sv", 1)
+    assert np.array_equal(depth, views.depth[1]) and mask.dtype == bool and mask.any()
+    assert np.all(depth[mask] > 0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from dexgen.shards import read_manifest, read_shard, write_manifest, write_shard
+from dexgen.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
 from gqcnn.baseline import fit_logistic, gradient_step, height_features
 from gqcnn.data import AugmentConfig, ShardDataset, augment
 from gqcnn.model import GraspQualityModel, build_model, count_parameters
@@ -142,11 +142,12 @@ def test_tiny_dataset_is_fit(smoke_dataset, tmp_path):
                       augment=AugmentConfig(enabled=False), precision="fp32",
                       require_collision_free=False, weight_decay=0.0)
     result = train(cfg, folder, tmp_path / "m")
-    assert len(result["history"]) == 6
+    assert len(result.history) == 6
     model = GraspQualityModel.load(tmp_path / "m")
     labels = merged["robust_ferrari_canny"] > model.threshold  # the dataset's threshold
     assert 0.1 < labels.mean() < 0.9
-    pred = model.predict(merged["depth_ims_tf_table"], merged["hand_poses"][:, 2]) > 0.5
+    depths = merged["hand_poses"][:, HAND_POSE["depth"]]
+    pred = model.predict(merged["depth_ims_tf_table"], depths) > 0.5
     assert np.mean(pred == labels) > 0.95
 
 
