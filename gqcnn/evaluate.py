@@ -47,6 +47,7 @@ from .cpu import tune_cpu
 from .depth_image import check_depth_image, inpaint_depth
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig, grasp_pose
+from .ranking import ranking_markdown, ranking_metrics, wilson_interval
 from .sampling import sample_antipodal_filled
 
 log = logging.getLogger(__name__)
@@ -113,17 +114,6 @@ def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
                            f"training data: {', '.join(seen[:10])}{more}")
 
 
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate k / n."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
-
-
 def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
              cfg: EvalConfig | None = None) -> dict:
     """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
@@ -142,6 +132,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     policy = CEMPolicy(model, policy_cfg)
     objects = ObjectCache(meshes_dir, entries)
     trials, gallery = [], []
+    ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
     for t in tqdm(range(cfg.trials), desc="trials", unit="trial", disable=None):
         ss = np.random.SeedSequence([cfg.seed, t])
         r_state, r_noise, r_plan, r_cand, r_pick, r_gt = (np.random.default_rng(s)
@@ -189,9 +180,14 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                 row[name].update(robust_epsilon=float(eps_all[k]), collision_free=bool(
                     free_all[k]), success=bool(succ_all[k]))
             row["candidate_success_rate"] = float(succ_all.mean())
+            q_gq = policy.score(filled, cands, intr)[0]  # the GQ-CNN on the same candidates
+            for key, value in (("success", succ_all), ("gqcnn", q_gq), ("logistic", q_lr)):
+                ranked[key].append(np.asarray(value))
         else:
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
+            for key in ranked:
+                ranked[key].append(np.zeros(0))
         if plan.found:
             g = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ plan.X_CG[None],
                                r_gt, labels)
@@ -204,6 +200,8 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         if len(gallery) < 12:
             gallery.append((image, plan, row))
     report = summarize(trials, cfg, labels.threshold)
+    report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
+                                        {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
@@ -256,6 +254,8 @@ def markdown(report: dict) -> str:
                      f"{e['ci95'][0]:.1%}–{e['ci95'][1]:.1%} | {prec} | "
                      f"{e['no_grasp_rate']:.1%} | {e['seconds_median']:.3f} / "
                      f"{e['seconds_p95']:.3f} |")
+    if "ranking" in report:
+        lines += [""] + ranking_markdown(report["ranking"])
     lines += ["", "| object | trials | " + " | ".join(POLICIES) + " |",
               "|---|---|" + "---|" * len(POLICIES)]
     for obj, o in sorted(report["objects"].items()):

@@ -65,4 +65,8 @@ def test_same_seed_same_report(tiny_model, tmp_path):
     assert a["trials_run"] == 2 and set(a["policies"]) == {"gqcnn", "logistic", "random",
                                                            "oracle"}
     assert (tmp_path / "a" / "report.md").read_text().startswith("# Policy evaluation")
+    rank = a["ranking"]  # the ranking gauge of the sampler's candidates, per score
+    assert rank["images"] == 2 and set(rank["scores"]) == {"gqcnn", "logistic"}
+    assert 0 <= rank["oracle_top1_success"] <= 1
+    assert "mean within-image AUC" in (tmp_path / "a" / "report.md").read_text()
     assert (tmp_path / "a" / "success.png").exists() and (tmp_path / "a" / "gallery.png").exists()

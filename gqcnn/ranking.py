@@ -1,0 +1,135 @@
+"""How well a score ranks the sampled candidates of each image: the gauge of the policy.
+
+For every evaluation trial the image sampler's first round of candidates is scored by each
+policy score (the GQ-CNN, the logistic baseline) and judged by the ground truth. From the
+per-image arrays (success (n,) bool, score (n,)) :func:`ranking_metrics` gives, per score:
+
+* ``roc_auc`` and ``average_precision`` over all candidates of all images pooled;
+* ``mean_image_auc``: the ROC AUC within each image that has both outcomes, averaged (how well
+  the score picks among the candidates one image offers, which is what a planner needs);
+* ``top1_success``: the share of images whose best-scored candidate succeeds (images without
+  candidates count as failures), beside ``random`` (the expected success of a uniformly drawn
+  candidate, the mean success rate per image) and ``oracle`` (an image with any successful
+  candidate), and ``top1_of_oracle`` = top1 / oracle.
+
+Intervals: Wilson for the rates, a seeded bootstrap over images (1,000 resamples, 2.5 and 97.5
+percentiles) for the AUCs and AP.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from sklearn.metrics import average_precision_score, roc_auc_score
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate k / n."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def _auc(y: np.ndarray, s: np.ndarray) -> float:
+    return float(roc_auc_score(y, s)) if 0 < y.sum() < len(y) else float("nan")
+
+
+def _ap(y: np.ndarray, s: np.ndarray) -> float:
+    return float(average_precision_score(y, s)) if 0 < y.sum() < len(y) else float("nan")
+
+
+def _pooled(images: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    ys = [y for y, _ in images if len(y)]
+    ss = [s for y, s in images if len(y)]
+    if not ys:
+        return np.zeros(0, bool), np.zeros(0)
+    return np.concatenate(ys).astype(bool), np.concatenate(ss).astype(np.float64)
+
+
+def _mean_image_auc(images: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, int]:
+    aucs = [_auc(y, s) for y, s in images if len(y) and 0 < np.sum(y) < len(y)]
+    return (float(np.mean(aucs)) if aucs else float("nan")), len(aucs)
+
+
+def _bootstrap(images, stat, rng: np.random.Generator, n: int = 1000) -> list[float]:
+    """95 % percentile interval of ``stat(images)`` over resamples of the images."""
+    if len(images) < 2:
+        return [float("nan"), float("nan")]
+    vals = []
+    for _ in range(n):
+        pick = rng.integers(len(images), size=len(images))
+        v = stat([images[i] for i in pick])
+        if math.isfinite(v):
+            vals.append(v)
+    if not vals:
+        return [float("nan"), float("nan")]
+    lo, hi = np.percentile(vals, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
+                  seed: int = 0) -> dict:
+    """Ranking metrics of one score: per image ``success`` (n_i,) bool and ``scores`` (n_i,)."""
+    images = [(np.asarray(y, bool), np.asarray(s, np.float64)) for y, s in zip(success, scores)]
+    rng = np.random.default_rng(seed)
+    y, s = _pooled(images)
+    mean_auc, counted = _mean_image_auc(images)
+    top1 = sum(bool(yi[int(np.argmax(si))]) for yi, si in images if len(yi))
+    n = len(images)
+    return {
+        "roc_auc": _auc(y, s),
+        "roc_auc_ci95": _bootstrap(images, lambda im: _auc(*_pooled(im)), rng),
+        "average_precision": _ap(y, s),
+        "average_precision_ci95": _bootstrap(images, lambda im: _ap(*_pooled(im)), rng),
+        "mean_image_auc": mean_auc,
+        "mean_image_auc_ci95": _bootstrap(images, lambda im: _mean_image_auc(im)[0], rng),
+        "images_with_both_outcomes": counted,
+        "top1_success": top1 / n if n else float("nan"),
+        "top1_ci95": list(wilson_interval(top1, n)),
+        "top1_successes": top1,
+    }
+
+
+def ranking_metrics(success: list[np.ndarray], scores: dict[str, list[np.ndarray]],
+                    seed: int = 0) -> dict:
+    """Per score name its :func:`score_metrics`, plus the random and oracle references of the
+    same images (``success`` per image, (n_i,) bool; images may have no candidate)."""
+    n = len(success)
+    oracle = sum(bool(np.any(y)) for y in success)
+    random = float(sum(float(np.mean(y)) for y in success if len(y)))
+    out = {"images": n, "candidates": int(sum(len(y) for y in success)),
+           "candidate_success_rate": (float(np.mean(np.concatenate(success)))
+                                      if any(len(y) for y in success) else float("nan")),
+           "random_top1_success": random / n if n else float("nan"),
+           "oracle_top1_success": oracle / n if n else float("nan"),
+           "oracle_ci95": list(wilson_interval(oracle, n)), "scores": {}}
+    for name, s in scores.items():
+        m = score_metrics(success, s, seed)
+        m["top1_of_oracle"] = m["top1_successes"] / oracle if oracle else float("nan")
+        out["scores"][name] = m
+    return out
+
+
+def ranking_markdown(r: dict) -> list[str]:
+    """The report's ranking table (lines of Markdown) of :func:`ranking_metrics`' result."""
+
+    def ci(v: list[float], pct: bool = False) -> str:
+        return "—" if not all(map(math.isfinite, v)) else (
+            f"{v[0]:.1%}–{v[1]:.1%}" if pct else f"{v[0]:.3f}–{v[1]:.3f}")
+
+    lines = [f"Ranking of the sampler's first-round candidates ({r['candidates']} in "
+             f"{r['images']} images, {r['candidate_success_rate']:.1%} succeed): random top-1 "
+             f"{r['random_top1_success']:.1%}, oracle {r['oracle_top1_success']:.1%}.", "",
+             "| score | ROC AUC (95 % CI) | average precision | mean within-image AUC (95 % CI) "
+             "| top-1 success (95 % CI) | of oracle |", "|---|---|---|---|---|---|"]
+    for name, m in r["scores"].items():
+        lines.append(f"| {name} | {m['roc_auc']:.3f} ({ci(m['roc_auc_ci95'])}) | "
+                     f"{m['average_precision']:.3f} | {m['mean_image_auc']:.3f} "
+                     f"({ci(m['mean_image_auc_ci95'])}) | {m['top1_success']:.1%} "
+                     f"({ci(m['top1_ci95'], True)}) | {m['top1_of_oracle']:.2f} |")
+    return lines
