@@ -116,11 +116,12 @@ def sample_antipodal(mesh: trimesh.Trimesh, rng: np.random.Generator, max_width:
         v = cone_directions(rng, n1, mu)
         t, face2 = caster.first_hits(x1 + RAY_OFFSET * v, v)
         ok = (face2 >= 0) & np.isfinite(t)
-        x2 = x1 + (t + RAY_OFFSET)[:, None] * v
+        with np.errstate(invalid="ignore"):  # missed rays (t = inf) give NaN, masked by ok
+            x2 = x1 + (t + RAY_OFFSET)[:, None] * v
+            seg = x2 - x1
+            width = np.linalg.norm(seg, axis=1)
+            axes = seg / np.where(width > 0, width, 1.0)[:, None]
         n2 = -caster.face_normals[np.where(ok, face2, 0)]
-        seg = x2 - x1
-        width = np.linalg.norm(seg, axis=1)
-        axes = seg / np.where(width > 0, width, 1.0)[:, None]
         ok &= (width >= cfg.min_contact_dist) & (width <= max_width)
         ok &= is_antipodal(axes, n1, n2, mu)
         idx = np.flatnonzero(ok)

@@ -104,7 +104,7 @@ def _cmd_show_state(args: argparse.Namespace) -> int:
 
     from .config import ConfigError, load_config
     from .meshes import load_entry_mesh, read_manifest
-    from .noise import apply_depth_noise
+    from .noise import apply_image_noise
     from .pictures import save_state_picture
     from .render import DepthRenderer
     from .state import SceneConfig, sample_state
@@ -119,9 +119,9 @@ def _cmd_show_state(args: argparse.Namespace) -> int:
     mesh = load_entry_mesh(cfg.meshes_dir, meshes[state.object_index], verify=True)
     depth, mask = DepthRenderer(mesh).render(state.X_WO, state.X_WC, state.intrinsics)
     title = f"seed {args.seed}: {state.describe()}"
-    if args.noise:
-        depth = apply_depth_noise(depth, rng)
-        title += " | Dex-Net noise"
+    if args.noise != "none":
+        depth = apply_image_noise(args.noise, depth, state.intrinsics, rng)
+        title += f" | {args.noise} noise"
     save_state_picture(depth, mask, title, args.out)
     sys.stderr.write(f"wrote {args.out}: {state.describe()}\n")
     return 0
@@ -334,7 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
     show.add_argument("--seed", type=int, default=0)
     show.add_argument("--out", required=True, help="PNG file to write")
-    show.add_argument("--noise", action="store_true", help="add the Dex-Net depth noise")
+    show.add_argument("--noise", nargs="?", const="dexnet", default="none",
+                      choices=("none", "sensor", "dexnet"),
+                      help="image noise: the structured-light sensor model or Dex-Net's "
+                           "training noise (--noise alone: dexnet)")
     show.set_defaults(func=_cmd_show_state)
     sg = sub.add_parser("show-grasps", help="draw a mesh's grasps coloured by robust epsilon")
     sg.add_argument("mesh", help="a mesh file (scaled as an import unless --keep-scale)")

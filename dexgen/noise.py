@@ -188,3 +188,24 @@ def apply_depth_noise(depth: np.ndarray, rng: np.random.Generator, *,
         noisy[batch == 0] = 0.0
     noisy = noisy.astype(out_dtype, copy=False)
     return noisy if depth.ndim == 3 else noisy[0]
+
+
+#: The image noise models by name: none, the structured-light sensor (:mod:`dexgen.sensor`,
+#: what one real depth image suffers) and Dex-Net's training noise (:func:`apply_depth_noise`, a
+#: whole-image depth scale plus correlated noise: an augmentation, not a camera).
+IMAGE_NOISE = ("none", "sensor", "dexnet")
+
+
+def apply_image_noise(kind: str, depth: np.ndarray, intrinsics, rng: np.random.Generator,
+                      sensor=None) -> np.ndarray:
+    """The rendered depth (H, W) metres seen through noise model ``kind`` (:data:`IMAGE_NOISE`);
+    ``sensor`` a :class:`dexgen.sensor.SensorConfig` (default its defaults)."""
+    if kind == "none":
+        return depth
+    if kind == "dexnet":
+        return apply_depth_noise(depth, rng)
+    if kind == "sensor":
+        from .sensor import SensorConfig, apply_sensor_noise
+
+        return apply_sensor_noise(depth, intrinsics, rng, sensor or SensorConfig())
+    raise ValueError(f"image noise must be one of {IMAGE_NOISE}, got {kind!r}")

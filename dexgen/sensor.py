@@ -22,8 +22,8 @@ image. With ``f = fx`` (pixels), ``b`` the camera-projector baseline (metres), `
    valid/invalid boundary) between 4-neighbours; pixels beside one drop with ``edge_dropout``.
 4. Lateral noise (Nguyen et al. 2012): ``sigma_L = lateral_a + lateral_b theta / (pi/2 - theta)``
    px, as a nearest-neighbour resampling of the image (holes included) by a random displacement
-   ``round(N(0, sigma_L^2))`` in u and v, for pixels within ``jitter_radius_px`` of an edge (the
-   only place where it changes anything).
+   ``round(N(0, sigma_L^2))`` in u and v (clipped to ``jitter_radius_px``), for pixels within
+   ``jitter_radius_px`` of an edge (the only place where it changes anything).
 5. Axial noise (Nguyen, Izadi & Lovell 2012, "Modeling Kinect sensor noise for improved 3D
    reconstruction and tracking", 3DIMPVT; their fit for 10 deg <= theta <= 60 deg, and the extra
    term they give above 60 deg): ``z += sigma_z N(0, 1)`` with
@@ -33,13 +33,14 @@ image. With ``f = fx`` (pixels), ``b`` the camera-projector baseline (metres), `
    depth data for indoor mapping applications", Sensors 12(2)): ``d = f b / z`` is measured in steps
    of 1 / ``disparity_steps_per_px`` px, ``z_q = f b / (round(d s) / s)``; the depth levels are
    ``~ z^2 / (f b s)`` apart (3.2 mm at 1 m for f = 525 px, b = 0.075 m, s = 8).
-7. Random dropout ``dropout`` on every pixel, then the range check.
+7. The range check on the measured depth, then a random dropout of ``dropout`` of the pixels.
 
 Nguyen's sigma_z was measured on a real Kinect, so it already holds its quantisation; adding step
 6 makes the total ``~ sqrt(sigma_z^2 + step^2 / 12)`` (2.1 mm instead of 1.9 mm at 1 m).
 
-Timing (``apply_sensor_noise`` on a 640 x 480 render of a procedural object, default config, this
-project's 2-core machine): about 30 ms per image.
+Timing (``apply_sensor_noise``, default config, a 640 x 480 render of a procedural object, this
+project's 2-core VM with another job busy): 27 ms best of 50, 40 ms median; a third of it is the
+307,200 normal draws. The render itself takes 7 ms.
 """
 
 from __future__ import annotations
@@ -58,6 +59,8 @@ import numpy as np
 from .camera import Intrinsics
 
 log = logging.getLogger(__name__)
+
+_BLOCK_ROWS = 32  # rows of the blocks an image is worked in (32 x 640 float32 = 80 KB)
 
 
 @dataclass(frozen=True)
@@ -104,28 +107,22 @@ class SensorConfig:
     projector_shadow: bool = True
 
     def __post_init__(self) -> None:
+        def check(ok: bool, name: str, want: str) -> None:
+            if not ok:
+                raise ValueError(f"SensorConfig.{name} must be {want}, got {getattr(self, name)}")
+
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, bool) and not math.isfinite(v):
-                raise ValueError(f"SensorConfig.{f.name} must be finite, got {v}")
-        nonneg = ("axial_a", "axial_b", "axial_c", "lateral_a", "lateral_b", "edge_disparity_px",
-                  "min_range", "disparity_steps_per_px", "jitter_radius_px")
-        for name in nonneg:
-            if getattr(self, name) < 0:
-                raise ValueError(f"SensorConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if self.baseline <= 0:
-            raise ValueError(f"SensorConfig.baseline must be > 0 (m), got {self.baseline}")
+            check(isinstance(v, bool) or math.isfinite(v), f.name, "finite")
+        for name in ("axial_a", "axial_b", "axial_c", "lateral_a", "lateral_b", "min_range",
+                     "edge_disparity_px", "disparity_steps_per_px", "jitter_radius_px"):
+            check(getattr(self, name) >= 0, name, ">= 0")
+        check(self.baseline > 0, "baseline", "> 0 (m)")
         for name in ("dropout", "edge_dropout"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"SensorConfig.{name} must be in [0, 1], got "
-                                 f"{getattr(self, name)}")
+            check(0.0 <= getattr(self, name) <= 1.0, name, "in [0, 1]")
         for name in ("steep_angle", "max_angle"):
-            if not 0.0 < getattr(self, name) < math.pi / 2:
-                raise ValueError(f"SensorConfig.{name} must be in (0, pi/2) rad, got "
-                                 f"{getattr(self, name)}")
-        if not self.max_range > self.min_range:
-            raise ValueError(f"SensorConfig.max_range ({self.max_range}) must exceed min_range "
-                             f"({self.min_range})")
+            check(0.0 < getattr(self, name) < math.pi / 2, name, "in (0, pi/2) rad")
+        check(self.max_range > self.min_range, "max_range", f"> min_range ({self.min_range})")
 
 
 def axial_sigma(z: np.ndarray, theta: np.ndarray, cfg: SensorConfig = SensorConfig()) -> np.ndarray:
@@ -133,9 +130,9 @@ def axial_sigma(z: np.ndarray, theta: np.ndarray, cfg: SensorConfig = SensorConf
     rad (module docstring, step 5); float32 for float32 depths, float64 otherwise."""
     z = np.asarray(z)
     z = z.astype(np.result_type(z.dtype, np.float32), copy=False)
-    theta = np.asarray(theta, dtype=z.dtype)
+    z, theta = np.broadcast_arrays(z, np.asarray(theta, dtype=z.dtype))
     sigma = np.asarray(cfg.axial_a + cfg.axial_b * (z - cfg.axial_z0) ** 2)
-    steep = np.asarray(theta > cfg.steep_angle)
+    steep = theta > cfg.steep_angle
     if steep.any():
         t = np.minimum(theta[steep], cfg.max_angle)
         zs = np.maximum(z[steep], 1e-9)
@@ -172,56 +169,85 @@ def _check_image(depth: np.ndarray) -> np.ndarray:
     return z
 
 
+def _by_blocks(fn, z: np.ndarray, halo: int) -> np.ndarray:
+    """``fn(block, row0)`` on blocks of ``_BLOCK_ROWS`` rows of z (H, W), each with ``halo`` rows
+    of context, stitched into (H, W). Small blocks keep the temporaries in cache and below glibc's
+    mmap threshold (a fresh mmap costs a page fault per 4 KB on first touch: 2x on this VM)."""
+    H = z.shape[0]
+    out = None
+    for r0 in range(0, H, _BLOCK_ROWS):
+        r1 = min(r0 + _BLOCK_ROWS, H)
+        a, b = max(r0 - halo, 0), min(r1 + halo, H)
+        res = fn(z[a:b], a)
+        if out is None:
+            out = np.empty(z.shape, dtype=res.dtype)
+        out[r0:r1] = res[r0 - a:r1 - a]
+    return out
+
+
 def surface_angle(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     """Angle (H, W) float32 rad in [0, pi/2] between each pixel's ray and the surface normal
     estimated from the depth image (H, W) m (0 = invalid; there the angle is 0)."""
     z = _check_image(depth)
-    valid = z > 0
-    n_x = intrinsics.fx * _one_sided(z, 1)  # n = -(n_x, n_y, -n_z): the sign is irrelevant
-    n_y = intrinsics.fy * _one_sided(z, 0)
     x = ((np.arange(z.shape[1]) - intrinsics.cx) / intrinsics.fx).astype(np.float32)[None, :]
     y = ((np.arange(z.shape[0]) - intrinsics.cy) / intrinsics.fy).astype(np.float32)[:, None]
-    n_z = n_x * x
-    n_z += n_y * y
-    n_z += z
-    den = np.square(n_x, out=n_x)
-    den += np.square(n_y, out=n_y)
-    den += np.square(n_z, out=n_z)
-    den *= x * x + y * y + 1.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos2 = np.divide(z * z, den, out=den)
-    cos2[~valid] = 1.0
-    return np.arccos(np.sqrt(np.minimum(cos2, 1.0, out=cos2), out=cos2), out=cos2)
+
+    def rows(zb: np.ndarray, r0: int) -> np.ndarray:
+        yb = y[r0:r0 + len(zb)]
+        n_x = _one_sided(zb, 1)  # n = (-fx z_u, -fy z_v, n_z); the sign is irrelevant
+        n_x *= intrinsics.fx
+        n_y = _one_sided(zb, 0)
+        n_y *= intrinsics.fy
+        n_z = n_x * x
+        n_z += n_y * yb
+        n_z += zb
+        den = np.square(n_x, out=n_x)
+        den += np.square(n_y, out=n_y)
+        den += np.square(n_z, out=n_z)
+        den *= x * x + yb * yb + 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos2 = np.divide(zb * zb, den, out=den)
+        cos2[~(zb > 0)] = 1.0
+        return np.arccos(np.sqrt(np.minimum(cos2, 1.0, out=cos2), out=cos2), out=cos2)
+
+    return _by_blocks(rows, z, 1)
 
 
 def projector_shadow(depth: np.ndarray, fx: float, baseline: float) -> np.ndarray:
     """Pixels (H, W) bool of a depth image (H, W) m hidden from a projector ``baseline`` m along
     the camera's +x (rectified, focal ``fx`` px); see the module docstring."""
-    z = _check_image(depth)
-    valid = z > 0
-    with np.errstate(divide="ignore"):
-        u_p = np.arange(z.shape[1], dtype=np.float32)[None, :] - np.float32(fx * baseline) / z
-    u_p[~valid] = np.inf
-    right_min = np.empty_like(u_p)  # min over j > u of u_p(j)
-    right_min[:, -1] = np.inf
-    np.minimum.accumulate(u_p[:, :0:-1], axis=1, out=right_min[:, -2::-1])
-    return valid & (u_p > right_min + 1e-3)
+    u = np.arange(np.shape(depth)[1], dtype=np.float32)[None, :]
+
+    def rows(zb: np.ndarray, r0: int) -> np.ndarray:
+        with np.errstate(divide="ignore"):
+            u_p = u - np.float32(fx * baseline) / zb  # projector column; -inf where z = 0
+        valid = zb > 0
+        u_p[~valid] = np.inf
+        right_min = np.empty_like(u_p)  # min over j > u of u_p(j)
+        right_min[:, -1] = np.inf
+        np.minimum.accumulate(u_p[:, :0:-1], axis=1, out=right_min[:, -2::-1])
+        right_min += 1e-3
+        return valid & (u_p > right_min)
+
+    return _by_blocks(rows, _check_image(depth), 0)
 
 
 def depth_edges(depth: np.ndarray, fb: float, jump_px: float) -> np.ndarray:
     """Valid pixels (H, W) bool beside a depth edge: a disparity jump ``|fb/z - fb/z'| > jump_px``
     to a 4-neighbour, or a neighbour that is invalid, in the depth image (H, W) m (0 = invalid)."""
-    z = _check_image(depth)
-    valid = z > 0
-    with np.errstate(divide="ignore"):
-        disp = np.where(valid, np.float32(fb) / z, np.float32(-1e9))  # invalid: a huge jump
-    edges = np.zeros(z.shape, dtype=bool)
-    for axis in (0, 1):
-        jump = np.abs(disp[_along(axis, slice(1, None))] - disp[_along(axis, slice(None, -1))])
-        jump = jump > jump_px
-        edges[_along(axis, slice(None, -1))] |= jump
-        edges[_along(axis, slice(1, None))] |= jump
-    return edges & valid
+    def rows(zb: np.ndarray, r0: int) -> np.ndarray:
+        valid = zb > 0
+        with np.errstate(divide="ignore"):
+            disp = np.where(valid, np.float32(fb) / zb, np.float32(-1e9))  # invalid: a big jump
+        edges = np.zeros(zb.shape, dtype=bool)
+        for axis in (0, 1):
+            step = disp[_along(axis, slice(1, None))] - disp[_along(axis, slice(None, -1))]
+            jump = np.abs(step, out=step) > jump_px
+            edges[_along(axis, slice(None, -1))] |= jump
+            edges[_along(axis, slice(1, None))] |= jump
+        return edges & valid
+
+    return _by_blocks(rows, _check_image(depth), 1)
 
 
 def apply_sensor_noise(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,
@@ -229,8 +255,9 @@ def apply_sensor_noise(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random
     """The image (H, W) float32 m a structured-light camera would return for the clean render
     ``depth`` (H, W) m (0, NaN or inf = no hit); invalid pixels read 0. See the module docstring.
 
-    Draws, in this order: edge dropout (H, W), lateral displacements (2, pixels near edges),
-    axial noise (H, W), dropout (H, W), all float32; the same ``rng`` state gives the same image.
+    Draws, in this order: edge dropout (one per edge pixel), lateral displacements (2, pixels
+    near edges), axial noise (block by block of rows, float32), the dropped pixels; the same
+    ``rng`` state gives the same image.
     """
     z = _check_image(depth)
     H, W = intrinsics.height, intrinsics.width
@@ -240,13 +267,17 @@ def apply_sensor_noise(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random
     fb = intrinsics.fx * cfg.baseline
 
     theta = surface_angle(z, intrinsics)
-    invalid = (z < cfg.min_range) | (z > cfg.max_range) | (theta > cfg.max_angle)
-    if cfg.projector_shadow:
-        invalid |= projector_shadow(z, intrinsics.fx, cfg.baseline)
-    geom = np.where(invalid, np.float32(0.0), z)
+    invalid = projector_shadow(z, intrinsics.fx, cfg.baseline) if cfg.projector_shadow else \
+        np.zeros((H, W), dtype=bool)
+    invalid |= z < cfg.min_range
+    invalid |= z > cfg.max_range
+    invalid |= theta > cfg.max_angle
+    geom = z
+    geom[invalid] = 0.0  # z is our own copy
 
     edges = depth_edges(geom, fb, cfg.edge_disparity_px)
-    geom[edges & (rng.random((H, W), dtype=np.float32) < cfg.edge_dropout)] = 0.0
+    at_edge = np.flatnonzero(edges)
+    geom.ravel()[at_edge[rng.random(len(at_edge), dtype=np.float32) < cfg.edge_dropout]] = 0.0
 
     if cfg.lateral_a > 0 or cfg.lateral_b > 0:
         r = cfg.jitter_radius_px
@@ -254,28 +285,36 @@ def apply_sensor_noise(depth: np.ndarray, intrinsics: Intrinsics, rng: np.random
         rows, cols = np.nonzero(band)
         step = np.rint(lateral_sigma_px(theta[rows, cols], cfg)
                        * rng.standard_normal((2, len(rows)), dtype=np.float32)).astype(np.intp)
+        np.clip(step, -r, r, out=step)
         src_r, src_c = np.clip(rows + step[0], 0, H - 1), np.clip(cols + step[1], 0, W - 1)
         geom[rows, cols], theta[rows, cols] = geom[src_r, src_c], theta[src_r, src_c]
 
-    valid = geom > 0
-    noisy = axial_sigma(geom, theta, cfg)
-    noisy *= rng.standard_normal((H, W), dtype=np.float32)
-    noisy += geom
-    if cfg.disparity_steps_per_px > 0:
-        s = np.float32(cfg.disparity_steps_per_px)
-        with np.errstate(divide="ignore"):
-            d_q = np.rint(np.float32(fb * s) / np.where(valid, noisy, np.float32(np.inf))) / s
-            noisy = np.float32(fb) / d_q
-    valid &= rng.random((H, W), dtype=np.float32) >= cfg.dropout
-    valid &= (noisy >= cfg.min_range) & (noisy <= cfg.max_range)
-    return np.where(valid, noisy, np.float32(0.0))
+    def measure(g: np.ndarray, r0: int) -> np.ndarray:
+        noisy = axial_sigma(g, theta[r0:r0 + len(g)], cfg)
+        noisy *= rng.standard_normal(g.shape, dtype=np.float32)
+        noisy += g
+        if cfg.disparity_steps_per_px > 0:  # z = f b / (round(d s) / s), d = f b / z
+            fbs = np.float32(fb * cfg.disparity_steps_per_px)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                np.divide(fbs, np.rint(np.divide(fbs, noisy, out=noisy), out=noisy), out=noisy)
+        keep = g > 0
+        keep &= noisy >= cfg.min_range
+        keep &= noisy <= cfg.max_range
+        noisy[~keep] = 0.0
+        return noisy
+
+    out = _by_blocks(measure, geom, 0)
+    # Random dropout: Binomial(H W, dropout) pixels, drawn with replacement (~1 repeat per image).
+    out.ravel()[rng.integers(0, H * W, rng.binomial(H * W, cfg.dropout))] = 0.0
+    return out
 
 
 def save_sensor_picture(clean: np.ndarray, noisy: np.ndarray, path: str | Path, title: str,
-                        crop: tuple[int, int, int, int] | None = None) -> None:
+                        crop: tuple[int, int, int, int] | None = None,
+                        row: int | None = None) -> None:
     """The clean render (H, W) m, the sensor image (H, W) m with invalid pixels in red, their
-    difference, and a depth profile along the row through the nearest point (the object's top).
-    ``crop`` = (row0, row1, col0, col1) zooms the three images."""
+    difference, and both depths along image row ``row`` (default: the middle of the crop).
+    ``crop`` = (row0, row1, col0, col1), half-open, zooms the pictures (default: all)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -283,11 +322,11 @@ def save_sensor_picture(clean: np.ndarray, noisy: np.ndarray, path: str | Path, 
 
     r0, r1, c0, c1 = crop or (0, clean.shape[0], 0, clean.shape[1])
     valid_c, valid_n = clean > 0, noisy > 0
-    row = int(np.unravel_index(np.argmin(np.where(valid_c, clean, np.inf)), clean.shape)[0])
-    lo, hi = (np.percentile(clean[valid_c], [1, 99.5]) if valid_c.any() else (0.0, 1.0))
+    row = (r0 + r1) // 2 if row is None else int(row)
+    view = clean[r0:r1, c0:c1][valid_c[r0:r1, c0:c1]]
+    lo, hi = (np.percentile(view, [0.5, 99.5]) if len(view) else (0.0, 1.0))
     fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
-    cmap = matplotlib.colormaps["viridis_r"].copy()
-    cmap.set_bad("red")
+    cmap = matplotlib.colormaps["viridis_r"].with_extremes(bad="red")
     ext = (c0 - 0.5, c1 - 0.5, r1 - 0.5, r0 - 0.5)
     for ax, img, name in ((axes[0, 0], clean, "clean render"), (axes[0, 1], noisy, "sensor")):
         shown = np.where(img > 0, img, np.nan)[r0:r1, c0:c1]
@@ -299,8 +338,7 @@ def save_sensor_picture(clean: np.ndarray, noisy: np.ndarray, path: str | Path, 
     both = valid_c & valid_n
     diff = np.where(both, noisy - clean, np.nan)[r0:r1, c0:c1]
     lim = float(np.nanpercentile(np.abs(diff), 99)) if np.isfinite(diff).any() else 1e-3
-    dcmap = matplotlib.colormaps["RdBu_r"].copy()
-    dcmap.set_bad((0.8, 0.8, 0.8))
+    dcmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad=(0.8, 0.8, 0.8))
     im = axes[1, 0].imshow(diff * 1e3, cmap=dcmap, vmin=-lim * 1e3, vmax=lim * 1e3, extent=ext,
                            interpolation="nearest")
     fig.colorbar(im, ax=axes[1, 0], label="sensor - clean (mm)")
@@ -347,8 +385,9 @@ def main(argv: list[str] | None = None) -> None:
     m = 40
     crop = (max(rows.min() - m, 0), min(rows.max() + m + 1, clean.shape[0]),
             max(cols.min() - m, 0), min(cols.max() + m + 1, clean.shape[1])) if len(rows) else None
+    row = int(np.median(rows)) if len(rows) else None
     save_sensor_picture(clean, noisy, args.out, f"structured-light sensor model: "
-                        f"{state.describe()}", crop)
+                        f"{state.describe()}", crop, row)
     log.info("wrote %s", args.out)
 
 

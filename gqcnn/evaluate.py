@@ -35,9 +35,10 @@ from dexgen.files import write_json, write_text
 from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes
 from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
-from dexgen.noise import apply_depth_noise
+from dexgen.noise import IMAGE_NOISE, apply_image_noise
 from dexgen.objects import ObjectCache
 from dexgen.project import grasp_crops
+from dexgen.sensor import SensorConfig
 from dexgen.shards import dataset_meshes
 from dexgen.shards import read_manifest as read_dataset
 from dexgen.state import StateConfig, sample_state
@@ -60,13 +61,21 @@ class EvalConfig:
 
     trials: int = 100
     seed: int = 0
-    #: Add the Dex-Net noise (:func:`dexgen.noise.apply_depth_noise`) to the planning images.
-    noise: bool = True
+    #: The planning images' noise (:data:`dexgen.noise.IMAGE_NOISE`): "none", "sensor" (the
+    #: structured-light camera of :mod:`dexgen.sensor`) or "dexnet" (Dex-Net's training noise).
+    noise: str = "dexnet"
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     state: StateConfig = field(default_factory=StateConfig)
     #: The ground truth; None takes the label config of the model's training dataset.
     labels: LabelConfig | None = None
     #: The policy; its image sampler's gripper is always the ground truth's.
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def __post_init__(self) -> None:
+        if self.noise not in IMAGE_NOISE:
+            raise ValueError(f"noise must be one of {IMAGE_NOISE}, got {self.noise!r}")
+        if self.trials < 1:
+            raise ValueError(f"trials must be >= 1, got {self.trials}")
 
 
 class HeldOutError(ValueError):
@@ -141,7 +150,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         obj = objects[state.object_index]
         intr = state.intrinsics
         depth, mask = obj.render(state.X_WO, state.X_WC, intr)
-        image = apply_depth_noise(depth, r_noise) if cfg.noise else depth
+        image = apply_image_noise(cfg.noise, depth, intr, r_noise, cfg.sensor)
         row = {"trial": t, "object": state.object_id, "mu": state.mu}
         t0 = time.perf_counter()
         d, m = check_depth_image(image, intr, mask)
@@ -237,14 +246,15 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         o["trials"] += 1
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
-    return {"trials_run": n, "seed": cfg.seed, "threshold": threshold,
+    return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise,
             "policies": policies, "objects": objects}
 
 
 def markdown(report: dict) -> str:
     lines = [f"# Policy evaluation: {report['trials_run']} trials on {report.get('meshes')}", "",
-             f"Model `{report.get('model')}`, seed {report['seed']}, success = robust epsilon > "
-             f"{report['threshold']} and collision-free.", "",
+             f"Model `{report.get('model')}`, seed {report['seed']}, image noise "
+             f"`{report.get('noise')}`, success = robust epsilon > {report['threshold']} and "
+             "collision-free.", "",
              "| policy | success rate | 95 % CI | precision (q > 0.5) | no grasp | "
              "plan time median / p95 (s) |", "|---|---|---|---|---|---|"]
     for name, e in report["policies"].items():

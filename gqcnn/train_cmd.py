@@ -64,10 +64,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     try:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
-        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed))
-                     if v is not None}
+        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
+                                       ("noise", args.noise)) if v is not None}
         cfg = dataclasses.replace(cfg, **overrides)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         return _fail(str(exc))
     try:
         report = evaluate(args.model, args.meshes, args.out, cfg)
@@ -106,5 +106,8 @@ def register(sub) -> None:
                    "seed, noise, state, labels, policy); what it omits takes the defaults")
     e.add_argument("--trials", type=int, default=None, help="trials (default: the config's, 100)")
     e.add_argument("--seed", type=int, default=None, help="seed (default: the config's, 0)")
+    e.add_argument("--noise", choices=("none", "sensor", "dexnet"), default=None,
+                   help="planning-image noise: none, the structured-light sensor model, or "
+                        "Dex-Net's training noise (default: the config's, dexnet)")
     e.add_argument("--out", default="data/evaluations/default")
     e.set_defaults(func=_evaluate)
