@@ -93,6 +93,7 @@ def training(root: Path) -> dict:
 
 def plans(root: Path) -> dict:
     from dexgen.config import load_config
+    from dexgen.image_sampler.sampling import sample_antipodal_image
     from dexgen.meshes import load_entry_mesh, read_manifest
     from dexgen.noise import apply_depth_noise
     from dexgen.pipeline import DatasetConfig
@@ -100,7 +101,6 @@ def plans(root: Path) -> dict:
     from dexgen.state import sample_state
     from gqcnn.model import GraspQualityModel
     from gqcnn.policy import CEMPolicy
-    from gqcnn.sampling import sample_antipodal_image
 
     entries = read_manifest(root / "meshes")
     state_cfg = load_config(DatasetConfig, "configs/smoke.yaml").state

@@ -6,7 +6,7 @@ The box gripper has two jaws (finger pads) of ``jaw_size = (thickness along x, w
 length along z)`` whose inner faces are at ``x = +/- opening / 2`` and whose tips reach
 ``tip_depth`` beyond the grasp centre along ``z_G``, and a palm box behind the jaws;
 :func:`box_layout` states this layout once, for the collision boxes (:func:`gripper_boxes`) and
-for the image planner's jaw clearance (``gqcnn.clearance``).
+for the image planner's jaw clearance (``dexgen.image_sampler.clearance``).
 A mesh gripper gives a mesh file in its own frame and ``X_GM``, the mesh frame in ``G``.
 """
 

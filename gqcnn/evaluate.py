@@ -32,6 +32,8 @@ import numpy as np
 
 from dexgen.config import from_dict
 from dexgen.files import write_json, write_text
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.sampling import sample_antipodal_filled
 from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes
 from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
@@ -45,11 +47,9 @@ from dexgen.state import StateConfig, sample_state
 
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
-from .depth_image import check_depth_image, inpaint_depth
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig, grasp_pose
 from .ranking import ranking_markdown, ranking_metrics, wilson_interval
-from .sampling import sample_antipodal_filled
 
 log = logging.getLogger(__name__)
 POLICIES = ("gqcnn", "logistic", "random", "oracle")

@@ -1,9 +1,9 @@
 """The cross-entropy (CEM) grasping policy of Dex-Net 2.0 on a depth image.
 
-1. Validate the image (:func:`gqcnn.depth_image.check_depth_image`) and inpaint its holes
-   (:meth:`CEMPolicy.plan`; :meth:`CEMPolicy.plan_filled` starts from an inpainted image).
+1. Validate the image (:func:`dexgen.image_sampler.depth_image.check_depth_image`) and inpaint
+   its holes (:meth:`CEMPolicy.plan`; :meth:`CEMPolicy.plan_filled` starts from an inpainted image).
 2. Draw ``sampler.num_samples`` (250) antipodal seed candidates
-   (:func:`gqcnn.sampling.sample_antipodal_filled`).
+   (:func:`dexgen.image_sampler.sampling.sample_antipodal_filled`).
 3. Score them with the GQ-CNN: each candidate's grasp-aligned crop is cut exactly as the training
    crops (:func:`dexgen.project.grasp_crops`: centre to the middle, axis horizontal, 96 x 96 cut,
    area-resized to 32 x 32), and all the crops of an iteration go through the network in one
@@ -45,13 +45,18 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import ThreadpoolController
 
 from dexgen.camera import Intrinsics
+from dexgen.image_sampler.candidates import ImageCandidates, concat_candidates, empty_candidates
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.edges import jaw_width, valid_centres
+from dexgen.image_sampler.sampling import (
+    DEFAULT_PROJECTION,
+    SamplerConfig,
+    depth_range,
+    sample_antipodal_filled,
+)
 from dexgen.project import ProjectionConfig, grasp_crops, wrap_axis_angle
 
-from .candidates import ImageCandidates, concat_candidates, empty_candidates
-from .depth_image import check_depth_image, inpaint_depth
-from .edges import jaw_width, valid_centres
 from .model import GraspQualityModel
-from .sampling import DEFAULT_PROJECTION, SamplerConfig, depth_range, sample_antipodal_filled
 
 log = logging.getLogger(__name__)
 
@@ -165,11 +170,12 @@ def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsic
     """The valid candidates among CEM feature vectors (n, 5) (:func:`cem_features`) in a filled
     depth image (H, W), with an optional mask (H, W) bool.
 
-    Each grasp's depth is clipped into :func:`gqcnn.sampling.depth_range` at its new centre (the
-    range the seeds were drawn from; ``surface``, the :func:`gqcnn.clearance.clearance_surface`
-    of ``filled``, made when None); it is kept when some depth clears the scene, its endpoints
-    are at least ``min_dist_px`` apart, its jaw width at that depth fits the gripper's opening
-    and its centre lies inside the border margin and the mask. The normals are zero (the
+    Each grasp's depth is clipped into :func:`dexgen.image_sampler.sampling.depth_range` at its
+    new centre (the range the seeds were drawn from; ``surface``, the
+    :func:`dexgen.image_sampler.clearance.clearance_surface` of ``filled``, made when None);
+    it is kept when some depth clears the scene, its endpoints are at least ``min_dist_px``
+    apart, its jaw width at that depth fits the gripper's opening and its centre lies inside the
+    border margin and the mask. The normals are zero (the
     endpoints of a resampled grasp need not lie on an edge).
     """
     f = np.asarray(features, dtype=np.float64).reshape(-1, 5)
@@ -315,8 +321,8 @@ class CEMPolicy:
                     rng: np.random.Generator | int | None = 0, mask: np.ndarray | None = None,
                     observed: np.ndarray | None = None) -> PlanResult:
         """Plan a grasp on a checked, inpainted depth image (as :meth:`plan` after
-        :func:`~gqcnn.depth_image.check_depth_image` and
-        :func:`~gqcnn.depth_image.inpaint_depth`; the inputs are trusted).
+        :func:`~dexgen.image_sampler.depth_image.check_depth_image` and
+        :func:`~dexgen.image_sampler.depth_image.inpaint_depth`; the inputs are trusted).
 
         filled : (H, W) float32 — metres, every pixel > 0; intrinsics : of this image;
         rng : a Generator or a seed; mask : (H, W) bool, optional — the object;

@@ -77,8 +77,9 @@ def test_no_stage_reaches_back_up():
         if not (name.endswith(".cli") or name.endswith("_cmd")):
             assert not commands, f"{name} imports the command modules {commands}"
     # The image sampler's lower modules know nothing of the sampler or the policy above them.
-    for low in ("gqcnn.depth_image", "gqcnn.edges", "gqcnn.clearance", "gqcnn.candidates"):
-        assert not graph[low] & {"gqcnn.sampling", "gqcnn.policy", "gqcnn.evaluate"}, low
+    sampler = "dexgen.image_sampler"
+    for low in ("depth_image", "edges", "clearance", "candidates"):
+        assert not graph[f"{sampler}.{low}"] & {f"{sampler}.sampling", "gqcnn.policy"}, low
 
 
 def test_modules_are_small():

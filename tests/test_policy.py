@@ -22,11 +22,16 @@ import torch
 from box_scene import BOX, INTR, OPENING, axis_error_deg, box_scene, with_holes
 
 from dexgen.camera import Intrinsics
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.sampling import (
+    SamplerConfig,
+    sample_antipodal_filled,
+    sample_antipodal_image,
+)
 from dexgen.noise import apply_depth_noise
 from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
 from dexgen.transforms import invert, transform_points
 from gqcnn.cli import main
-from gqcnn.depth_image import check_depth_image, inpaint_depth
 from gqcnn.model import GraspQualityModel, Normalization, build_model
 from gqcnn.policy import (
     CEMPolicy,
@@ -35,7 +40,6 @@ from gqcnn.policy import (
     inference_model,
     plan_grasp,
 )
-from gqcnn.sampling import SamplerConfig, sample_antipodal_filled, sample_antipodal_image
 
 TRAINED = Path(__file__).resolve().parents[1] / "data" / "models" / "default"
 CONE_DEG = math.degrees(math.atan(0.8))  # the sampling friction cone

@@ -16,14 +16,14 @@ import trimesh
 from box_scene import BOX, INTR, OPENING, axis_error_deg, box_scene, with_holes
 
 from dexgen.gripper import GripperConfig, box_layout, gripper_boxes
+from dexgen.image_sampler.candidates import concat_candidates, empty_candidates
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.edges import centre_depth, depth_edges, image_edges, valid_centres
+from dexgen.image_sampler.sampling import SamplerConfig, sample_antipodal_image
 from dexgen.project import ProjectionConfig, crop_margin_px, project_grasps
 from dexgen.render import DepthRenderer
 from dexgen.transforms import look_at, make_pose, rot_z
-from gqcnn.candidates import concat_candidates, empty_candidates
-from gqcnn.depth_image import check_depth_image, inpaint_depth
-from gqcnn.edges import centre_depth, depth_edges, image_edges, valid_centres
 from gqcnn.policy import candidates_from_features, grasp_pose
-from gqcnn.sampling import SamplerConfig, sample_antipodal_image
 
 
 @pytest.fixture(scope="module")
