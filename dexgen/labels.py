@@ -125,11 +125,13 @@ def label_object(obj: GraspObject | trimesh.Trimesh, stable_poses: np.ndarray,
 
 @dataclass(frozen=True)
 class GraspOutcomes:
-    """Ground truth of n grasps: robust epsilon (n,), collision-free (n,) bool, success (n,)."""
+    """Ground truth of n grasps: robust epsilon (n,), collision-free (n,) bool, success (n,),
+    and the robust labels in full (std, nominal epsilon, force closure)."""
 
     robust_epsilon: np.ndarray
     collision_free: np.ndarray
     success: np.ndarray
+    robust: RobustLabels
 
 
 def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarray,
@@ -145,4 +147,4 @@ def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarr
     free = np.array([approach_clear(collider, X, cfg.collision.approach_dist,
                                     cfg.collision.approach_step) for X in X_WG], dtype=bool)
     return GraspOutcomes(labels.robust_epsilon, free,
-                         is_positive(labels.robust_epsilon, free, cfg.threshold))
+                         is_positive(labels.robust_epsilon, free, cfg.threshold), labels)

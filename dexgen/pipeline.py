@@ -32,6 +32,7 @@ from .files import atomic_path, write_json
 from .labels import LabelConfig, is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
+from .on_policy import MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig, view_datapoints
 from .project import ProjectionConfig, grasp_crops, project_grasps
 from .shards import (
     FIELDS,
@@ -51,7 +52,7 @@ from .transforms import pose_to_quaternion
 
 log = logging.getLogger(__name__)
 UNITS = ".units"
-STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "writing")
+STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "on_policy", "writing")
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,15 @@ class DatasetConfig:
     state: StateConfig = field(default_factory=StateConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    #: Datapoints on the image sampler's grasps per view (:mod:`dexgen.on_policy`); off by default.
+    on_policy: OnPolicyConfig = field(default_factory=OnPolicyConfig)
+
+    def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """The shard fields of this dataset: :data:`dexgen.shards.FIELDS`, and the grasp source
+        when it has on-policy rows."""
+        if not self.on_policy.per_view:
+            return dict(FIELDS)
+        return {**FIELDS, SOURCE_FIELD: ((), "uint8")}
 
 
 def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:
@@ -112,7 +122,8 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
     labels = label_object(obj, entry.stable_poses[:n_poses],
                           np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc, timings)
     grasps, robust = labels.grasps, labels.robust
-    records: dict[str, list] = {k: [] for k in FIELDS}
+    fields = cfg.fields()
+    records: dict[str, list] = {k: [] for k in fields}
     views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
     if cfg.store_views:
         views.update(depth=[], mask=[])
@@ -127,6 +138,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             t1 = time.perf_counter()
             timings["states"] += t1 - t0
             depth, mask = obj.render(state.X_WO, state.X_WC, intr)
+            clean = depth
             if cfg.noisy_images:
                 depth = apply_depth_noise(depth, vrng)
             t2 = time.perf_counter()
@@ -161,12 +173,22 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                     "camera_poses": np.repeat(pose_to_quaternion(state.X_WC)[None], n, axis=0),
                     "camera_intrs": np.repeat(np.array([intrs]), n, axis=0),
                 }
+                if SOURCE_FIELD in fields:
+                    rows[SOURCE_FIELD] = np.full(n, MESH_SAMPLED)
                 for key, value in rows.items():
                     records[key].append(value)
-            timings["crops"] += time.perf_counter() - t2
+            t3 = time.perf_counter()
+            timings["crops"] += t3 - t2
+            if cfg.on_policy.per_view:
+                orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
+                rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
+                                       lc, cfg.projection)
+                for key, value in rows.items():
+                    records[key].append(value)
+                timings["on_policy"] += time.perf_counter() - t3
     out = {}
     size = cfg.projection.out_size
-    for name, (shape, dtype) in FIELDS.items():
+    for name, (shape, dtype) in fields.items():
         shape = (size, size, 1) if name == "depth_ims_tf_table" else shape
         parts = records[name]
         out[name] = (np.concatenate(parts).astype(dtype) if parts
@@ -202,7 +224,7 @@ def load_unit(path: Path) -> Unit | None:
     views = {k[len("views__"):]: data.pop(k) for k in list(data) if k.startswith("views__")}
     timings = dict(zip(STAGES, (float(t) for t in data.pop("timings"))))
     grasps = int(data.pop("grasps"))
-    return Unit({k: data[k] for k in FIELDS}, views, timings, grasps)
+    return Unit(data, views, timings, grasps)
 
 
 def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: Path,
@@ -266,7 +288,8 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     t0 = time.perf_counter()
     for stale in out.glob("shard_*.h5"):
         stale.unlink()
-    buffers: dict[str, list[np.ndarray]] = {k: [] for k in FIELDS}
+    names = cfg.fields()
+    buffers: dict[str, list[np.ndarray]] = {k: [] for k in names}
     buffered = 0
     shards, objects = [], []
     timings = dict.fromkeys(STAGES, 0.0)
@@ -303,11 +326,13 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
         for key in v:
             if key != "image_labels":
                 view_rows.setdefault(key, []).append(v[key])
-        for k in FIELDS:
+        for k in names:
+            if k not in fields:
+                raise RuntimeError(f"unit of {entry.id} lacks the field {k}")
             buffers[k].append(fields[k])
         buffered += n
         for s in STAGES:
-            timings[s] += unit.timings[s]
+            timings[s] += unit.timings.get(s, 0.0)
         total_grasps += unit.grasps
         pos = int(np.sum(is_positive(fields["robust_ferrari_canny"], fields["collision_free"],
                                      cfg.labels.threshold)))
@@ -325,6 +350,8 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     timings["writing"] += time.perf_counter() - t0
     manifest = base_manifest(cfg_dict, cfg.seed)
     manifest["fields"]["depth_ims_tf_table"]["shape"] = [cfg.projection.out_size] * 2 + [1]
+    if SOURCE_FIELD in names:
+        manifest["fields"][SOURCE_FIELD] = {"shape": [], "dtype": "uint8"}
     manifest.update({"meshes_dir": cfg.meshes_dir, "datapoints": total, "positives": positives,
                      "positive_rate": positives / total if total else float("nan"),
                      "grasps": total_grasps, "images": image_offset, "shards": shards,

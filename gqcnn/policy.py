@@ -45,7 +45,12 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import ThreadpoolController
 
 from dexgen.camera import Intrinsics
-from dexgen.image_sampler.candidates import ImageCandidates, concat_candidates, empty_candidates
+from dexgen.image_sampler.candidates import (
+    ImageCandidates,
+    concat_candidates,
+    empty_candidates,
+    grasp_pose,
+)
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.edges import jaw_width, valid_centres
 from dexgen.image_sampler.sampling import (
@@ -134,22 +139,6 @@ class PlanResult:
 
     def to_json(self, indent: int | None = 1) -> str:
         return json.dumps(self.to_dict(), indent=indent)
-
-
-def grasp_pose(row: float, col: float, angle: float, depth: float,
-               intrinsics: Intrinsics) -> np.ndarray:
-    """X_CG (4, 4): a top-down grasp at pixel (row, col), image angle ``angle``, camera z
-    ``depth``; x_G the closing axis, z_G = camera z (approach), y_G = z_G x x_G."""
-    p_C = depth * np.array([(col - intrinsics.cx) / intrinsics.fx,
-                            (row - intrinsics.cy) / intrinsics.fy, 1.0])
-    # The image direction (cos a, sin a) in pixels is (cos a / fx, sin a / fy) in normalised
-    # camera coordinates; with fx = fy it is (cos a, sin a).
-    x_G = np.array([math.cos(angle) / intrinsics.fx, math.sin(angle) / intrinsics.fy, 0.0])
-    x_G /= np.linalg.norm(x_G)
-    z_G = np.array([0.0, 0.0, 1.0])
-    X = np.eye(4)
-    X[:3, 0], X[:3, 1], X[:3, 2], X[:3, 3] = x_G, np.cross(z_G, x_G), z_G, p_C
-    return X
 
 
 def cem_features(cands: ImageCandidates) -> np.ndarray:

@@ -7,6 +7,7 @@ depth is the camera z of the grasp centre (metres).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,3 +78,19 @@ def concat_candidates(parts: list[ImageCandidates]) -> ImageCandidates:
     (num_edge_pixels, num_pairs, smoothing_px) are left at zero."""
     return ImageCandidates(*(np.concatenate([getattr(p, n) for p in parts])
                              for n in ARRAY_FIELDS))
+
+
+def grasp_pose(row: float, col: float, angle: float, depth: float,
+               intrinsics: Intrinsics) -> np.ndarray:
+    """X_CG (4, 4): a top-down grasp at pixel (row, col), image angle ``angle``, camera z
+    ``depth``; x_G the closing axis, z_G = camera z (approach), y_G = z_G x x_G."""
+    p_C = depth * np.array([(col - intrinsics.cx) / intrinsics.fx,
+                            (row - intrinsics.cy) / intrinsics.fy, 1.0])
+    # The image direction (cos a, sin a) in pixels is (cos a / fx, sin a / fy) in normalised
+    # camera coordinates; with fx = fy it is (cos a, sin a).
+    x_G = np.array([math.cos(angle) / intrinsics.fx, math.sin(angle) / intrinsics.fy, 0.0])
+    x_G /= np.linalg.norm(x_G)
+    z_G = np.array([0.0, 0.0, 1.0])
+    X = np.eye(4)
+    X[:3, 0], X[:3, 1], X[:3, 2], X[:3, 3] = x_G, np.cross(z_G, x_G), z_G, p_C
+    return X

@@ -1,0 +1,95 @@
+"""Datapoints on the grasps the planner proposes ("on-policy" data).
+
+The mesh-sampled datapoints of :mod:`dexgen.pipeline` are grasps found on the mesh, seen at their
+true contact depth in a clean image. The planner asks the network about other grasps: the image
+sampler's antipodal pairs (:mod:`dexgen.image_sampler`) on a noisy view, at depths drawn over a
+few centimetres. For each rendered view, :func:`view_datapoints` runs that sampler on the view as
+the planner would see it (the sensor model by default), labels every candidate on the true mesh
+with the evaluation's ground truth (:func:`dexgen.labels.grasp_outcomes`: the jaws closed on the
+mesh, robust epsilon at the state's friction, the approach along the camera's z) and cuts its
+crop from the same inpainted image, in the dataset's fields (``grasp_source`` = 1; the
+mesh-sampled rows have 0). ``per_view`` sets how many such rows a view adds beside its
+mesh-sampled ones (about 10 visible per view by default); 0 turns them off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .image_sampler.candidates import grasp_pose
+from .image_sampler.depth_image import check_depth_image, inpaint_depth
+from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
+from .labels import LabelConfig, grasp_outcomes
+from .noise import IMAGE_NOISE, apply_image_noise
+from .objects import GraspObject
+from .project import ProjectionConfig, grasp_crops
+from .sensor import SensorConfig
+from .shards import hand_poses
+from .state import State
+from .transforms import pose_to_quaternion
+
+#: The field that tells the two kinds of rows apart (only in datasets with on-policy rows).
+SOURCE_FIELD = "grasp_source"
+MESH_SAMPLED, IMAGE_SAMPLED = 0, 1
+
+
+@dataclass(frozen=True)
+class OnPolicyConfig:
+    """Image-sampled datapoints per view (see the module docstring)."""
+
+    #: Candidates drawn and labelled per view (the sampler's num_samples); 0: none.
+    per_view: int = 0
+    #: The image noise the sampler sees (:data:`dexgen.noise.IMAGE_NOISE`).
+    noise: str = "sensor"
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    #: The image sampler; its gripper is always the labels' gripper.
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+
+    def __post_init__(self) -> None:
+        if self.per_view < 0:
+            raise ValueError(f"per_view must be >= 0, got {self.per_view}")
+        if self.noise not in IMAGE_NOISE:
+            raise ValueError(f"noise must be one of {IMAGE_NOISE}, got {self.noise!r}")
+
+
+def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
+                    pose_label: int, image_label: int, rng: np.random.Generator,
+                    cfg: OnPolicyConfig, labels: LabelConfig,
+                    projection: ProjectionConfig) -> dict[str, np.ndarray]:
+    """The image-sampled datapoints of one clean rendered view (depth (H, W), mask (H, W)) of
+    ``obj`` in ``state``: a dict of the dataset's fields (n rows each; n may be 0)."""
+    intr = state.intrinsics
+    sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
+                                  gripper=labels.gripper)
+    image = apply_image_noise(cfg.noise, depth, intr, rng, cfg.sensor)
+    d, m = check_depth_image(image, intr, mask)
+    filled = inpaint_depth(d, sampler.inpaint_scale)
+    cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection, observed=d > 0)
+    n = len(cands)
+    if n == 0:
+        return {}
+    X_CG = np.stack([grasp_pose(cands.row[i], cands.col[i], cands.angle[i], cands.depth[i],
+                                intr) for i in range(n)])
+    truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
+    ig = cands.image_grasps(intr, labels.gripper.max_width)
+    intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
+    return {
+        "depth_ims_tf_table": grasp_crops(filled, ig, projection),
+        "hand_poses": hand_poses(row=ig.row, col=ig.col, depth=ig.depth, angle=ig.angle,
+                                 row_minus_cy=ig.row - intr.cy, col_minus_cx=ig.col - intr.cx,
+                                 width_px=ig.width_px),
+        "robust_ferrari_canny": truth.robust_epsilon,
+        "robust_ferrari_canny_std": truth.robust.robust_epsilon_std,
+        "ferrari_canny": truth.robust.epsilon,
+        "force_closure": truth.robust.force_closure,
+        "collision_free": truth.collision_free,
+        "obj_labels": np.full(n, state.object_index),
+        "pose_labels": np.full(n, pose_label),
+        "image_labels": np.full(n, image_label),
+        "camera_poses": np.repeat(pose_to_quaternion(state.X_WC)[None], n, axis=0),
+        "camera_intrs": np.repeat(np.array([intrs]), n, axis=0),
+        SOURCE_FIELD: np.full(n, IMAGE_SAMPLED),
+    }

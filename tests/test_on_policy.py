@@ -1,0 +1,78 @@
+"""On-policy datapoints: the image sampler's grasps on the rendered view, labelled on the mesh."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dexgen.config import load_config
+from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, is_positive
+from dexgen.objects import GraspObject
+from dexgen.on_policy import IMAGE_SAMPLED, MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig
+from dexgen.pipeline import DatasetConfig, generate_dataset
+from dexgen.procedural import generate_meshes
+from dexgen.shards import HAND_POSE, read_manifest, read_shard, sha256_file
+from gqcnn.data import ShardDataset
+
+
+@pytest.fixture(scope="module")
+def on_policy(tmp_path_factory):
+    root = tmp_path_factory.mktemp("on_policy")
+    generate_meshes(root / "meshes", 3, seed=0)
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                              meshes_dir=str(root / "meshes"), shard_size=200,
+                              on_policy=OnPolicyConfig(per_view=6))
+    return root, cfg
+
+
+def _digests(folder):
+    return {p.name: sha256_file(p) for p in sorted(folder.glob("*.h5"))}
+
+
+def test_on_policy_rows_are_identical_across_worker_counts(on_policy):
+    root, cfg = on_policy
+    m1 = generate_dataset(cfg, root / "w1", workers=1)
+    m2 = generate_dataset(cfg, root / "w2", workers=2)
+    assert _digests(root / "w1") == _digests(root / "w2")
+    assert m1["fields"][SOURCE_FIELD] == {"shape": [], "dtype": "uint8"}
+    rows = [read_shard(root / "w1" / s["file"]) for s in m1["shards"]]
+    data = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    source = data[SOURCE_FIELD]
+    assert set(np.unique(source)) == {MESH_SAMPLED, IMAGE_SAMPLED}
+    on = source == IMAGE_SAMPLED
+    # At most per_view image-sampled rows per view, both outcomes among them.
+    _, per_image = np.unique(data["image_labels"][on], return_counts=True)
+    assert per_image.max() <= 6
+    pos = is_positive(data["robust_ferrari_canny"][on], data["collision_free"][on] > 0,
+                      cfg.labels.threshold)
+    assert 0 < pos.sum() < pos.size
+    # The planner's grasp depths lie below the visible surface, inside the sampler's range.
+    assert np.all(data["hand_poses"][on, HAND_POSE["depth"]] > 0.5)
+    assert np.all(data["depth_ims_tf_table"][on] > 0)  # crops from the inpainted image
+    # Training reads the mixed dataset like any other.
+    ds = ShardDataset(root / "w1", "train")
+    assert len(ds) + len(ShardDataset(root / "w1", "validation")) == len(source)
+    assert dataset_labels(read_manifest(root / "w1")).threshold == cfg.labels.threshold
+
+
+def test_off_by_default_keeps_the_fields():
+    cfg = DatasetConfig()
+    assert cfg.on_policy.per_view == 0 and SOURCE_FIELD not in cfg.fields()
+    with pytest.raises(ValueError, match="noise must be one of"):
+        OnPolicyConfig(noise="speckle")
+    with pytest.raises(ValueError, match="per_view"):
+        OnPolicyConfig(per_view=-1)
+
+
+def test_outcomes_carry_the_full_robust_labels():
+    import trimesh
+
+    from dexgen.transforms import make_pose
+
+    box = GraspObject(trimesh.creation.box((0.03, 0.08, 0.04)))
+    X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])
+    x, z = np.array([1.0, 0, 0]), np.array([0, 0, -1.0])
+    X_WG = make_pose(np.stack([x, np.cross(z, x), z], axis=1), [0, 0, 0.025])[None]
+    out = grasp_outcomes(box, X_WO, 0.5, X_WG, np.random.default_rng(0), LabelConfig())
+    assert out.robust.robust_epsilon_std.shape == (1,) and out.robust.force_closure[0]
+    assert out.robust.epsilon[0] > 0
