@@ -8,8 +8,11 @@ the planner would see it (the sensor model by default), labels every candidate o
 with the evaluation's ground truth (:func:`dexgen.labels.grasp_outcomes`: the jaws closed on the
 mesh, robust epsilon at the state's friction, the approach along the camera's z) and cuts its
 crop from the same inpainted image, in the dataset's fields (``grasp_source`` = 1; the
-mesh-sampled rows have 0). ``per_view`` sets how many such rows a view adds beside its
-mesh-sampled ones (about 10 visible per view by default); 0 turns them off.
+mesh-sampled rows have 0). ``per_view`` sets how many candidates a view draws (about 70 % of
+them fit and become rows, beside ~10 mesh-sampled rows per view by default) on the first
+``views_per_pose`` views of each stable pose; ``per_view`` 0 turns them off. Cost: ~10 ms per row
+on one core (robust epsilon, the approach sweep, the sampler's clearance), ~40 ms per view for
+the sensor model.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ class OnPolicyConfig:
 
     #: Candidates drawn and labelled per view (the sampler's num_samples); 0: none.
     per_view: int = 0
+    #: On the first this many views of each stable pose (each row costs ~10 ms on one core).
+    views_per_pose: int = 1
     #: The image noise the sampler sees (:data:`dexgen.noise.IMAGE_NOISE`).
     noise: str = "sensor"
     sensor: SensorConfig = field(default_factory=SensorConfig)
@@ -49,8 +54,9 @@ class OnPolicyConfig:
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
 
     def __post_init__(self) -> None:
-        if self.per_view < 0:
-            raise ValueError(f"per_view must be >= 0, got {self.per_view}")
+        if self.per_view < 0 or self.views_per_pose < 0:
+            raise ValueError(f"per_view and views_per_pose must be >= 0, got {self.per_view}, "
+                             f"{self.views_per_pose}")
         if self.noise not in IMAGE_NOISE:
             raise ValueError(f"noise must be one of {IMAGE_NOISE}, got {self.noise!r}")
 

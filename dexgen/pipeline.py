@@ -179,7 +179,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                     records[key].append(value)
             t3 = time.perf_counter()
             timings["crops"] += t3 - t2
-            if cfg.on_policy.per_view:
+            if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
                 orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
                 rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
                                        lc, cfg.projection)

@@ -21,7 +21,7 @@ def on_policy(tmp_path_factory):
     generate_meshes(root / "meshes", 3, seed=0)
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(root / "meshes"), shard_size=200,
-                              on_policy=OnPolicyConfig(per_view=6))
+                              on_policy=OnPolicyConfig(per_view=6, views_per_pose=2))
     return root, cfg
 
 
@@ -34,6 +34,7 @@ def test_on_policy_rows_are_identical_across_worker_counts(on_policy):
     m1 = generate_dataset(cfg, root / "w1", workers=1)
     m2 = generate_dataset(cfg, root / "w2", workers=2)
     assert _digests(root / "w1") == _digests(root / "w2")
+    assert m1["datapoints"] == m2["datapoints"] and m1["positives"] == m2["positives"]
     assert m1["fields"][SOURCE_FIELD] == {"shape": [], "dtype": "uint8"}
     rows = [read_shard(root / "w1" / s["file"]) for s in m1["shards"]]
     data = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
