@@ -12,8 +12,8 @@ per-image arrays (success (n,) bool, score (n,)) :func:`ranking_metrics` gives, 
   candidate, the mean success rate per image) and ``oracle`` (an image with any successful
   candidate), and ``top1_of_oracle`` = top1 / oracle.
 
-Intervals: Wilson for the rates, a seeded bootstrap over images (1,000 resamples, 2.5 and 97.5
-percentiles) for the AUCs and AP.
+Intervals: Wilson for the rates, a seeded bootstrap (1,000 resamples, 2.5 and 97.5 percentiles)
+over images for the pooled AUC and AP, and over the per-image AUCs for their mean.
 """
 
 from __future__ import annotations
@@ -79,6 +79,8 @@ def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
     rng = np.random.default_rng(seed)
     y, s = _pooled(images)
     mean_auc, counted = _mean_image_auc(images)
+    # Per-image AUCs once: their bootstrap is a resampling of these values.
+    per_image = np.array([_auc(yi, si) for yi, si in images if len(yi) and 0 < yi.sum() < len(yi)])
     top1 = sum(bool(yi[int(np.argmax(si))]) for yi, si in images if len(yi))
     n = len(images)
     return {
@@ -87,7 +89,7 @@ def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
         "average_precision": _ap(y, s),
         "average_precision_ci95": _bootstrap(images, lambda im: _ap(*_pooled(im)), rng),
         "mean_image_auc": mean_auc,
-        "mean_image_auc_ci95": _bootstrap(images, lambda im: _mean_image_auc(im)[0], rng),
+        "mean_image_auc_ci95": _bootstrap(list(per_image), lambda v: float(np.mean(v)), rng),
         "images_with_both_outcomes": counted,
         "top1_success": top1 / n if n else float("nan"),
         "top1_ci95": list(wilson_interval(top1, n)),
