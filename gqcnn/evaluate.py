@@ -1,7 +1,8 @@
 """Policy evaluation on held-out meshes: ground-truth success, baselines, a report.
 
 Each trial samples a state with a held-out mesh (:func:`dexgen.state.sample_state`), renders its
-depth image, adds the Dex-Net noise, and plans with every policy on that same image:
+depth image, adds the image noise (the structured-light sensor model by default), and plans
+with every policy on that same image:
 
 * ``gqcnn`` — the CEM policy (:mod:`gqcnn.policy`) with the trained GQ-CNN;
 * ``random`` — a uniformly random antipodal candidate of the image sampler;
@@ -61,9 +62,11 @@ class EvalConfig:
 
     trials: int = 100
     seed: int = 0
-    #: The planning images' noise (:data:`dexgen.noise.IMAGE_NOISE`): "none", "sensor" (the
-    #: structured-light camera of :mod:`dexgen.sensor`) or "dexnet" (Dex-Net's training noise).
-    noise: str = "dexnet"
+    #: The planning images' noise (:data:`dexgen.noise.IMAGE_NOISE`): "sensor" (the
+    #: structured-light camera of :mod:`dexgen.sensor`: what one real depth image suffers),
+    #: "none", or "dexnet" (Dex-Net's training augmentation, whose whole-image depth scale of
+    #: +/- 3 % leaves no successful candidate in about half of the trials).
+    noise: str = "sensor"
     sensor: SensorConfig = field(default_factory=SensorConfig)
     state: StateConfig = field(default_factory=StateConfig)
     #: The ground truth; None takes the label config of the model's training dataset.

@@ -108,6 +108,6 @@ def register(sub) -> None:
     e.add_argument("--seed", type=int, default=None, help="seed (default: the config's, 0)")
     e.add_argument("--noise", choices=("none", "sensor", "dexnet"), default=None,
                    help="planning-image noise: none, the structured-light sensor model, or "
-                        "Dex-Net's training noise (default: the config's, dexnet)")
+                        "Dex-Net's training noise (default: the config's, sensor)")
     e.add_argument("--out", default="data/evaluations/default")
     e.set_defaults(func=_evaluate)
