@@ -37,9 +37,12 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import correlate1d
+
+from .sensor import SensorConfig, apply_sensor_noise
 
 log = logging.getLogger(__name__)
 
@@ -196,6 +199,23 @@ def apply_depth_noise(depth: np.ndarray, rng: np.random.Generator, *,
 IMAGE_NOISE = ("none", "sensor", "dexnet")
 
 
+@dataclass(frozen=True)
+class ImageNoiseConfig:
+    """The noise a rendered image is seen through: ``kind`` of :data:`IMAGE_NOISE` and the
+    sensor model's settings (:class:`dexgen.sensor.SensorConfig`, used when kind is sensor)."""
+
+    kind: str = "sensor"
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self) -> None:
+        if self.kind not in IMAGE_NOISE:
+            raise ValueError(f"image noise must be one of {IMAGE_NOISE}, got {self.kind!r}")
+
+    def apply(self, depth: np.ndarray, intrinsics, rng: np.random.Generator) -> np.ndarray:
+        """The rendered depth (H, W) metres seen through this noise."""
+        return apply_image_noise(self.kind, depth, intrinsics, rng, self.sensor)
+
+
 def apply_image_noise(kind: str, depth: np.ndarray, intrinsics, rng: np.random.Generator,
                       sensor=None) -> np.ndarray:
     """The rendered depth (H, W) metres seen through noise model ``kind`` (:data:`IMAGE_NOISE`);
@@ -205,7 +225,5 @@ def apply_image_noise(kind: str, depth: np.ndarray, intrinsics, rng: np.random.G
     if kind == "dexnet":
         return apply_depth_noise(depth, rng)
     if kind == "sensor":
-        from .sensor import SensorConfig, apply_sensor_noise
-
         return apply_sensor_noise(depth, intrinsics, rng, sensor or SensorConfig())
     raise ValueError(f"image noise must be one of {IMAGE_NOISE}, got {kind!r}")

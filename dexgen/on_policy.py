@@ -26,10 +26,9 @@ from .image_sampler.candidates import grasp_pose
 from .image_sampler.depth_image import check_depth_image, inpaint_depth
 from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
 from .labels import LabelConfig, grasp_outcomes
-from .noise import IMAGE_NOISE, apply_image_noise
+from .noise import ImageNoiseConfig
 from .objects import GraspObject
 from .project import ProjectionConfig, grasp_crops
-from .sensor import SensorConfig
 from .shards import hand_poses
 from .state import State
 from .transforms import pose_to_quaternion
@@ -47,9 +46,8 @@ class OnPolicyConfig:
     per_view: int = 0
     #: On the first this many views of each stable pose (each row costs ~10 ms on one core).
     views_per_pose: int = 1
-    #: The image noise the sampler sees (:data:`dexgen.noise.IMAGE_NOISE`).
-    noise: str = "sensor"
-    sensor: SensorConfig = field(default_factory=SensorConfig)
+    #: The image noise the sampler sees (the sensor model by default).
+    noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
     #: The image sampler; its gripper is always the labels' gripper.
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
 
@@ -57,8 +55,6 @@ class OnPolicyConfig:
         if self.per_view < 0 or self.views_per_pose < 0:
             raise ValueError(f"per_view and views_per_pose must be >= 0, got {self.per_view}, "
                              f"{self.views_per_pose}")
-        if self.noise not in IMAGE_NOISE:
-            raise ValueError(f"noise must be one of {IMAGE_NOISE}, got {self.noise!r}")
 
 
 def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
@@ -70,7 +66,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     intr = state.intrinsics
     sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
                                   gripper=labels.gripper)
-    image = apply_image_noise(cfg.noise, depth, intr, rng, cfg.sensor)
+    image = cfg.noise.apply(depth, intr, rng)
     d, m = check_depth_image(image, intr, mask)
     filled = inpaint_depth(d, sampler.inpaint_scale)
     cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection, observed=d > 0)

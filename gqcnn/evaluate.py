@@ -38,10 +38,9 @@ from dexgen.image_sampler.sampling import sample_antipodal_filled
 from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes
 from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
-from dexgen.noise import IMAGE_NOISE, apply_image_noise
+from dexgen.noise import ImageNoiseConfig
 from dexgen.objects import ObjectCache
 from dexgen.project import grasp_crops
-from dexgen.sensor import SensorConfig
 from dexgen.shards import dataset_meshes
 from dexgen.shards import read_manifest as read_dataset
 from dexgen.state import StateConfig, sample_state
@@ -62,12 +61,11 @@ class EvalConfig:
 
     trials: int = 100
     seed: int = 0
-    #: The planning images' noise (:data:`dexgen.noise.IMAGE_NOISE`): "sensor" (the
-    #: structured-light camera of :mod:`dexgen.sensor`: what one real depth image suffers),
-    #: "none", or "dexnet" (Dex-Net's training augmentation, whose whole-image depth scale of
-    #: +/- 3 % leaves no successful candidate in about half of the trials).
-    noise: str = "sensor"
-    sensor: SensorConfig = field(default_factory=SensorConfig)
+    #: The planning images' noise: kind "sensor" (the structured-light camera of
+    #: :mod:`dexgen.sensor`: what one real depth image suffers), "none", or "dexnet" (Dex-Net's
+    #: training augmentation, whose whole-image depth scale of +/- 3 % leaves no successful
+    #: candidate in about half of the trials).
+    noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
     state: StateConfig = field(default_factory=StateConfig)
     #: The ground truth; None takes the label config of the model's training dataset.
     labels: LabelConfig | None = None
@@ -75,8 +73,6 @@ class EvalConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
-        if self.noise not in IMAGE_NOISE:
-            raise ValueError(f"noise must be one of {IMAGE_NOISE}, got {self.noise!r}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
 
@@ -153,7 +149,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         obj = objects[state.object_index]
         intr = state.intrinsics
         depth, mask = obj.render(state.X_WO, state.X_WC, intr)
-        image = apply_image_noise(cfg.noise, depth, intr, r_noise, cfg.sensor)
+        image = cfg.noise.apply(depth, intr, r_noise)
         row = {"trial": t, "object": state.object_id, "mu": state.mu}
         t0 = time.perf_counter()
         d, m = check_depth_image(image, intr, mask)
@@ -249,7 +245,7 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         o["trials"] += 1
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
-    return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise,
+    return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise.kind,
             "policies": policies, "objects": objects}
 
 

@@ -64,8 +64,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     try:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
-        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
-                                       ("noise", args.noise)) if v is not None}
+        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed))
+                     if v is not None}
+        if args.noise is not None:
+            overrides["noise"] = dataclasses.replace(cfg.noise, kind=args.noise)
         cfg = dataclasses.replace(cfg, **overrides)
     except (ConfigError, ValueError) as exc:
         return _fail(str(exc))

@@ -59,8 +59,7 @@ def test_on_policy_rows_are_identical_across_worker_counts(on_policy):
 def test_off_by_default_keeps_the_fields():
     cfg = DatasetConfig()
     assert cfg.on_policy.per_view == 0 and SOURCE_FIELD not in cfg.fields()
-    with pytest.raises(ValueError, match="noise must be one of"):
-        OnPolicyConfig(noise="speckle")
+    assert OnPolicyConfig().noise.kind == "sensor"
     with pytest.raises(ValueError, match="per_view"):
         OnPolicyConfig(per_view=-1)
 

@@ -237,7 +237,8 @@ def test_picture_is_written(tmp_path):
 
 
 def test_image_noise_by_name_and_the_evaluation_config():
-    from dexgen.noise import IMAGE_NOISE, apply_image_noise
+    from dexgen.config import ConfigError, from_dict
+    from dexgen.noise import IMAGE_NOISE, ImageNoiseConfig, apply_image_noise
     from gqcnn.evaluate import EvalConfig
 
     depth = np.full((48, 64), 0.7, np.float32)
@@ -251,4 +252,9 @@ def test_image_noise_by_name_and_the_evaluation_config():
         apply_image_noise("kinect", depth, intr, np.random.default_rng(0))
     assert set(IMAGE_NOISE) == {"none", "sensor", "dexnet"}
     with pytest.raises(ValueError, match="noise must be one of"):
-        EvalConfig(noise="gaussian")
+        ImageNoiseConfig(kind="gaussian")
+    # One config shape for the evaluation and the on-policy data, loaded from YAML.
+    cfg = from_dict(EvalConfig, {"noise": {"kind": "dexnet"}})
+    assert cfg.noise == ImageNoiseConfig(kind="dexnet") and EvalConfig().noise.kind == "sensor"
+    with pytest.raises(ConfigError, match="noise must be one of"):
+        from_dict(EvalConfig, {"noise": {"kind": "gaussian"}}, "eval.yaml")
