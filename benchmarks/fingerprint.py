@@ -9,8 +9,8 @@ training meshes and 4 held-out ones, then records
   training history without its timings, and the logistic baseline;
 * 12 plans of the CEM policy with that model on rendered views (fixed seeds, noise on half,
   a mask on a third) and the image sampler's candidates on the same views;
-* a 6-trial evaluation on the held-out meshes with Dex-Net's label settings (every trial's
-  outcomes, not its timings).
+* a 6-trial evaluation on the held-out meshes with Dex-Net's label settings and image noise
+  (every trial's outcomes, not its timings; the ranking gauge added since is left out).
 
 ``--compare REF.json`` prints what differs from a reference fingerprint and exits 1 if anything
 does. Refactors that must not change behaviour are checked this way (about 3 min on 2 cores).
@@ -125,10 +125,12 @@ def plans(root: Path) -> dict:
 
 def evaluation(root: Path) -> dict:
     from dexgen.labels import LabelConfig
+    from dexgen.noise import ImageNoiseConfig
     from gqcnn.evaluate import EvalConfig, evaluate
 
-    # Dex-Net's label settings (not the smoke dataset's 10 robust samples) as the ground truth.
-    cfg = EvalConfig(trials=6, labels=LabelConfig())
+    # Dex-Net's label settings (not the smoke dataset's 10 robust samples) as the ground truth,
+    # Dex-Net's image noise (the evaluation's default until the sensor model).
+    cfg = EvalConfig(trials=6, labels=LabelConfig(), noise=ImageNoiseConfig(kind="dexnet"))
     report = json.loads(json.dumps(evaluate(root / "model", root / "heldout", root / "eval",
                                             cfg)))
     trials = json.loads((root / "eval" / "report.json").read_text())["trials"]
