@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .image_sampler.candidates import grasp_pose
 from .image_sampler.depth_image import check_depth_image, inpaint_depth
 from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
 from .labels import LabelConfig, grasp_outcomes
@@ -73,8 +72,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     n = len(cands)
     if n == 0:
         return {}
-    X_CG = np.stack([grasp_pose(cands.row[i], cands.col[i], cands.angle[i], cands.depth[i],
-                                intr) for i in range(n)])
+    X_CG = cands.poses(intr)
     truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
     intrs = [intr.fx, intr.fy, intr.cx, intr.cy]

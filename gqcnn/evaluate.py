@@ -48,7 +48,7 @@ from dexgen.state import StateConfig, sample_state
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
 from .model import GraspQualityModel
-from .policy import CEMPolicy, PolicyConfig, grasp_pose
+from .policy import CEMPolicy, PolicyConfig
 from .ranking import ranking_markdown, ranking_metrics, wilson_interval
 
 log = logging.getLogger(__name__)
@@ -165,8 +165,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         n = len(cands)
         row["candidates"] = n
         if n:
-            X_C = np.stack([grasp_pose(cands.row[i], cands.col[i], cands.angle[i],
-                                       cands.depth[i], intr) for i in range(n)])
+            X_C = cands.poses(intr)
             truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_C, r_gt,
                                    labels)
             eps_all, free_all, succ_all = truth.robust_epsilon, truth.collision_free, \

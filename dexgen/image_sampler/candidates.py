@@ -57,6 +57,14 @@ class ImageCandidates:
                                self.width[idx], self.num_edge_pixels, self.num_pairs,
                                self.smoothing_px)
 
+    def poses(self, intrinsics: Intrinsics) -> np.ndarray:
+        """X_CG (n, 4, 4): the candidates as top-down grasps in the camera frame
+        (:func:`grasp_pose`)."""
+        if len(self) == 0:
+            return np.zeros((0, 4, 4))
+        return np.stack([grasp_pose(r, c, a, z, intrinsics) for r, c, a, z in
+                         zip(self.row, self.col, self.angle, self.depth)])
+
     def image_grasps(self, intrinsics: Intrinsics, opening: float) -> ImageGrasps:
         """The dataset's image grasps (width in pixels: ``opening * fx / depth``)."""
         n = len(self)
