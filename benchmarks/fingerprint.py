@@ -63,12 +63,14 @@ def _jsonable(x):
 
 def datasets(root: Path) -> dict:
     from dexgen.config import load_config
+    from dexgen.noise import ImageNoiseConfig
     from dexgen.pipeline import DatasetConfig, generate_dataset
 
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(root / "meshes"), shard_size=30)
     generate_dataset(cfg, root / "data", workers=1)
-    noisy = dataclasses.replace(cfg, noisy_images=True, store_views=True)
+    noisy = dataclasses.replace(cfg, view_noise=ImageNoiseConfig(kind="dexnet"),
+                                store_views=True)
     generate_dataset(noisy, root / "noisy", workers=1)
     return {"smoke": _files(root / "data"), "smoke_noisy_views": _files(root / "noisy")}
 

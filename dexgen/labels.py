@@ -16,12 +16,14 @@ Two callers, one set of parts:
   pose (any of the approach directions clear);
 * :func:`grasp_outcomes` — the evaluation (and any later ground truth beside it): given 6-DoF
   grasps ``X_WG`` on the object at ``X_WO`` and the state's friction, robust epsilon, the approach
-  along each grasp's own z and success.
+  along each grasp's own z and success; :func:`graspable` asks it whether any mesh-sampled grasp,
+  executed top-down from the camera, succeeds (the reference for an image planner's "no grasp").
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -148,3 +150,36 @@ def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarr
                                     cfg.collision.approach_step) for X in X_WG], dtype=bool)
     return GraspOutcomes(labels.robust_epsilon, free,
                          is_positive(labels.robust_epsilon, free, cfg.threshold), labels)
+
+
+def top_down_grasps(grasps: Grasps, X_WO: np.ndarray, X_WC: np.ndarray,
+                    max_tilt: float = math.radians(30.0)) -> np.ndarray:
+    """X_WG (m, 4, 4) — the object-frame grasps (G of them) executed as the image planner
+    executes its grasps: approach z_G along the camera's z, closing axis x_G the grasp's axis
+    projected onto the image plane (y_G = z_G x x_G), centre unchanged; only the m grasps
+    whose axis lies within ``max_tilt`` radians of the image plane."""
+    X_CO = invert(np.asarray(X_WC, np.float64)) @ np.asarray(X_WO, np.float64)
+    c_C = grasps.centers @ X_CO[:3, :3].T + X_CO[:3, 3]
+    a_C = grasps.axes @ X_CO[:3, :3].T
+    keep = np.abs(a_C[:, 2]) <= math.sin(max_tilt) * np.linalg.norm(a_C, axis=1)
+    x = a_C[keep] * np.array([1.0, 1.0, 0.0])
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    X_CG = np.tile(np.eye(4), (len(x), 1, 1))
+    X_CG[:, :3, 0] = x
+    X_CG[:, :3, 1] = np.cross(np.array([0.0, 0.0, 1.0]), x)
+    X_CG[:, :3, 2] = np.array([0.0, 0.0, 1.0])
+    X_CG[:, :3, 3] = c_C[keep]
+    return np.asarray(X_WC, np.float64)[None] @ X_CG
+
+
+def graspable(obj: GraspObject, grasps: Grasps, X_WO: np.ndarray, X_WC: np.ndarray, mu: float,
+              rng: np.random.Generator, cfg: LabelConfig, max_grasps: int = 64) -> bool:
+    """Whether the object at X_WO admits a successful grasp seen from the camera at X_WC: any
+    of (a random ``max_grasps`` of) its mesh-sampled ``grasps``, as :func:`top_down_grasps`,
+    succeeds under :func:`grasp_outcomes` — the reference for "no grasp" of an image planner."""
+    X_WG = top_down_grasps(grasps, X_WO, X_WC)
+    if len(X_WG) > max_grasps:
+        X_WG = X_WG[np.sort(rng.choice(len(X_WG), max_grasps, replace=False))]
+    if len(X_WG) == 0:
+        return False
+    return bool(grasp_outcomes(obj, X_WO, mu, X_WG, rng, cfg).success.any())

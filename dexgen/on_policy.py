@@ -28,9 +28,8 @@ from .labels import LabelConfig, grasp_outcomes
 from .noise import ImageNoiseConfig
 from .objects import GraspObject
 from .project import ProjectionConfig, grasp_crops
-from .shards import hand_poses
+from .shards import datapoint_rows
 from .state import State
-from .transforms import pose_to_quaternion
 
 #: The field that tells the two kinds of rows apart (only in datasets with on-policy rows).
 SOURCE_FIELD = "grasp_source"
@@ -75,21 +74,12 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     X_CG = cands.poses(intr)
     truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
-    intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
-    return {
-        "depth_ims_tf_table": grasp_crops(filled, ig, projection),
-        "hand_poses": hand_poses(row=ig.row, col=ig.col, depth=ig.depth, angle=ig.angle,
-                                 row_minus_cy=ig.row - intr.cy, col_minus_cx=ig.col - intr.cx,
-                                 width_px=ig.width_px),
-        "robust_ferrari_canny": truth.robust_epsilon,
-        "robust_ferrari_canny_std": truth.robust.robust_epsilon_std,
-        "ferrari_canny": truth.robust.epsilon,
-        "force_closure": truth.robust.force_closure,
-        "collision_free": truth.collision_free,
-        "obj_labels": np.full(n, state.object_index),
-        "pose_labels": np.full(n, pose_label),
-        "image_labels": np.full(n, image_label),
-        "camera_poses": np.repeat(pose_to_quaternion(state.X_WC)[None], n, axis=0),
-        "camera_intrs": np.repeat(np.array([intrs]), n, axis=0),
-        SOURCE_FIELD: np.full(n, IMAGE_SAMPLED),
-    }
+    rows = datapoint_rows(grasp_crops(filled, ig, projection), ig, intr, state.X_WC,
+                          state.object_index, pose_label, image_label,
+                          robust_ferrari_canny=truth.robust_epsilon,
+                          robust_ferrari_canny_std=truth.robust.robust_epsilon_std,
+                          ferrari_canny=truth.robust.epsilon,
+                          force_closure=truth.robust.force_closure,
+                          collision_free=truth.collision_free)
+    rows[SOURCE_FIELD] = np.full(n, IMAGE_SAMPLED)
+    return rows

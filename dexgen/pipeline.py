@@ -3,7 +3,7 @@
 The table of contents of ``dexgen generate``:
 
 1. read the mesh manifest; one work unit per object;
-2. each unit (:func:`generate_unit`), from its own stream ``SeedSequence([seed, crc32(id), ...])``:
+2. each unit (:func:`dexgen.unit.generate_unit`), from its own stream ``SeedSequence([seed, crc32(id), ...])``:
    sample grasps and robust labels once (object frame); per kept stable pose the table-parallel
    and collision filters; per view a state (friction, planar pose, camera), a rendered depth
    image, the visible grasps and their crops;
@@ -20,26 +20,22 @@ import logging
 import shutil
 import time
 import zipfile
-import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .config import from_dict, to_dict
+from .config import to_dict
 from .files import atomic_path, write_json
-from .labels import LabelConfig, is_positive
+from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
-from .on_policy import MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig, view_datapoints
-from .project import ProjectionConfig, grasp_crops, project_grasps
+from .on_policy import SOURCE_FIELD
 from .shards import (
     FIELDS,
     MANIFEST,
     VIEWS,
     base_manifest,
-    hand_poses,
     read_manifest,
     shard_name,
     verify_dataset,
@@ -47,153 +43,13 @@ from .shards import (
     write_shard,
     write_views,
 )
-from .state import StateConfig
-from .transforms import pose_to_quaternion
+from .unit import STAGES, DatasetConfig, Unit, dataset_config, generate_unit, unit_seed
+
+__all__ = ["STAGES", "DatasetConfig", "Unit", "dataset_config", "generate_dataset",
+           "generate_unit", "unit_seed"]
 
 log = logging.getLogger(__name__)
 UNITS = ".units"
-STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "on_policy", "writing")
-
-
-@dataclass(frozen=True)
-class DatasetConfig:
-    """A dataset generation run."""
-
-    meshes_dir: str = "data/meshes/train"
-    seed: int = 0
-    views_per_pose: int = 5
-    max_stable_poses: int = 10
-    max_objects: int | None = None
-    shard_size: int = 10000
-    validation_fraction: float = 0.2
-    noisy_images: bool = False
-    store_views: bool = False
-    state: StateConfig = field(default_factory=StateConfig)
-    labels: LabelConfig = field(default_factory=LabelConfig)
-    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
-    #: Datapoints on the image sampler's grasps per view (:mod:`dexgen.on_policy`); off by default.
-    on_policy: OnPolicyConfig = field(default_factory=OnPolicyConfig)
-
-    def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
-        """The shard fields of this dataset: :data:`dexgen.shards.FIELDS`, and the grasp source
-        when it has on-policy rows."""
-        if not self.on_policy.per_view:
-            return dict(FIELDS)
-        return {**FIELDS, SOURCE_FIELD: ((), "uint8")}
-
-
-def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:
-    """The resolved config a dataset was made with, as recorded in its manifest."""
-    return from_dict(DatasetConfig, manifest.get("config") or {}, f"{source}: config")
-
-
-@dataclass
-class Unit:
-    """All datapoints of one object: ``fields`` the arrays of :data:`dexgen.shards.FIELDS`
-    (image labels local, ``pose * views_per_pose + view``, until assembly), ``views`` the columns
-    of its rendered views, ``timings`` seconds per stage, ``grasps`` the grasps sampled."""
-
-    fields: dict[str, np.ndarray]
-    views: dict[str, np.ndarray]
-    timings: dict[str, float]
-    grasps: int
-
-    def __len__(self) -> int:
-        return len(self.fields["hand_poses"])
-
-
-def unit_seed(seed: int, object_id: str, *more: int) -> np.random.SeedSequence:
-    """The random stream of a work unit (and its sub-streams)."""
-    return np.random.SeedSequence([seed, zlib.crc32(object_id.encode("utf-8")), *more])
-
-
-def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
-                  cfg: DatasetConfig) -> Unit:
-    """All datapoints of one object (Dex-Net field names), from its own random streams."""
-    from .labels import label_object
-    from .noise import apply_depth_noise
-    from .objects import GraspObject
-    from .state import sample_view
-
-    timings = dict.fromkeys(STAGES, 0.0)
-    lc = cfg.labels
-    obj = GraspObject.load(mesh_dir, entry, verify=True)
-    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
-    labels = label_object(obj, entry.stable_poses[:n_poses],
-                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc, timings)
-    grasps, robust = labels.grasps, labels.robust
-    fields = cfg.fields()
-    records: dict[str, list] = {k: [] for k in fields}
-    views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
-    if cfg.store_views:
-        views.update(depth=[], mask=[])
-    for k in range(n_poses):
-        free = labels.collision_free[k]
-        sel = np.flatnonzero(labels.table_parallel[k])
-        for v in range(cfg.views_per_pose):
-            t0 = time.perf_counter()
-            vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
-            state = sample_view(vrng, entry, object_index, k, cfg.state)
-            intr = state.intrinsics
-            t1 = time.perf_counter()
-            timings["states"] += t1 - t0
-            depth, mask = obj.render(state.X_WO, state.X_WC, intr)
-            clean = depth
-            if cfg.noisy_images:
-                depth = apply_depth_noise(depth, vrng)
-            t2 = time.perf_counter()
-            timings["rendering"] += t2 - t1
-            image = k * cfg.views_per_pose + v
-            intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
-            for key, value in (("image_labels", image), ("pose_labels", k), ("X_WO", state.X_WO),
-                               ("X_WC", state.X_WC), ("mu", state.mu), ("camera_intrs", intrs)):
-                views[key].append(value)
-            if cfg.store_views:
-                views["depth"].append(depth)
-                views["mask"].append(mask)
-            ig = project_grasps(grasps.centers[sel], grasps.axes[sel], state.X_WO, state.X_WC,
-                                intr, lc.gripper.max_width, mask, cfg.projection)
-            gi = sel[ig.index]
-            n = len(gi)
-            if n:
-                rows = {
-                    "depth_ims_tf_table": grasp_crops(depth, ig, cfg.projection),
-                    "hand_poses": hand_poses(row=ig.row, col=ig.col, depth=ig.depth,
-                                             angle=ig.angle, row_minus_cy=ig.row - intr.cy,
-                                             col_minus_cx=ig.col - intr.cx,
-                                             width_px=ig.width_px),
-                    "robust_ferrari_canny": robust.robust_epsilon[gi],
-                    "robust_ferrari_canny_std": robust.robust_epsilon_std[gi],
-                    "ferrari_canny": robust.epsilon[gi],
-                    "force_closure": robust.force_closure[gi],
-                    "collision_free": free[gi],
-                    "obj_labels": np.full(n, object_index),
-                    "pose_labels": np.full(n, k),
-                    "image_labels": np.full(n, image),
-                    "camera_poses": np.repeat(pose_to_quaternion(state.X_WC)[None], n, axis=0),
-                    "camera_intrs": np.repeat(np.array([intrs]), n, axis=0),
-                }
-                if SOURCE_FIELD in fields:
-                    rows[SOURCE_FIELD] = np.full(n, MESH_SAMPLED)
-                for key, value in rows.items():
-                    records[key].append(value)
-            t3 = time.perf_counter()
-            timings["crops"] += t3 - t2
-            if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
-                orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
-                rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
-                                       lc, cfg.projection)
-                for key, value in rows.items():
-                    records[key].append(value)
-                timings["on_policy"] += time.perf_counter() - t3
-    out = {}
-    size = cfg.projection.out_size
-    for name, (shape, dtype) in fields.items():
-        shape = (size, size, 1) if name == "depth_ims_tf_table" else shape
-        parts = records[name]
-        out[name] = (np.concatenate(parts).astype(dtype) if parts
-                     else np.zeros((0, *shape), dtype=dtype))
-    return Unit(out, {k: np.asarray(v) for k, v in views.items()}, timings, len(grasps))
 
 
 def _unit_path(out: Path, index: int, object_id: str) -> Path:

@@ -22,6 +22,7 @@ import numpy as np
 from . import __version__
 from .files import atomic_path, write_json
 from .meshes import sha256_file
+from .transforms import pose_to_quaternion
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
@@ -64,6 +65,27 @@ def hand_poses(**columns: np.ndarray) -> np.ndarray:
     if missing or len(columns) != len(HAND_POSE_COLUMNS):
         raise ValueError(f"hand_poses needs exactly the columns {HAND_POSE_COLUMNS}")
     return np.stack([columns[c] for c in HAND_POSE_COLUMNS], axis=1)
+
+
+def datapoint_rows(crops: np.ndarray, ig, intrinsics, X_WC: np.ndarray, object_index: int,
+                   pose_label: int, image_label: int, **labels: np.ndarray) -> dict:
+    """The dataset fields of n grasps seen in one view: ``crops`` (n, 32, 32, 1), ``ig`` their
+    :class:`dexgen.project.ImageGrasps` (n), the view's intrinsics and X_WC (4, 4), its object,
+    pose and image labels, and the label fields (n,) each (``robust_ferrari_canny``, ...)."""
+    n = len(ig.row)
+    i = intrinsics
+    return {
+        "depth_ims_tf_table": crops,
+        "hand_poses": hand_poses(row=ig.row, col=ig.col, depth=ig.depth, angle=ig.angle,
+                                 row_minus_cy=ig.row - i.cy, col_minus_cx=ig.col - i.cx,
+                                 width_px=ig.width_px),
+        **labels,
+        "obj_labels": np.full(n, object_index),
+        "pose_labels": np.full(n, pose_label),
+        "image_labels": np.full(n, image_label),
+        "camera_poses": np.repeat(pose_to_quaternion(X_WC)[None], n, axis=0),
+        "camera_intrs": np.repeat(np.array([[i.fx, i.fy, i.cx, i.cy]]), n, axis=0),
+    }
 
 
 def write_shard(path: str | Path, data: dict[str, np.ndarray]) -> str:

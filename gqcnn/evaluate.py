@@ -22,6 +22,7 @@ names its own; the image sampler uses the same gripper.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -31,11 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
+from dexgen.antipodal import Grasps, sample_antipodal
 from dexgen.config import from_dict
 from dexgen.files import write_json, write_text
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
-from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes
+from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, graspable
 from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import ImageNoiseConfig
@@ -53,6 +55,7 @@ from .ranking import ranking_markdown, ranking_metrics, wilson_interval
 
 log = logging.getLogger(__name__)
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
+REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
 
 
 @dataclass(frozen=True)
@@ -139,12 +142,21 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         cfg.policy.sampler, gripper=labels.gripper))
     policy = CEMPolicy(model, policy_cfg)
     objects = ObjectCache(meshes_dir, entries)
+
+    @functools.cache
+    def mesh_grasps(index: int) -> Grasps:
+        """The antipodal grasps of object ``index`` (its own stream: the same in every trial)."""
+        rng = np.random.default_rng([cfg.seed, REFERENCE_STREAM, index])
+        obj = objects[index]
+        return sample_antipodal(obj.mesh, rng, labels.gripper.max_width, labels.antipodal,
+                                obj.caster)
+
     trials, gallery = [], []
     ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
     for t in tqdm(range(cfg.trials), desc="trials", unit="trial", disable=None):
         ss = np.random.SeedSequence([cfg.seed, t])
-        r_state, r_noise, r_plan, r_cand, r_pick, r_gt = (np.random.default_rng(s)
-                                                          for s in ss.spawn(6))
+        r_state, r_noise, r_plan, r_cand, r_pick, r_gt, r_ref = (np.random.default_rng(s)
+                                                                 for s in ss.spawn(7))
         state = sample_state(r_state, entries, cfg.state)
         obj = objects[state.object_index]
         intr = state.intrinsics
@@ -203,6 +215,10 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                                 success=bool(g.success[0]))
         else:
             row["gqcnn"].update(success=False, reason=plan.reason)
+        # Graspable: a sampled candidate succeeds, or else one of the mesh's own grasps would.
+        row["graspable"] = bool(row["oracle"]["success"]) or graspable(
+            obj, mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
+            labels)
         trials.append(row)
         if len(gallery) < 12:
             gallery.append((image, plan, row))
@@ -219,9 +235,10 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
 
 
 def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
-    """Per policy: success rate with its 95 % interval, precision at q > 0.5, no-grasp rate,
-    planning time median/p95; and a per-object table."""
+    """Per policy: success rate with its 95 % interval, precision at q > 0.5, no-grasp rate (of
+    all trials, and of the graspable ones), planning time median/p95; a per-object table."""
     n = len(trials)
+    fit = [t for t in trials if t.get("graspable", True)]
     policies = {}
     for name in POLICIES:
         succ = [bool(t[name].get("success")) for t in trials]
@@ -237,6 +254,8 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         entry["precision_q_gt_0_5"] = (sum(confident) / len(confident) if confident
                                        else None)
         entry["confident_trials"] = len(confident)
+        missed = sum(not t[name].get("found") for t in fit)
+        entry["no_grasp_graspable_rate"] = missed / len(fit) if fit else float("nan")
         policies[name] = entry
     objects: dict[str, dict] = {}
     for t in trials:
@@ -245,22 +264,24 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
     return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise.kind,
-            "policies": policies, "objects": objects}
+            "graspable_trials": len(fit), "policies": policies, "objects": objects}
 
 
 def markdown(report: dict) -> str:
     lines = [f"# Policy evaluation: {report['trials_run']} trials on {report.get('meshes')}", "",
              f"Model `{report.get('model')}`, seed {report['seed']}, image noise "
              f"`{report.get('noise')}`, success = robust epsilon > {report['threshold']} and "
-             "collision-free.", "",
-             "| policy | success rate | 95 % CI | precision (q > 0.5) | no grasp | "
-             "plan time median / p95 (s) |", "|---|---|---|---|---|---|"]
+             f"collision-free. Graspable trials: {report.get('graspable_trials')} (a sampled "
+             "candidate or a mesh-sampled grasp executed from the camera succeeds).", "",
+             "| policy | success rate | 95 % CI | precision (q > 0.5) | no grasp (all / "
+             "graspable) | plan time median / p95 (s) |", "|---|---|---|---|---|---|"]
     for name, e in report["policies"].items():
         prec = "—" if e["precision_q_gt_0_5"] is None else \
             f"{e['precision_q_gt_0_5']:.1%} of {e['confident_trials']}"
         lines.append(f"| {name} | {e['success_rate']:.1%} ({e['successes']}/{e['trials']}) | "
                      f"{e['ci95'][0]:.1%}–{e['ci95'][1]:.1%} | {prec} | "
-                     f"{e['no_grasp_rate']:.1%} | {e['seconds_median']:.3f} / "
+                     f"{e['no_grasp_rate']:.1%} / {e['no_grasp_graspable_rate']:.1%} | "
+                     f"{e['seconds_median']:.3f} / "
                      f"{e['seconds_p95']:.3f} |")
     if "ranking" in report:
         lines += [""] + ranking_markdown(report["ranking"])

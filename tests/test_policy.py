@@ -30,6 +30,7 @@ from dexgen.image_sampler.sampling import (
 )
 from dexgen.noise import apply_depth_noise
 from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
+from dexgen.sensor import apply_sensor_noise
 from dexgen.transforms import invert, transform_points
 from gqcnn.cli import main
 from gqcnn.model import GraspQualityModel, Normalization, build_model
@@ -207,6 +208,17 @@ def test_noisy_image_smooths_more_and_stays_on_the_box(scene, policy):
     assert np.all(cands.width <= OPENING)
     result = policy.plan(noisy, INTR, 0)
     _check_box_plan(result, scene, CONE_DEG + 20.0, z_tol=0.015)  # 3 sigma of the noise
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sensor_noised_box_plans_through_its_short_side(scene, policy, seed):
+    """The structured-light sensor model (axial noise, quantised disparity, holes along the
+    edges and in the projector's shadow) on the box: a plan across its short side."""
+    noisy = apply_sensor_noise(scene["depth"], INTR, np.random.default_rng(seed))
+    assert (noisy == 0).sum() > 100  # the model did punch holes along the box's edges
+    for mask in (None, scene["mask"]):
+        _check_box_plan(policy.plan(noisy, INTR, seed, mask), scene, CONE_DEG + 10.0,
+                        z_tol=0.005)
 
 
 def test_no_grasp_is_a_result(scene, policy, model):

@@ -81,6 +81,10 @@ class SamplerConfig:
     max_smoothing_rounds: int = 3
     min_depth_offset: float = 0.005  # grasp depth in [d_centre + min, d_centre + max] (m)
     max_depth_offset: float = 0.04
+    # Flat parts: where the jaws cannot clear the table at d_centre + min_depth_offset, the grasp
+    # may rise to d_centre + min_depth_floor (a 1.2 cm thick part leaves 0.005 m + the 0.005 m
+    # tips + the 0.002 m margin no room).
+    min_depth_floor: float = 0.002
     min_dist_px: float = 2.0  # contacts at least this far apart (pixels)
     border_margin_px: float | None = None  # None: half diagonal of the training crop
     mask_dilation_px: int = 3  # edge pixels within this distance of the mask count
@@ -101,9 +105,10 @@ class SamplerConfig:
             raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
         if self.friction_coef <= 0:
             raise ValueError(f"friction_coef must be positive, got {self.friction_coef}")
-        if not 0 <= self.min_depth_offset <= self.max_depth_offset:
-            raise ValueError("need 0 <= min_depth_offset <= max_depth_offset, got "
-                             f"{self.min_depth_offset}, {self.max_depth_offset}")
+        if not 0 <= self.min_depth_floor <= self.min_depth_offset <= self.max_depth_offset:
+            raise ValueError("need 0 <= min_depth_floor <= min_depth_offset <= max_depth_offset, "
+                             f"got {self.min_depth_floor}, {self.min_depth_offset}, "
+                             f"{self.max_depth_offset}")
         if not 0 < self.inpaint_scale <= 1:
             raise ValueError(f"inpaint_scale must be in (0, 1], got {self.inpaint_scale}")
         if self.max_edge_pixels < 2 or self.max_pairs < 1:
@@ -127,16 +132,36 @@ def depth_range(filled: np.ndarray, surface: np.ndarray | None, p1: np.ndarray, 
     """(lo, hi) (n,) metres — the grasp depths of endpoint pairs (n, 2), (n, 2):
     ``[d_centre + min_depth_offset, d_centre + max_depth_offset]``, the top lowered by
     :func:`clear_depth` when ``cfg.clearance`` (``surface``: :func:`clearance_surface` of
-    ``filled``, made here when None); hi is NaN where no depth clears."""
+    ``filled``, made here when None), and the bottom raised to ``d_centre + min_depth_floor``
+    where the top is shallower than the bottom (:func:`clear_range`); hi is NaN where no depth
+    clears."""
     centre = (np.asarray(p1, np.float64) + np.asarray(p2, np.float64)) / 2.0
     d_c = centre_depth(filled, centre[:, 0], centre[:, 1])
     lo, hi = d_c + cfg.min_depth_offset, d_c + cfg.max_depth_offset
     if cfg.clearance and len(lo):
         if surface is None:
             surface = clearance_surface(filled)
-        hi = np.minimum(hi, clear_depth(surface, p1, p2, lo, hi, intrinsics, cfg.gripper,
-                                        cfg.gripper.max_width, cfg.clearance_margin))
+        lo, hi = clear_range(surface, p1, p2, lo, hi, d_c + cfg.min_depth_floor, intrinsics, cfg)
     return lo, hi
+
+
+def clear_range(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, floor: np.ndarray, intrinsics: Intrinsics,
+                cfg: SamplerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (n,) — the depth range [lo, hi] (n,) of pairs p1, p2 (n, 2) with its top
+    lowered by :func:`clear_depth`; where nothing in it clears, the range [floor, lo] (n,) is
+    searched instead (a flat part: the bottom becomes ``floor``); hi NaN where neither clears."""
+    def clear(k: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.minimum(b, clear_depth(surface, p1[k], p2[k], a, b, intrinsics, cfg.gripper,
+                                         cfg.gripper.max_width, cfg.clearance_margin))
+
+    lo, hi = np.array(lo, np.float64), np.array(hi, np.float64)
+    top = clear(np.arange(len(lo)), lo, hi)
+    retry = np.flatnonzero(np.isnan(top) & (floor < lo))
+    if len(retry):
+        top[retry] = clear(retry, floor[retry], lo[retry])
+        lo[retry] = floor[retry]
+    return lo, top
 
 
 def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
@@ -216,12 +241,13 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
 
     def draw(part: np.ndarray) -> np.ndarray:
         """Depths of pairs ``part`` in their (capped) ranges; the indices that are valid."""
-        top = hi[part]
+        low, top = lo[part], hi[part]
         if surface is not None:
-            top = clear_depth(surface, p1[part], p2[part], lo[part], top, intrinsics,
-                              cfg.gripper, opening, cfg.clearance_margin)
+            low, top = clear_range(surface, p1[part], p2[part], low, top,
+                                   low - cfg.min_depth_offset + cfg.min_depth_floor, intrinsics,
+                                   cfg)
         ok = ~np.isnan(top)
-        depth[part] = lo[part] + u[part] * np.where(ok, top - lo[part], 0.0)
+        depth[part] = low + u[part] * np.where(ok, top - low, 0.0)
         ok &= jaw_width(p1[part], p2[part], depth[part], intrinsics) <= opening
         return part[ok]
 

@@ -1,0 +1,165 @@
+"""One work unit of ``dexgen generate``: every datapoint of one object, and the run's config.
+
+:class:`DatasetConfig` is a generation run; :func:`generate_unit` makes all datapoints of one
+object from its own random streams (:func:`unit_seed`): grasps and robust labels once in the
+object frame; per kept stable pose the table-parallel and collision filters; per view a state, a
+rendered depth image (seen through ``view_noise``), the visible grasps and their crops, and the
+image sampler's own candidates when ``on_policy`` asks for them. :mod:`dexgen.pipeline` runs
+the units, resumes and assembles them.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import from_dict
+from .labels import LabelConfig
+from .meshes import MeshEntry
+from .noise import ImageNoiseConfig
+from .on_policy import MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig, view_datapoints
+from .project import ProjectionConfig, grasp_crops, project_grasps
+from .shards import FIELDS, MANIFEST, datapoint_rows
+from .state import StateConfig
+
+STAGES = ("states", "grasps_labels", "collisions", "rendering", "crops", "on_policy", "writing")
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """A dataset generation run."""
+
+    meshes_dir: str = "data/meshes/train"
+    seed: int = 0
+    views_per_pose: int = 5
+    max_stable_poses: int = 10
+    max_objects: int | None = None
+    shard_size: int = 10000
+    validation_fraction: float = 0.2
+    #: The noise the mesh-sampled crops are cut through (none: clean renders; sensor: the
+    #: structured-light model, inpainted as the planner sees it; dexnet: Dex-Net's augmentation).
+    view_noise: ImageNoiseConfig = field(default_factory=lambda: ImageNoiseConfig(kind="none"))
+    store_views: bool = False
+    state: StateConfig = field(default_factory=StateConfig)
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    #: Datapoints on the image sampler's grasps per view (:mod:`dexgen.on_policy`); off by default.
+    on_policy: OnPolicyConfig = field(default_factory=OnPolicyConfig)
+
+    def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """The shard fields of this dataset: :data:`dexgen.shards.FIELDS`, and the grasp source
+        when it has on-policy rows."""
+        if not self.on_policy.per_view:
+            return dict(FIELDS)
+        return {**FIELDS, SOURCE_FIELD: ((), "uint8")}
+
+
+def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:
+    """The resolved config a dataset was made with, as recorded in its manifest (datasets made
+    before ``view_noise`` record ``noisy_images``: true is Dex-Net's noise)."""
+    config = dict(manifest.get("config") or {})
+    if "noisy_images" in config and "view_noise" not in config:
+        config["view_noise"] = {"kind": "dexnet" if config.pop("noisy_images") else "none"}
+    return from_dict(DatasetConfig, config, f"{source}: config")
+
+
+@dataclass
+class Unit:
+    """All datapoints of one object: ``fields`` the arrays of :data:`dexgen.shards.FIELDS`
+    (image labels local, ``pose * views_per_pose + view``, until assembly), ``views`` the columns
+    of its rendered views, ``timings`` seconds per stage, ``grasps`` the grasps sampled."""
+
+    fields: dict[str, np.ndarray]
+    views: dict[str, np.ndarray]
+    timings: dict[str, float]
+    grasps: int
+
+    def __len__(self) -> int:
+        return len(self.fields["hand_poses"])
+
+
+def unit_seed(seed: int, object_id: str, *more: int) -> np.random.SeedSequence:
+    """The random stream of a work unit (and its sub-streams)."""
+    return np.random.SeedSequence([seed, zlib.crc32(object_id.encode("utf-8")), *more])
+
+
+def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
+                  cfg: DatasetConfig) -> Unit:
+    """All datapoints of one object (Dex-Net field names), from its own random streams."""
+    from .image_sampler.depth_image import inpaint_depth
+    from .labels import label_object
+    from .objects import GraspObject
+    from .state import sample_view
+
+    timings = dict.fromkeys(STAGES, 0.0)
+    lc = cfg.labels
+    obj = GraspObject.load(mesh_dir, entry, verify=True)
+    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
+    labels = label_object(obj, entry.stable_poses[:n_poses],
+                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc, timings)
+    grasps, robust = labels.grasps, labels.robust
+    fields = cfg.fields()
+    records: dict[str, list] = {k: [] for k in fields}
+    views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
+    if cfg.store_views:
+        views.update(depth=[], mask=[])
+    for k in range(n_poses):
+        free = labels.collision_free[k]
+        sel = np.flatnonzero(labels.table_parallel[k])
+        for v in range(cfg.views_per_pose):
+            t0 = time.perf_counter()
+            vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
+            state = sample_view(vrng, entry, object_index, k, cfg.state)
+            intr = state.intrinsics
+            t1 = time.perf_counter()
+            timings["states"] += t1 - t0
+            depth, mask = obj.render(state.X_WO, state.X_WC, intr)
+            clean = depth
+            if cfg.view_noise.kind != "none":
+                # Holes (the sensor's) are filled as the planner fills them; a render has none.
+                depth = inpaint_depth(cfg.view_noise.apply(depth, intr, vrng))
+            t2 = time.perf_counter()
+            timings["rendering"] += t2 - t1
+            image = k * cfg.views_per_pose + v
+            intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
+            for key, value in (("image_labels", image), ("pose_labels", k), ("X_WO", state.X_WO),
+                               ("X_WC", state.X_WC), ("mu", state.mu), ("camera_intrs", intrs)):
+                views[key].append(value)
+            if cfg.store_views:
+                views["depth"].append(depth)
+                views["mask"].append(mask)
+            ig = project_grasps(grasps.centers[sel], grasps.axes[sel], state.X_WO, state.X_WC,
+                                intr, lc.gripper.max_width, mask, cfg.projection)
+            gi = sel[ig.index]
+            n = len(gi)
+            if n:
+                rows = datapoint_rows(
+                    grasp_crops(depth, ig, cfg.projection), ig, intr, state.X_WC, object_index,
+                    k, image, robust_ferrari_canny=robust.robust_epsilon[gi],
+                    robust_ferrari_canny_std=robust.robust_epsilon_std[gi],
+                    ferrari_canny=robust.epsilon[gi], force_closure=robust.force_closure[gi],
+                    collision_free=free[gi])
+                if SOURCE_FIELD in fields:
+                    rows[SOURCE_FIELD] = np.full(n, MESH_SAMPLED)
+                for key, value in rows.items():
+                    records[key].append(value)
+            t3 = time.perf_counter()
+            timings["crops"] += t3 - t2
+            if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
+                orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
+                rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
+                                       lc, cfg.projection)
+                for key, value in rows.items():
+                    records[key].append(value)
+                timings["on_policy"] += time.perf_counter() - t3
+    out = {}
+    size = cfg.projection.out_size
+    for name, (shape, dtype) in fields.items():
+        shape = (size, size, 1) if name == "depth_ims_tf_table" else shape
+        parts = records[name]
+        out[name] = (np.concatenate(parts).astype(dtype) if parts
+                     else np.zeros((0, *shape), dtype=dtype))
+    return Unit(out, {k: np.asarray(v) for k, v in views.items()}, timings, len(grasps))
+

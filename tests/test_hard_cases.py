@@ -1,0 +1,61 @@
+"""The image sampler on hand-made hard objects seen through the sensor model: a flat clamp-like
+part (1.2 cm thick: the jaws must stop shallow to clear the table), a thin round handle with a
+heavy head, and a bottle wider than the opening, lying and standing (only its neck fits). On
+each, from a camera straight above and one tilted by 10 degrees, the sampler must find
+candidates and the ground truth (:func:`dexgen.labels.grasp_outcomes`) must call one of them a
+success; and :func:`dexgen.labels.graspable`, the evaluation's reference, must agree that the
+object is graspable, while a box wider than the opening in every direction is not.
+
+A limit of the grasp family, not of the sampler: the planner's grasps approach along the
+camera's z, so a tilted view tilts the closing axis against the table; across the 1.4 cm arms
+of the 1.2 cm thick clamp a 15 degree tilt raises one contact by 3.7 mm, over its top, and from
+some directions no such grasp holds (the reference agrees)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+from hard_cases import INTR, camera, cases, resting
+
+from dexgen.antipodal import sample_antipodal
+from dexgen.image_sampler.sampling import SamplerConfig, sample_antipodal_image
+from dexgen.labels import LabelConfig, grasp_outcomes, graspable
+from dexgen.objects import GraspObject
+from dexgen.sensor import apply_sensor_noise
+
+CASES = cases()
+LABELS = LabelConfig()
+SAMPLER = dataclasses.replace(SamplerConfig(), num_samples=60)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("polar", [0.0, 10.0])
+def test_sampler_finds_a_good_grasp_on_sensor_images(name, polar):
+    mesh, X_WO = CASES[name]
+    obj = GraspObject(mesh)
+    X_WC = camera(polar, 70.0)
+    depth, mask = obj.render(X_WO, X_WC, INTR)
+    rng = np.random.default_rng(3)
+    noisy = apply_sensor_noise(depth, INTR, rng)
+    cands = sample_antipodal_image(noisy, INTR, rng, mask, SAMPLER)
+    assert len(cands) > 0, name
+    truth = grasp_outcomes(obj, X_WO, 0.5, X_WC[None] @ cands.poses(INTR), rng, LABELS)
+    assert truth.success.any(), f"{name}: none of {len(cands)} candidates succeeds"
+
+
+def test_graspable_reference():
+    rng = np.random.default_rng(0)
+    for name in ("clamp", "bottle_lying"):
+        mesh, X_WO = CASES[name]
+        obj = GraspObject(mesh)
+        grasps = sample_antipodal(mesh, rng, LABELS.gripper.max_width, LABELS.antipodal,
+                                  obj.caster)
+        assert graspable(obj, grasps, X_WO, camera(0.0), 0.5, rng, LABELS), name
+    wide = trimesh.creation.box(extents=(0.07, 0.08, 0.03))  # wider than 5 cm every way
+    obj = GraspObject(wide)
+    grasps = sample_antipodal(wide, rng, 0.09, LABELS.antipodal, obj.caster)
+    assert len(grasps) > 0  # antipodal pairs exist, the gripper is too narrow for them
+    assert not graspable(obj, grasps, resting(wide, np.eye(3)), camera(0.0), 0.5, rng, LABELS)
