@@ -21,6 +21,7 @@ import trimesh
 from hard_cases import INTR, camera, cases, resting
 
 from dexgen.antipodal import sample_antipodal
+from dexgen.image_sampler.edges import centre_depth
 from dexgen.image_sampler.sampling import SamplerConfig, sample_antipodal_image
 from dexgen.labels import LabelConfig, grasp_outcomes, graspable
 from dexgen.objects import GraspObject
@@ -44,6 +45,20 @@ def test_sampler_finds_a_good_grasp_on_sensor_images(name, polar):
     assert len(cands) > 0, name
     truth = grasp_outcomes(obj, X_WO, 0.5, X_WC[None] @ cands.poses(INTR), rng, LABELS)
     assert truth.success.any(), f"{name}: none of {len(cands)} candidates succeeds"
+
+
+def test_flat_part_grasps_rise_to_the_floor_only_when_needed():
+    """On the 1.2 cm clamp no pair clears the table at d_centre + 5 mm: every candidate lies in
+    the shallow range [d_centre + 2 mm, d_centre + 5 mm]; on the tall handle none does."""
+    for name, shallow in (("clamp", True), ("handle", False)):
+        mesh, X_WO = CASES[name]
+        depth, mask = GraspObject(mesh).render(X_WO, camera(0.0), INTR)
+        cands = sample_antipodal_image(depth, INTR, np.random.default_rng(0), mask, SAMPLER)
+        assert len(cands) > 0
+        offset = cands.depth - centre_depth(depth, cands.row, cands.col)
+        assert np.all(offset >= SAMPLER.min_depth_floor - 1e-9)
+        assert np.all(offset < SAMPLER.min_depth_offset) == shallow, name
+        assert shallow or np.all(offset >= SAMPLER.min_depth_offset - 1e-9)
 
 
 def test_graspable_reference():

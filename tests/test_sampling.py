@@ -74,11 +74,10 @@ def test_every_candidate_is_antipodal(scene, mu):
     margin = cfg.margin_px()
     assert np.all((cands.row >= margin) & (cands.row < INTR.height - margin))
     assert np.all((cands.col >= margin) & (cands.col < INTR.width - margin))
-    # Grasp depth in [d_centre + 0.005, d_centre + 0.04], below the top of the box; up to
-    # 0.002 where the jaws would not clear the table deeper (here: near the box's corners).
+    # Grasp depth in [d_centre + 0.005, d_centre + 0.04], below the top of the box (the shallow
+    # floor of flat parts is only for images with too few such candidates).
     offset = cands.depth - centre_depth(depth, cands.row, cands.col)
-    assert np.all((offset >= cfg.min_depth_floor - 1e-9) & (offset <= 0.04 + 1e-9))
-    assert np.mean(offset >= cfg.min_depth_offset - 1e-9) > 0.8
+    assert np.all((offset >= 0.005 - 1e-9) & (offset <= 0.04 + 1e-9))
     # Antipodal pairs on a 3 x 8 cm box run across its short side.
     error = axis_error_deg(cands.angle, scene["short_angle"])
     assert np.median(error) < math.degrees(half_cone)

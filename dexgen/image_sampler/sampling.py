@@ -16,7 +16,10 @@ The steps, each a pure function of arrays (the pieces in the modules named):
    :func:`gqcnn.clearance.clear_depth` so that the opened jaws and the palm, descending along the
    camera's z, stay above the observed surface under them (the table around a 4 cm object lies
    less than 4 cm below its top: without this, most deep grasps put the jaw tips into the
-   table), and keeps the grasps whose jaw distance at that depth, ``|p2 - p1|`` in pixels scaled
+   table); when fewer than ``num_samples`` pairs clear that way (a flat part, 1.2 cm thick, leaves
+   the 5 mm offset, the 5 mm jaw tips and the 2 mm margin no room above the table) the blocked
+   pairs try the shallow range ``[d_centre + min_depth_floor, d_centre + min_depth_offset]``
+   (2 to 5 mm) to fill the rest; and keeps the grasps whose jaw distance at that depth, ``|p2 - p1|`` in pixels scaled
    by ``depth / f``, fits the gripper's opening (``cfg.gripper.max_width``), whose centre lies
    inside the mask (when one is given) and at least ``border_margin_px`` from the image border
    (by default :func:`dexgen.project.crop_margin_px`, the half diagonal of the 96 x 96 crop, so
@@ -81,9 +84,9 @@ class SamplerConfig:
     max_smoothing_rounds: int = 3
     min_depth_offset: float = 0.005  # grasp depth in [d_centre + min, d_centre + max] (m)
     max_depth_offset: float = 0.04
-    # Flat parts: where the jaws cannot clear the table at d_centre + min_depth_offset, the grasp
-    # may rise to d_centre + min_depth_floor (a 1.2 cm thick part leaves 0.005 m + the 0.005 m
-    # tips + the 0.002 m margin no room).
+    # Flat parts: when too few pairs clear the table at d_centre + min_depth_offset, the blocked
+    # ones may rise to d_centre + min_depth_floor (a 1.2 cm thick part leaves 0.005 m + the
+    # 0.005 m tips + the 0.002 m margin no room); min_depth_floor = min_depth_offset: never.
     min_depth_floor: float = 0.002
     min_dist_px: float = 2.0  # contacts at least this far apart (pixels)
     border_margin_px: float | None = None  # None: half diagonal of the training crop
@@ -239,33 +242,43 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
     if cfg.clearance and cfg.gripper.mesh_file is None and len(fits):
         surface = clearance_surface(filled)
 
-    def draw(part: np.ndarray) -> np.ndarray:
-        """Depths of pairs ``part`` in their (capped) ranges; the indices that are valid."""
+    def draw(part: np.ndarray, floor: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Depths of pairs ``part`` in their (capped) ranges, or with ``floor`` in
+        [d_centre + min_depth_floor, d_centre + min_depth_offset]; (the indices that are valid,
+        those whose jaws hit the observed surface at every depth of the range)."""
         low, top = lo[part], hi[part]
+        if floor:
+            low, top = low - cfg.min_depth_offset + cfg.min_depth_floor, low
         if surface is not None:
-            low, top = clear_range(surface, p1[part], p2[part], low, top,
-                                   low - cfg.min_depth_offset + cfg.min_depth_floor, intrinsics,
-                                   cfg)
+            top = clear_depth(surface, p1[part], p2[part], low, top, intrinsics, cfg.gripper,
+                              opening, cfg.clearance_margin)
         ok = ~np.isnan(top)
         depth[part] = low + u[part] * np.where(ok, top - low, 0.0)
+        blocked = part[~ok]
         ok &= jaw_width(p1[part], p2[part], depth[part], intrinsics) <= opening
-        return part[ok]
+        return part[ok], blocked
 
     if surface is not None:
         # Clearance in random order, a few times num_samples at once, until enough are valid
         # (the first num_samples valid ones are a uniform draw from all valid ones) or
         # max_clearance_tests pairs were tested (a bounded cost where most pairs are blocked).
         order = rng.permutation(fits)[:cfg.max_clearance_tests]
-        parts, found, start = [], 0, 0
+        parts, blocked, found, start = [], [], 0, 0
         while start < len(order) and found < cfg.num_samples:
-            part = draw(order[start:start + 2 * cfg.num_samples])
+            part, hit = draw(order[start:start + 2 * cfg.num_samples])
             parts.append(part)
+            blocked.append(hit)
             found += len(part)
             start += 2 * cfg.num_samples
-        idx = np.concatenate(parts)
         num_tested = min(start, len(order))
+        if found < cfg.num_samples and cfg.min_depth_floor < cfg.min_depth_offset and blocked:
+            # Too few: a flat part, whose jaws hit the table at every depth of the range. The
+            # blocked pairs (in their random order) try the shallow range, to fill the rest.
+            shallow, _ = draw(np.concatenate(blocked), floor=True)
+            parts.append(shallow[:cfg.num_samples - found])
+        idx = np.concatenate(parts)
     else:
-        idx = draw(fits)
+        idx, _ = draw(fits)
         num_tested = len(fits)
     num_valid = len(idx)
     if len(idx) > cfg.num_samples:
