@@ -3,10 +3,10 @@
 The table of contents of ``dexgen generate``:
 
 1. read the mesh manifest; one work unit per object;
-2. each unit (:func:`dexgen.unit.generate_unit`), from its own stream ``SeedSequence([seed, crc32(id), ...])``:
-   sample grasps and robust labels once (object frame); per kept stable pose the table-parallel
-   and collision filters; per view a state (friction, planar pose, camera), a rendered depth
-   image, the visible grasps and their crops;
+2. each unit (:func:`dexgen.unit.generate_unit`), from its own stream
+   ``SeedSequence([seed, crc32(id), ...])``: sample grasps and robust labels once (object
+   frame); per kept stable pose the table-parallel and collision filters; per view a state
+   (friction, planar pose, camera), a rendered depth image, the visible grasps and their crops;
 3. the driver writes each finished unit atomically to ``DIR/.units/`` (a killed run restarts from
    the units it has), so results never depend on the number of workers or the order they finish;
 4. when every unit is done, the units are assembled in object order into fixed-size shards and a

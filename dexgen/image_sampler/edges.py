@@ -8,6 +8,8 @@
   than ``max_edge_fraction`` (2 %) of the pixels are edges the image is noisy (e.g. the Dex-Net
   noise of :mod:`dexgen.noise`, sigma 5 mm at a sqrt(2) px bandwidth, puts edges on ~30 % of the
   pixels) and it smooths more (1, 2, 3 px);
+* :func:`mask_edges`: the boundary of an object mask as edges with outward normals (the
+  sampler's fallback on depth whose edges are too blurred or holed to pass the threshold);
 * :func:`antipodal_mask` and :func:`_antipodal_pairs` test Dex-Net's 2-D force closure of pairs
   ``(p1, p2)``: with ``v = (p2 - p1) / |p2 - p1|``, ``n1 . (-v) >= cos(atan(mu))`` and
   ``n2 . v >= cos(atan(mu))``;
@@ -73,6 +75,26 @@ def image_edges(filled: np.ndarray, grad_thresh: float, smooth_sigma_px: float,
             break
         log.info("sampler: %d edge pixels at smoothing %.1f px: a noisy image", len(edges), sigma)
     return edges, normals, sigma
+
+
+def mask_edges(mask: np.ndarray, smooth_sigma_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The boundary of an object mask (H, W) bool as edges: (E, 2) int64 (row, col) of the mask
+    pixels with a 4-neighbour outside it, row-major, and (E, 2) float64 unit normals pointing out
+    of the mask (minus the gradient of the mask smoothed by ``max(smooth_sigma_px, 1)``; the
+    direction of larger depth at a silhouette against the table). Pixels whose smoothed gradient
+    vanishes (one-pixel slivers) are left out."""
+    m = np.asarray(mask, dtype=bool)
+    inner = cv2.erode(m.astype(np.uint8), np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8),
+                      borderType=cv2.BORDER_REPLICATE) > 0
+    edges = np.argwhere(m & ~inner)
+    f = cv2.GaussianBlur(m.astype(np.float32), (0, 0), max(smooth_sigma_px, 1.0),
+                         borderType=cv2.BORDER_REPLICATE)
+    g_row, g_col = np.gradient(f)
+    r, c = edges[:, 0], edges[:, 1]
+    normals = -np.column_stack([g_row[r, c], g_col[r, c]]).astype(np.float64)
+    mag = np.sqrt(np.sum(normals**2, axis=1))
+    keep = mag > 1e-6
+    return edges[keep], normals[keep] / mag[keep, None]
 
 
 def antipodal_mask(p1: np.ndarray, p2: np.ndarray, n1: np.ndarray, n2: np.ndarray,

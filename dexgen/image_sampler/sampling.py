@@ -19,9 +19,10 @@ The steps, each a pure function of arrays (the pieces in the modules named):
    table); when fewer than ``num_samples`` pairs clear that way (a flat part, 1.2 cm thick, leaves
    the 5 mm offset, the 5 mm jaw tips and the 2 mm margin no room above the table) the blocked
    pairs try the shallow range ``[d_centre + min_depth_floor, d_centre + min_depth_offset]``
-   (2 to 5 mm) to fill the rest; and keeps the grasps whose jaw distance at that depth, ``|p2 - p1|`` in pixels scaled
-   by ``depth / f``, fits the gripper's opening (``cfg.gripper.max_width``), whose centre lies
-   inside the mask (when one is given) and at least ``border_margin_px`` from the image border
+   (2 to 5 mm) to fill the rest; and keeps the grasps whose jaw distance at that depth,
+   ``|p2 - p1|`` in pixels scaled by ``depth / f``, fits the gripper's opening
+   (``cfg.gripper.max_width``), whose centre lies inside the mask (when one is given) and at
+   least ``border_margin_px`` from the image border
    (by default :func:`dexgen.project.crop_margin_px`, the half diagonal of the 96 x 96 crop, so
    that every crop lies inside the image, as in training).
 
@@ -59,6 +60,7 @@ from .edges import (
     centre_depth,
     image_edges,
     jaw_width,
+    mask_edges,
     valid_centres,
 )
 
@@ -91,6 +93,8 @@ class SamplerConfig:
     min_dist_px: float = 2.0  # contacts at least this far apart (pixels)
     border_margin_px: float | None = None  # None: half diagonal of the training crop
     mask_dilation_px: int = 3  # edge pixels within this distance of the mask count
+    # No candidate from the depth edges (blurred, holed real depth): add the mask's boundary.
+    mask_edge_fallback: bool = True
     max_edge_pixels: int = 4000
     max_pairs: int = 100_000
     inpaint_scale: float = 0.5  # inpaint at this fraction of the resolution
@@ -175,9 +179,26 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
     """Antipodal candidates in a filled (inpainted) depth image (H, W) float32 metres, with an
     optional object mask (H, W) bool; the inputs are trusted (see :func:`check_depth_image`).
     ``observed`` (H, W) bool marks the pixels that had a reading: contacts are only taken there
-    (inpainting invents edges inside holes).
+    (inpainting invents edges inside holes). When the depth edges give no candidate at all and
+    a mask is given (``cfg.mask_edge_fallback``), the mask's boundary joins them as edges
+    (:func:`mask_edges`: real depth blurs a 1 cm step below the gradient threshold and drops
+    readings along it; the silhouette stays).
 
     Returns at most ``cfg.num_samples`` distinct pairs (fewer when fewer exist)."""
+    cands = _sample(filled, intrinsics, rng, mask, cfg, projection, observed)
+    if len(cands) == 0 and mask is not None and cfg.mask_edge_fallback:
+        log.info("sampler: no candidate from depth edges, adding the mask's boundary")
+        cands = _sample(filled, intrinsics, rng, mask, cfg, projection, observed,
+                        mask_edges(mask, cfg.smooth_sigma_px))
+    return cands
+
+
+def _sample(filled: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator,
+            mask: np.ndarray | None, cfg: SamplerConfig, projection: ProjectionConfig,
+            observed: np.ndarray | None,
+            extra: tuple[np.ndarray, np.ndarray] | None = None) -> ImageCandidates:
+    """:func:`sample_antipodal_filled` on the image's depth edges, plus the edge pixels and
+    normals ``extra`` ((k, 2) int64, (k, 2) float64; taken observed or not) when given."""
     H, W = filled.shape
     opening = cfg.gripper.max_width
     px, nrm, sigma = image_edges(filled, cfg.depth_grad_thresh, cfg.smooth_sigma_px,
@@ -186,6 +207,8 @@ def sample_antipodal_filled(filled: np.ndarray, intrinsics: Intrinsics,
     if observed is not None:
         seen = observed[px[:, 0], px[:, 1]]
         px, nrm = px[seen], nrm[seen]
+    if extra is not None:
+        px, nrm = np.concatenate([px, extra[0]]), np.concatenate([nrm, extra[1]])
     if mask is not None:
         near = mask
         if cfg.mask_dilation_px > 0:
