@@ -17,10 +17,12 @@ def command_parser(prog: str, doc: str, version: str
 
 
 def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse ``argv``, set up logging (INFO with ``-v``) and run the chosen subcommand."""
+    """Parse ``argv``, set up logging (INFO with ``-v``; progress lines always, see
+    :mod:`dexgen.progress`) and run the chosen subcommand."""
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("progress").setLevel(logging.INFO)
     return int(args.func(args))
 
 

@@ -256,12 +256,12 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
     """Run mesh jobs in a pool and write the manifest; ``job`` maps one job to
     ``(entry dict, None)`` or ``(None, rejection dict)`` (default: import a file)."""
     job = job or _import_one
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     out_dir.mkdir(parents=True, exist_ok=True)
     entries, rejected = [], []
     t0 = time.perf_counter()
-    with tqdm(total=len(jobs), desc=desc, unit="mesh", disable=None) as bar:
+    with progress_bar(len(jobs), desc, "mesh") as bar:
         if workers > 1 and len(jobs) > 1:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 results = pool.map(job, jobs, chunksize=1)

@@ -31,6 +31,7 @@ from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
 from .on_policy import SOURCE_FIELD
+from .progress import progress_bar
 from .shards import (
     FIELDS,
     MANIFEST,
@@ -86,9 +87,7 @@ def load_unit(path: Path) -> Unit | None:
 def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: Path,
                workers: int, backend: str, ray_address: str | None) -> None:
     """Generate the missing units with the chosen backend, writing each as it finishes."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(todo), desc="objects", unit="obj", disable=None)
+    bar = progress_bar(len(todo), "objects", "obj")
     done_points = 0
     t_start = time.perf_counter()
 

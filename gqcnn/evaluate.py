@@ -42,6 +42,7 @@ from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import ImageNoiseConfig
 from dexgen.objects import ObjectCache
+from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
 from dexgen.shards import dataset_meshes
 from dexgen.shards import read_manifest as read_dataset
@@ -129,8 +130,6 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
              cfg: EvalConfig | None = None) -> dict:
     """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
     ``gallery.png`` into ``out_dir``; returns the report."""
-    from tqdm import tqdm
-
     cfg = cfg or EvalConfig()
     tune_cpu()
     entries = read_meshes(meshes_dir)
@@ -153,7 +152,8 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
 
     trials, gallery = [], []
     ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
-    for t in tqdm(range(cfg.trials), desc="trials", unit="trial", disable=None):
+    bar = progress_bar(cfg.trials, "trials", "trial")
+    for t in range(cfg.trials):
         ss = np.random.SeedSequence([cfg.seed, t])
         r_state, r_noise, r_plan, r_cand, r_pick, r_gt, r_ref = (np.random.default_rng(s)
                                                                  for s in ss.spawn(7))
@@ -220,8 +220,11 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
             obj, mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
             labels)
         trials.append(row)
+        bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn']['success'] for r in trials]):.0%}")
+        bar.update()
         if len(gallery) < 12:
             gallery.append((image, plan, row))
+    bar.close()
     report = summarize(trials, cfg, labels.threshold)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)

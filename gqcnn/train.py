@@ -28,6 +28,7 @@ from torch import nn
 from dexgen.config import dump_config, to_dict
 from dexgen.files import atomic_path
 from dexgen.labels import dataset_labels
+from dexgen.progress import progress_bar
 from dexgen.shards import dataset_meshes
 
 from .baseline import BASELINE_FILE, fit_baseline
@@ -130,8 +131,6 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
           resume: bool = False, stop_after_epoch: int | None = None) -> TrainResult:
     """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``
     ends the run early after that epoch (for tests of resuming)."""
-    from tqdm import tqdm
-
     out = Path(model_dir)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.threads > 0:
@@ -193,8 +192,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         aug_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, epoch, 1]))
         t0 = time.perf_counter()
         seen, loss_sum, correct = 0, 0.0, 0
-        bar = tqdm(total=per_epoch, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="sample",
-                   disable=None, leave=False)
+        bar = progress_bar(per_epoch, f"epoch {epoch + 1}/{cfg.epochs}", "sample", leave=False)
         for b in train_ds.batches(cfg.batch_size, rng, drop_last=True):
             if seen >= per_epoch:
                 break

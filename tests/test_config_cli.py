@@ -99,3 +99,31 @@ def test_generate_then_show_state(tmp_path, capsys):
     dump_config(SceneConfig(meshes_dir=str(tmp_path / "nowhere")), bad)
     assert main(["show-state", str(bad), "--out", str(out)]) == 2
     assert "manifest" in capsys.readouterr().err
+
+
+def test_progress_lines_in_a_log(caplog):
+    """Off a terminal (pytest captures standard error) progress is log lines: one per interval
+    and one at the end, with the count, share, rate and postfix."""
+    import logging
+
+    from dexgen.progress import LogProgress, progress_bar
+
+    bar = progress_bar(10, "objects", "obj", interval_s=0.0)
+    assert isinstance(bar, LogProgress)
+    with caplog.at_level(logging.INFO, logger="progress"):
+        with bar:
+            for _ in range(10):
+                bar.set_postfix(datapoints=5)
+                bar.update()
+    lines = [r.getMessage() for r in caplog.records if r.name == "progress"]
+    assert len(lines) == 11  # ten updates at interval 0, and the close
+    assert lines[4].startswith("objects: 5/10 obj (50%)") and "datapoints=5" in lines[4]
+    assert "eta" in lines[4] and "eta" not in lines[-1]
+    quiet = LogProgress(10, "trials", "trial", interval_s=3600.0)
+    with caplog.at_level(logging.INFO, logger="progress"):
+        caplog.clear()
+        for _ in range(10):
+            quiet.update()
+        quiet.close()
+        quiet.close()
+    assert len([r for r in caplog.records if r.name == "progress"]) == 1
