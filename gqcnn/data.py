@@ -1,7 +1,8 @@
 """Streaming the HDF5 shards for training: splits, normalisation, augmentation, bounded memory.
 
 * Splits (80/20 by default) from the dataset manifest: ``object`` (the manifest's object-wise
-  split), ``pose`` (stable poses of an object, by a seeded hash) or ``image`` (rendered views).
+  split), ``pose`` (stable poses of an object, by a seeded hash) or ``image`` (rendered views);
+  optionally only the rows of one ``grasp_source`` (mesh- or image-sampled).
 * Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
   memory trains with bounded memory.
@@ -24,6 +25,7 @@ import numpy as np
 
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
+from dexgen.on_policy import SOURCE_FIELD
 from dexgen.shards import HAND_POSE, read_manifest
 
 from .model import Normalization
@@ -51,7 +53,7 @@ class ShardDataset:
 
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
-                 seed: int = 0, max_shards: int = 2) -> None:
+                 seed: int = 0, max_shards: int = 2, source: int | None = None) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -64,16 +66,20 @@ class ShardDataset:
         self.max_shards = max(1, max_shards)
         self.files = [self.dir / s["file"] for s in self.manifest["shards"]]
         val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
+        if source is not None and SOURCE_FIELD not in self.manifest.get("fields", {}):
+            raise ValueError(f"{self.dir}: no {SOURCE_FIELD} field (a dataset without on-policy "
+                             f"rows), so grasp_source {source} selects nothing")
         self.rows: list[np.ndarray] = []
         for path in self.files:
             with h5py.File(path, "r") as f:
                 obj = f["obj_labels"][()]
+                keep = f[SOURCE_FIELD][()] == source if source is not None else True
                 if split_kind == "object":
                     val = np.isin(obj, list(val_objects))
                 else:
                     key = f["pose_labels"][()] if split_kind == "pose" else f["image_labels"][()]
                     val = _hashed_fraction(obj, key, seed, split_kind) < validation_fraction
-            self.rows.append(np.flatnonzero(val if split == "validation" else ~val))
+            self.rows.append(np.flatnonzero((val if split == "validation" else ~val) & keep))
         self.size = int(sum(len(r) for r in self.rows))
 
     def __len__(self) -> int:

@@ -15,6 +15,7 @@ logistic-regression baseline fitted on the same training split when training end
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
 import time
@@ -65,6 +66,11 @@ class TrainConfig:
     #: Training rows (shard order) that the logistic-regression baseline is fitted on.
     baseline_rows: int = 100_000
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    #: Only the rows of this grasp source, for training and validation (0 mesh-sampled, 1 the
+    #: image sampler's; datasets with on-policy rows); None: all.
+    grasp_source: int | None = None
+    #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
+    init_from: str | None = None
 
 
 @dataclass(frozen=True)
@@ -100,7 +106,7 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
     """The (train, validation) splits of a dataset as the training config defines them."""
     common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
-                  max_shards=cfg.max_shards_in_memory)
+                  max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
     return (ShardDataset(dataset_dir, "train", **common),
             ShardDataset(dataset_dir, "validation", **common))
 
@@ -166,6 +172,14 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         history, start = state["history"], state["epoch"]
         norm = Normalization(**state["normalization"])
         log.info("resuming after epoch %d", start)
+    elif cfg.init_from:
+        start_model = GraspQualityModel.load(cfg.init_from)
+        if start_model.variant != cfg.variant:
+            raise ValueError(f"init_from {cfg.init_from}: a {start_model.variant!r} network, "
+                             f"the config trains {cfg.variant!r}")
+        model.load_state_dict(start_model.model.state_dict())
+        norm = start_model.norm
+        log.info("fine-tuning from %s", cfg.init_from)
     else:
         norm = normalization(train_ds)
     positive = train_ds.label_balance()
@@ -176,6 +190,10 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
     dump_config(cfg, out / "config.yaml")
     seen_meshes = dataset_meshes(train_ds.manifest)
+    if cfg.init_from:  # a fine-tuned model has also seen its starting model's meshes
+        start_meta = json.loads((Path(cfg.init_from) / GraspQualityModel.META).read_text())
+        known = {m["id"] for m in seen_meshes}
+        seen_meshes += [m for m in start_meta.get("training_meshes", []) if m["id"] not in known]
     writer = None
     if cfg.tensorboard:
         try:

@@ -76,3 +76,35 @@ def test_outcomes_carry_the_full_robust_labels():
     out = grasp_outcomes(box, X_WO, 0.5, X_WG, np.random.default_rng(0), LabelConfig())
     assert out.robust.robust_epsilon_std.shape == (1,) and out.robust.force_closure[0]
     assert out.robust.epsilon[0] > 0
+
+
+def test_training_on_one_grasp_source_and_fine_tuning(on_policy, smoke_dataset, tmp_path):
+    """``grasp_source`` keeps one kind of rows (both splits); ``init_from`` starts from a
+    model's weights and normalisation (with a zero learning rate they stay as they were), and
+    the fine-tuned model records its starting model's meshes too."""
+    import torch
+
+    from gqcnn.model import GraspQualityModel
+    from gqcnn.train import TrainConfig, train
+
+    root, cfg = on_policy
+    data = root / "ft"
+    generate_dataset(cfg, data, workers=1)
+    for split in ("train", "validation"):
+        mixed = ShardDataset(data, split)
+        parts = [ShardDataset(data, split, source=s) for s in (MESH_SAMPLED, IMAGE_SAMPLED)]
+        assert all(len(p) > 0 for p in parts) and sum(map(len, parts)) == len(mixed)
+    with pytest.raises(ValueError, match="grasp_source"):
+        ShardDataset(smoke_dataset[0], "train", source=IMAGE_SAMPLED)
+    tc = dataclasses.replace(load_config(TrainConfig, "configs/train_smoke.yaml"), epochs=1,
+                             grasp_source=IMAGE_SAMPLED)
+    train(tc, data, tmp_path / "a")
+    start = GraspQualityModel.load(tmp_path / "a")
+    frozen = dataclasses.replace(tc, base_lr=0.0, init_from=str(tmp_path / "a"))
+    train(frozen, data, tmp_path / "b")
+    tuned = GraspQualityModel.load(tmp_path / "b")
+    assert tuned.norm == start.norm
+    for (k, v), w in zip(start.model.state_dict().items(), tuned.model.state_dict().values()):
+        assert torch.equal(v, w), k
+    with pytest.raises(ValueError, match="variant|network"):
+        train(dataclasses.replace(frozen, variant="gqcnn"), data, tmp_path / "c")
