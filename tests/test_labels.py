@@ -154,3 +154,38 @@ def test_ground_truth_of_known_grasps_on_a_box():
     assert not out2.success[0]
     # The collider of a pose is built once per object and gripper.
     assert obj.collider(X_WO, LabelConfig().gripper) is obj.collider(X_WO, LabelConfig().gripper)
+
+
+def test_top_down_grasps_are_the_planners_frames():
+    """Mesh grasps executed top-down from a tilted camera: right-handed orthonormal frames,
+    approach z_G along the camera's z, closing axis x_G in the image plane and within the
+    tilt limit of the grasp's own axis, centres unchanged; axes steeper than 30 deg dropped."""
+    import math
+
+    from dexgen.antipodal import Grasps
+    from dexgen.labels import top_down_grasps
+    from dexgen.transforms import invert, look_at, make_pose, rot_z
+
+    rng = np.random.default_rng(0)
+    axes = rng.normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    centers = rng.uniform(-0.02, 0.02, (200, 3))
+    grasps = Grasps(centers, axes, np.full(200, 0.03), np.zeros((200, 2, 3)))
+    X_WO = make_pose(rot_z(0.7)[:3, :3], [0.01, 0.0, 0.02])
+    X_WC = look_at([0.2, 0.1, 0.65], [0.0, 0.0, 0.0])
+    X_WG = top_down_grasps(grasps, X_WO, X_WC)
+    a_C = (invert(X_WC) @ X_WO)[:3, :3] @ axes.T
+    keep = np.abs(a_C[2]) <= math.sin(math.radians(30.0))
+    assert len(X_WG) == keep.sum() and 0 < len(X_WG) < 200
+    X_CG = invert(X_WC)[None] @ X_WG
+    R = X_CG[:, :3, :3]
+    np.testing.assert_allclose(R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    np.testing.assert_allclose(R[:, :, 2], np.broadcast_to([0.0, 0.0, 1.0], (len(R), 3)),
+                               atol=1e-12)
+    np.testing.assert_allclose(R[:, 2, 0], 0.0, atol=1e-12)
+    cos = np.abs(np.sum(R[:, :, 0] * a_C[:, keep].T, axis=1))
+    assert np.all(cos >= math.cos(math.radians(30.0)) - 1e-12)
+    p_W = (X_WO[:3, :3] @ centers[keep].T).T + X_WO[:3, 3]
+    np.testing.assert_allclose(X_WG[:, :3, 3], p_W, atol=1e-12)
