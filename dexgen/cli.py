@@ -99,6 +99,16 @@ def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
     return max(codes)
 
 
+def _cmd_meshes_merge(args: argparse.Namespace) -> int:
+    from .meshes import merge_meshes
+
+    try:
+        manifest = merge_meshes(args.out_dir, args.src_dirs)
+    except (FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    return _report_meshes(manifest, args.out_dir)
+
+
 def _cmd_show_state(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -300,6 +310,33 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_physics_check(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from .config import ConfigError, load_config
+    from .physics_check import AuditConfig, physics_check
+
+    try:
+        audit = load_config(AuditConfig, args.config) if args.config else AuditConfig()
+        over = {k: v for k, v in (("objects", args.objects), ("grasps", args.grasps),
+                                  ("seed", args.seed)) if v is not None}
+        physics = audit.physics
+        if args.grip_force is not None:
+            physics = dataclasses.replace(physics, grip_force=args.grip_force)
+        if args.protocol is not None:
+            physics = dataclasses.replace(physics, protocol=args.protocol)
+        audit = dataclasses.replace(audit, physics=physics, **over)
+        report = physics_check(args.source, args.out, audit, args.workers)
+    except (ConfigError, FileNotFoundError, ValueError, ImportError) as exc:
+        return _fail(str(exc))
+    a = report["strict"]
+    sys.stderr.write(f"{args.out}: {report['trials']} trials on {report['objects']} objects, "
+                     f"agreement {a['agreement']['value']:.1%}, precision "
+                     f"{a['precision']['value']:.1%} (strict), "
+                     f"{report['trials_per_second']:.1f} trials/s\n")
+    return 0
+
+
 def _fail(message: str) -> int:
     return fail("dexgen", message)
 
@@ -330,6 +367,23 @@ def build_parser() -> argparse.ArgumentParser:
     pyb.add_argument("out_dir")
     pyb.add_argument("--limit", type=int, default=None, help="only the first N objects")
     pyb.set_defaults(func=_cmd_meshes_import_pybullet)
+    mrg = meshes.add_parser("merge", help="one mesh folder from several (ids must be unique)")
+    mrg.add_argument("out_dir")
+    mrg.add_argument("src_dirs", nargs="+")
+    mrg.set_defaults(func=_cmd_meshes_merge)
+    pc = sub.add_parser("physics-check", help="execute a dataset's (or mesh folder's) labelled "
+                        "grasps in MuJoCo and report how often the labels agree (extra [physics])")
+    pc.add_argument("source", help="a dataset folder or a mesh folder")
+    pc.add_argument("--out", required=True, help="report folder")
+    pc.add_argument("--config", default=None, help="YAML audit config (dexgen.physics_check."
+                    "AuditConfig: objects, grasps, seed, physics)")
+    pc.add_argument("--objects", type=int, default=None, help="objects to audit (default 20)")
+    pc.add_argument("--grasps", type=int, default=None, help="grasps per object (default 25)")
+    pc.add_argument("--seed", type=int, default=None)
+    pc.add_argument("--grip-force", type=float, default=None, help="N (default 20)")
+    pc.add_argument("--protocol", choices=("default", "fast"), default=None)
+    pc.add_argument("--workers", type=int, default=2)
+    pc.set_defaults(func=_cmd_physics_check)
     show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
     show.add_argument("--seed", type=int, default=0)

@@ -2,7 +2,8 @@
 
 * Splits (80/20 by default) from the dataset manifest: ``object`` (the manifest's object-wise
   split), ``pose`` (stable poses of an object, by a seeded hash) or ``image`` (rendered views);
-  optionally only the rows of one ``grasp_source`` (mesh- or image-sampled).
+  optionally only the rows of one ``grasp_source`` (mesh- or image-sampled), and training on
+  only ``train_objects`` of the training objects (nested subsets, for scale studies).
 * Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
   memory trains with bounded memory.
@@ -44,6 +45,18 @@ class Batch:
     quality: np.ndarray
 
 
+def training_subset(manifest: dict, count: int, seed: int, source: str = "dataset") -> np.ndarray:
+    """Object indices (sorted) of ``count`` of a dataset's training-split objects, the first of
+    a seeded permutation of them: a smaller count's objects are a subset of a larger's, and the
+    validation objects are never among them (for training on a part of a dataset)."""
+    train = np.array(sorted(o["index"] for o in manifest["objects"] if o["split"] == "train"))
+    if not 1 <= count <= len(train):
+        raise ValueError(f"{source}: train_objects must be 1..{len(train)} (its training "
+                         f"objects), got {count}")
+    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x0B1EC7])).permutation(len(train))
+    return np.sort(train[perm[:count]])
+
+
 class ShardDataset:
     """The rows of one split of a dataset folder, streamed shard by shard."""
 
@@ -53,7 +66,8 @@ class ShardDataset:
 
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
-                 seed: int = 0, max_shards: int = 2, source: int | None = None) -> None:
+                 seed: int = 0, max_shards: int = 2, source: int | None = None,
+                 train_objects: int | None = None) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -66,6 +80,9 @@ class ShardDataset:
         self.max_shards = max(1, max_shards)
         self.files = [self.dir / s["file"] for s in self.manifest["shards"]]
         val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
+        subset = None
+        if train_objects is not None and split == "train":
+            subset = training_subset(self.manifest, train_objects, seed, str(self.dir))
         if source is not None and SOURCE_FIELD not in self.manifest.get("fields", {}):
             raise ValueError(f"{self.dir}: no {SOURCE_FIELD} field (a dataset without on-policy "
                              f"rows), so grasp_source {source} selects nothing")
@@ -79,6 +96,8 @@ class ShardDataset:
                 else:
                     key = f["pose_labels"][()] if split_kind == "pose" else f["image_labels"][()]
                     val = _hashed_fraction(obj, key, seed, split_kind) < validation_fraction
+            if subset is not None:
+                keep = keep & np.isin(obj, subset)
             self.rows.append(np.flatnonzero((val if split == "validation" else ~val) & keep))
         self.size = int(sum(len(r) for r in self.rows))
 

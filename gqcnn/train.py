@@ -71,6 +71,9 @@ class TrainConfig:
     grasp_source: int | None = None
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
+    #: Train on only this many of the dataset's training objects (a seeded choice, nested across
+    #: counts; the validation split is unchanged); None: all of them.
+    train_objects: int | None = None
 
 
 @dataclass(frozen=True)
@@ -107,7 +110,7 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
     common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
-    return (ShardDataset(dataset_dir, "train", **common),
+    return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects, **common),
             ShardDataset(dataset_dir, "validation", **common))
 
 

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen.meshes import MeshConfig, import_meshes, load_entry_mesh, read_manifest
+from dexgen.meshes import (
+    MeshConfig,
+    import_meshes,
+    load_entry_mesh,
+    merge_meshes,
+    read_manifest,
+)
 from dexgen.procedural import FAMILIES, generate_meshes, generate_object
 
 
@@ -144,3 +150,19 @@ def test_pieces_with_a_gap_are_grown_until_they_unite():
     assert solid.volume == pytest.approx(2e-6, rel=0.2)
     with pytest.raises(MeshError, match="2 separate bodies after growing them by 10%"):
         solidify_pieces(pair(0.005))
+
+
+def test_merged_folders_hold_every_mesh_once(tmp_path):
+    generate_meshes(tmp_path / "a", 3, seed=0)
+    generate_meshes(tmp_path / "b", 2, seed=1)
+    manifest = merge_meshes(tmp_path / "ab", [tmp_path / "a", tmp_path / "b"])
+    merged = read_manifest(tmp_path / "ab")
+    ids = [e.id for e in read_manifest(tmp_path / "a") + read_manifest(tmp_path / "b")]
+    assert [e.id for e in merged] == sorted(ids) and len(manifest["merged_from"]) == 2
+    for e in merged:  # every file there and as its manifest says
+        load_entry_mesh(tmp_path / "ab", e, verify=True)
+    with pytest.raises(ValueError, match="also in an earlier folder"):
+        merge_meshes(tmp_path / "aa", [tmp_path / "a", tmp_path / "a"])
+    (tmp_path / "b" / merged[-1].file).write_bytes(b"ply\n")
+    with pytest.raises(ValueError, match="checksum mismatch"):
+        merge_meshes(tmp_path / "ab2", [tmp_path / "a", tmp_path / "b"])

@@ -2,13 +2,14 @@
 
 import dataclasses
 
+import h5py
 import numpy as np
 import pytest
 import torch
 
 from dexgen.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
 from gqcnn.baseline import fit_logistic, gradient_step, height_features
-from gqcnn.data import AugmentConfig, ShardDataset, augment
+from gqcnn.data import AugmentConfig, ShardDataset, augment, training_subset
 from gqcnn.model import GraspQualityModel, build_model, count_parameters
 from gqcnn.train import TrainConfig, train
 
@@ -117,6 +118,34 @@ def test_loader_holds_a_bounded_number_of_shards(smoke_dataset):
     b = next(ds.batches(16, np.random.default_rng(1)))
     a = augment(b, np.random.default_rng(2), AugmentConfig())
     assert a.images.shape == b.images.shape and not np.array_equal(a.images, b.images)
+
+
+def test_train_objects_are_nested_subsets_of_the_training_split(smoke_dataset):
+    data, _ = smoke_dataset
+    full = ShardDataset(data, "train")
+    manifest = full.manifest
+    train_ids = {o["index"] for o in manifest["objects"] if o["split"] == "train"}
+    val_ids = {o["index"] for o in manifest["objects"] if o["split"] == "validation"}
+    subsets = [set(training_subset(manifest, n, seed=0).tolist()) for n in (1, 3, len(train_ids))]
+    assert [len(s) for s in subsets] == [1, 3, len(train_ids)]
+    assert subsets[0] < subsets[1] < subsets[2] == train_ids and not subsets[1] & val_ids
+
+    def rows_of(ds):
+        objs = []
+        for f, rows in zip(ds.files, ds.rows):
+            with h5py.File(f, "r") as h:
+                objs.append(h["obj_labels"][()][rows])
+        return np.concatenate(objs)
+
+    part = ShardDataset(data, "train", train_objects=3)
+    assert 0 < len(part) < len(full) and set(rows_of(part).tolist()) == subsets[1]
+    counts = {o["index"]: o["datapoints"] for o in manifest["objects"]}
+    assert len(part) == sum(counts[i] for i in subsets[1])
+    # the validation split does not depend on it
+    assert len(ShardDataset(data, "validation", train_objects=3)) == len(
+        ShardDataset(data, "validation"))
+    with pytest.raises(ValueError, match=f"smoke: train_objects must be 1..{len(train_ids)}"):
+        training_subset(manifest, len(train_ids) + 1, seed=0, source="smoke")
 
 
 def tiny_dataset(smoke_dataset, folder, rows=48, repeat=20):

@@ -1,0 +1,449 @@
+"""Physical grasp trials in MuJoCo: does a grasp the analytic label calls good actually hold?
+
+The optional extra ``physics`` (``pip install -e '.[physics]'``: mujoco, coacd) is needed here
+only; :func:`require_physics` says how to install it when it is missing.
+
+* The object: its convex hull when the mesh is convex (volume within ``convex_tolerance`` of its
+  hull's), otherwise a CoACD convex decomposition, cached next to the mesh folder by the mesh's
+  sha256 and the decomposition settings (a second run reads it back); mass from the volume at
+  ``density`` with the true mesh's inertia about its centre of mass (the object frame's origin).
+* The table (a plane at z = 0) and the gripper of :mod:`dexgen.gripper` (its jaws and palm, at
+  full opening): a hand body on three position-controlled world slide joints (gravity
+  compensated; its orientation is the grasp's, set per trial) carrying two slide-joint fingers
+  coupled to move symmetrically, each pushed closed by a force bounded at ``grip_force``.
+* Contacts: condim 4 (sliding plus torsional friction), the state's mu on every geom, the labels'
+  torsional coefficient gamma = 2/3 mu r (r the robust labels' finger radius), elliptic cones.
+* A trial (:meth:`PhysicsScene.trial`): the object settles on the table in its pose (a rotation
+  above ``unstable_deg`` marks the pose unstable — not a grasp failure); the grasp, given in the
+  object frame, is re-posed on the settled object; the hand approaches along z_G from
+  ``approach_dist`` back, closes, lifts ``lift_height``, shakes ``shake_amplitude`` at
+  ``shake_frequency`` (vertically, then horizontally across the closing axis); held when the
+  object rose at least ``success_lift`` and both pads still touch it.
+
+MuJoCo is deterministic: the same inputs give the same trial, bit for bit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from .gripper import GripperConfig, box_layout
+
+PROTOCOLS = ("default", "fast")
+#: Seconds between updates of the hand's target and looks at the contacts.
+CONTROL_PERIOD = 0.004
+INSTALL_HINT = ("the physics check needs the optional extra 'physics' (MuJoCo and CoACD): "
+                "pip install -e '.[physics]' (make install installs it)")
+
+
+def require_physics():
+    """The ``mujoco`` module, or an ImportError that says how to install the extra."""
+    try:
+        import coacd  # noqa: F401
+        import mujoco
+    except ImportError as exc:
+        raise ImportError(f"{INSTALL_HINT} ({exc})") from None
+    return mujoco
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """The simulated gripper, contacts and trial protocol (SI units; angles in degrees)."""
+
+    #: "default", or "fast" (coarser step, shorter settling, closing and shake).
+    protocol: str = "default"
+    timestep: float = 0.001
+    density: float = 1000.0
+    grip_force: float = 20.0
+    #: Torsional friction coefficient (m); None: the labels' 2/3 mu r with r = finger_radius.
+    torsion: float | None = None
+    finger_radius: float = 0.01
+    impratio: float = 10.0
+    settle_time: float = 0.6
+    unstable_deg: float = 5.0
+    approach_dist: float = 0.1
+    approach_speed: float = 0.25
+    close_time: float = 0.3
+    lift_height: float = 0.15
+    lift_speed: float = 0.3
+    shake_amplitude: float = 0.02
+    shake_frequency: float = 2.0
+    shake_cycles: int = 1
+    hold_time: float = 0.2
+    success_lift: float = 0.1
+    hand_mass: float = 0.5
+    finger_mass: float = 0.05
+    hand_stiffness: float = 4000.0
+    hand_damping: float = 150.0
+    finger_damping: float = 40.0
+    #: A mesh counts as convex when its hull's volume is within this fraction of its own.
+    convex_tolerance: float = 0.01
+    coacd_threshold: float = 0.05
+    max_convex_hulls: int = 16
+
+    def __post_init__(self) -> None:
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"physics protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        for name in ("timestep", "density", "grip_force", "approach_speed", "lift_speed",
+                     "shake_frequency", "hand_mass", "finger_mass", "hand_stiffness"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"physics {name} must be positive, got {getattr(self, name)}")
+        if self.lift_height < self.success_lift:
+            raise ValueError(f"physics lift_height ({self.lift_height}) is below success_lift "
+                             f"({self.success_lift}): no trial could succeed")
+
+    def resolved(self) -> PhysicsConfig:
+        """The settings the trials run with: ``fast`` doubles the step and shortens the
+        settling, closing, shake and hold."""
+        if self.protocol == "fast":
+            return replace(self, protocol="default", timestep=2 * self.timestep,
+                           settle_time=0.5 * self.settle_time, close_time=0.6 * self.close_time,
+                           shake_frequency=2 * self.shake_frequency,
+                           hold_time=0.5 * self.hold_time, lift_speed=1.5 * self.lift_speed,
+                           approach_speed=1.5 * self.approach_speed)
+        return self
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One physical grasp trial.
+
+    held : the object rose >= success_lift and both pads touch it at the end;
+    lifted : it had risen >= success_lift at the end of the lift (before the shake);
+    approach_contact : the hand touched the object during the approach (before closing);
+    table_contact : the hand touched the table at any time;
+    settle_deg : how far the object turned while settling; unstable : above ``unstable_deg``;
+    slip : the object's displacement relative to the hand from closed to the end (m);
+    rise : the object's final height above its settled height (m).
+    """
+
+    held: bool
+    lifted: bool
+    approach_contact: bool
+    table_contact: bool
+    settle_deg: float
+    unstable: bool
+    slip: float
+    rise: float
+
+    def to_json(self) -> dict:
+        return {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v))
+                for k, v in asdict(self).items()}
+
+
+# --- the object's collision shapes -------------------------------------------------------------
+
+def is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
+    """Whether a closed mesh fills its convex hull to within ``tolerance`` of the volume."""
+    vol = float(abs(mesh.volume))
+    return vol > 0 and float(mesh.convex_hull.volume) <= (1.0 + tolerance) * vol
+
+
+def convex_parts(mesh: trimesh.Trimesh, cfg: PhysicsConfig,
+                 cache_dir: str | Path | None = None, key: str | None = None
+                 ) -> list[np.ndarray]:
+    """Vertices (V_i, 3) of the convex pieces of ``mesh`` (object frame): its hull when convex,
+    else CoACD's decomposition, read from / written to ``cache_dir/<key>-<settings>.npz`` when
+    both are given (``key`` the mesh's sha256)."""
+    if is_convex(mesh, cfg.convex_tolerance):
+        return [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)]
+    settings = hashlib.sha256(json.dumps(
+        [cfg.coacd_threshold, cfg.max_convex_hulls], sort_keys=True).encode()).hexdigest()[:12]
+    path = Path(cache_dir) / f"{key}-{settings}.npz" if cache_dir and key else None
+    if path is not None and path.exists():
+        try:
+            with np.load(path) as z:
+                return [z[f"part{i}"] for i in range(int(z["count"]))]
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged cache file is redone
+    import coacd
+
+    coacd.set_log_level("error")
+    pieces = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+                             threshold=cfg.coacd_threshold, max_convex_hull=cfg.max_convex_hulls,
+                             seed=0)
+    parts = [np.asarray(v, dtype=np.float64) for v, _ in pieces if len(v) >= 4]
+    if path is not None:
+        from .files import atomic_path
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path, ".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, count=len(parts), **{f"part{i}": p for i, p in enumerate(parts)})
+    return parts
+
+
+# --- the scene -----------------------------------------------------------------------------------
+
+def _floats(values) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
+
+
+def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
+              gripper: GripperConfig, cfg: PhysicsConfig) -> str:
+    """The MJCF of one object (convex pieces (V_i, 3), mass kg, inertia (3, 3) about its centre
+    of mass at the object frame's origin), the table and the gripper at full opening."""
+    w = gripper.max_width
+    jaw_l, jaw_r, palm = box_layout(gripper)
+    meshes = "\n".join(f'<mesh name="part{i}" vertex="{_floats(p)}"/>' for i, p in enumerate(parts))
+    geoms = "\n".join(f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="contact"/>'
+                      for i in range(len(parts)))
+    full = _floats([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+                    inertia[1, 2]])
+    kp, kv = cfg.hand_stiffness, cfg.hand_damping
+    hand_joints = "\n".join(
+        f'<joint name="hand_{a}" type="slide" axis="{ax}" damping="{kv}" range="-5 5"/>'
+        for a, ax in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1")))
+    hand_act = "\n".join(f'<position name="act_{a}" joint="hand_{a}" kp="{kp}"/>' for a in "xyz")
+    finger_kp = 4.0 * cfg.grip_force / w  # >= 2 grip_force short of the target w: saturated
+    force = f"{-cfg.grip_force:.9g} {cfg.grip_force:.9g}"
+    return f"""<mujoco model="grasp_trial">
+<compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
+<option timestep="{cfg.timestep}" cone="elliptic" impratio="{cfg.impratio}" gravity="0 0 -9.81"/>
+<default>
+  <default class="contact"><geom condim="4" friction="0.5 0.003 0" solref="0.005 1"/></default>
+</default>
+<asset>
+{meshes}
+</asset>
+<worldbody>
+<geom name="table" type="plane" size="2 2 0.1" class="contact"/>
+<body name="object" pos="0 0 0.2">
+  <freejoint name="object"/>
+  <inertial pos="0 0 0" mass="{mass:.9g}" fullinertia="{full}"/>
+{geoms}
+</body>
+<body name="hand" pos="0 0 0" gravcomp="1">
+{hand_joints}
+<body name="palm" gravcomp="1">
+  <inertial pos="0 0 0" mass="{cfg.hand_mass}" diaginertia="1e-3 1e-3 1e-3"/>
+  <geom name="palm" type="box" size="{_floats(palm.extents / 2)}" pos="{_floats(palm.centre)}"
+        class="contact" mass="0"/>
+  <body name="finger_l" pos="{_floats(jaw_l.centre)}" gravcomp="1">
+    <joint name="finger_l" type="slide" axis="1 0 0" range="0 {w / 2}"
+           damping="{cfg.finger_damping}"/>
+    <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
+    <geom name="pad_l" type="box" size="{_floats(jaw_l.extents / 2)}" class="contact" mass="0"/>
+  </body>
+  <body name="finger_r" pos="{_floats(jaw_r.centre)}" gravcomp="1">
+    <joint name="finger_r" type="slide" axis="-1 0 0" range="0 {w / 2}"
+           damping="{cfg.finger_damping}"/>
+    <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
+    <geom name="pad_r" type="box" size="{_floats(jaw_r.extents / 2)}" class="contact" mass="0"/>
+  </body>
+</body>
+</body>
+</worldbody>
+<equality><joint joint1="finger_l" joint2="finger_r" polycoef="0 1 0 0 0"/></equality>
+<actuator>
+{hand_act}
+<position name="close_l" joint="finger_l" kp="{finger_kp:.9g}" forcerange="{force}"/>
+<position name="close_r" joint="finger_r" kp="{finger_kp:.9g}" forcerange="{force}"/>
+</actuator>
+</mujoco>"""
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix (3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _matrix(q: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = q
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+class PhysicsScene:
+    """One object, the table and the gripper in MuJoCo; runs trials of grasps on the object.
+
+    The model is built once per object; each trial resets the simulation (friction and the
+    hand's orientation are set per trial), so trials do not depend on one another.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, gripper: GripperConfig | None = None,
+                 cfg: PhysicsConfig | None = None, cache_dir: str | Path | None = None,
+                 key: str | None = None) -> None:
+        self.mj = require_physics()
+        self.cfg = (cfg or PhysicsConfig()).resolved()
+        self.gripper = gripper or GripperConfig()
+        self.mesh = mesh
+        parts = convex_parts(mesh, self.cfg, cache_dir, key)
+        self.parts = len(parts)
+        volume = float(abs(mesh.volume))
+        mass = volume * self.cfg.density
+        inertia = np.asarray(mesh.moment_inertia, dtype=np.float64) * (
+            mass / volume if volume > 0 else 1.0) * (1.0 if mesh.is_volume else 0.0)
+        if not np.all(np.linalg.eigvalsh(inertia) > 0):  # a degenerate mesh: a solid box's
+            e = np.asarray(mesh.extents, dtype=np.float64)
+            inertia = np.diag(mass / 12.0 * (e[[1, 0, 0]] ** 2 + e[[2, 2, 1]] ** 2))
+        self.mass = mass
+        self.model = self.mj.MjModel.from_xml_string(
+            scene_xml(parts, mass, inertia, self.gripper, self.cfg))
+        self.data = self.mj.MjData(self.model)
+        m = self.model
+        self._obj_body = m.body("object").id
+        self._palm_body = m.body("palm").id
+        self._obj_geoms = np.array([m.geom(f"obj{i}").id for i in range(len(parts))])
+        self._table = m.geom("table").id
+        self._pads = (m.geom("pad_l").id, m.geom("pad_r").id)
+        self._hand_geoms = np.array([m.geom(n).id for n in ("palm", "pad_l", "pad_r")])
+        self._contact_geoms = np.concatenate([self._obj_geoms, [self._table], self._hand_geoms])
+        self._obj_qpos = m.jnt_qposadr[m.joint("object").id]
+        self._hand_qpos = np.array([m.jnt_qposadr[m.joint(f"hand_{a}").id] for a in "xyz"])
+        self._finger_qpos = np.array([m.jnt_qposadr[m.joint(n).id]
+                                      for n in ("finger_l", "finger_r")])
+        self._settled: dict[tuple, tuple[np.ndarray, float]] = {}
+
+    # -- helpers --
+    def _set_friction(self, mu: float) -> None:
+        c = self.cfg
+        torsion = c.torsion if c.torsion is not None else 2.0 / 3.0 * mu * c.finger_radius
+        self.model.geom_friction[self._contact_geoms] = [mu, torsion, 0.0]
+
+    def _contacts(self) -> np.ndarray:
+        """(ncon, 2) geom ids of the current contacts."""
+        d = self.data
+        return np.asarray(d.contact.geom[:d.ncon]).reshape(-1, 2)
+
+    def _touching(self, pairs: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+        if not len(pairs):
+            return False
+        ia, ib = np.isin(pairs, a), np.isin(pairs, b)
+        return bool(np.any((ia[:, 0] & ib[:, 1]) | (ia[:, 1] & ib[:, 0])))
+
+    def _object_pose(self) -> np.ndarray:
+        q = self.data.qpos[self._obj_qpos:self._obj_qpos + 7]
+        X = np.eye(4)
+        X[:3, :3] = _matrix(q[3:])
+        X[:3, 3] = q[:3]
+        return X
+
+    def _reset(self, mu: float) -> None:
+        self.mj.mj_resetData(self.model, self.data)
+        self._set_friction(mu)
+
+    def _park_hand(self) -> None:
+        far = np.array([3.0, 3.0, 1.0])
+        self.data.qpos[self._hand_qpos] = far
+        self.data.ctrl[:3] = far
+
+    def settle(self, X_WO: np.ndarray, mu: float) -> tuple[np.ndarray, float]:
+        """The object released at X_WO (its lowest point put on the table) after
+        ``settle_time``: (its pose (4, 4), the rotation it made in degrees); cached per pose."""
+        key = (np.asarray(X_WO, np.float64).tobytes(), float(mu))
+        if key in self._settled:
+            return self._settled[key]
+        X = np.array(X_WO, dtype=np.float64)
+        p_W = self.mesh.vertices @ X[:3, :3].T + X[:3, 3]
+        X[2, 3] -= p_W[:, 2].min()
+        self._reset(mu)
+        self._park_hand()
+        a = self._obj_qpos
+        self.data.qpos[a:a + 3] = X[:3, 3]
+        self.data.qpos[a + 3:a + 7] = _quat(X[:3, :3])
+        self.mj.mj_forward(self.model, self.data)
+        self.mj.mj_step(self.model, self.data, int(round(self.cfg.settle_time / self.cfg.timestep)))
+        X_settled = self._object_pose()
+        dR = X_settled[:3, :3] @ X[:3, :3].T
+        angle = math.degrees(math.acos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
+        self._settled[key] = (X_settled, angle)
+        return X_settled, angle
+
+    def trial(self, X_WO: np.ndarray, X_OG: np.ndarray, mu: float,
+              frames: list | None = None) -> TrialResult:
+        """Execute the grasp X_OG (4, 4; x_G closing, z_G approach, in the object frame) on the
+        object released at X_WO (4, 4) with friction ``mu``. ``frames``, when a list, receives
+        (phase, X_WO, X_WG, finger opening) snapshots for pictures."""
+        c, mj, m, d = self.cfg, self.mj, self.model, self.data
+        X_settled, settle_deg = self.settle(X_WO, mu)
+        unstable = settle_deg > c.unstable_deg
+        # the settled state again, with the hand put at the start of its approach
+        self._reset(mu)
+        a = self._obj_qpos
+        d.qpos[a:a + 3] = X_settled[:3, 3]
+        d.qpos[a + 3:a + 7] = _quat(X_settled[:3, :3])
+        X_WG = X_settled @ np.asarray(X_OG, dtype=np.float64)
+        m.body_quat[self._palm_body] = _quat(X_WG[:3, :3])
+        approach = X_WG[:3, 2]
+        start = X_WG[:3, 3] - c.approach_dist * approach
+        d.qpos[self._hand_qpos] = start
+        d.ctrl[:3] = start
+        d.ctrl[3:5] = 0.0
+        mj.mj_forward(m, d)
+        z0 = X_settled[2, 3]
+        obj, table, hand, pads = self._obj_geoms, np.array([self._table]), self._hand_geoms, \
+            self._pads
+        approach_contact = table_contact = False
+        dt = c.timestep
+
+        def snap(phase: str) -> None:
+            if frames is not None:
+                X_H = np.eye(4)
+                X_H[:3, :3] = X_WG[:3, :3]
+                X_H[:3, 3] = d.qpos[self._hand_qpos]
+                opening = self.gripper.max_width - float(np.sum(d.qpos[self._finger_qpos]))
+                frames.append((phase, self._object_pose(), X_H, opening))
+
+        chunk = max(1, int(round(CONTROL_PERIOD / dt)))
+
+        def run(seconds: float, target=None, check_approach: bool = False) -> None:
+            """Step ``seconds``, the hand's target updated and contacts looked at every
+            ``CONTROL_PERIOD``."""
+            nonlocal approach_contact, table_contact
+            n = max(1, int(round(seconds / (dt * chunk))))
+            for i in range(n):
+                if target is not None:
+                    d.ctrl[:3] = target((i + 1) / n)
+                mj.mj_step(m, d, chunk)
+                if d.ncon:
+                    pairs = self._contacts()
+                    table_contact |= self._touching(pairs, hand, table)
+                    if check_approach and not approach_contact:
+                        approach_contact = self._touching(pairs, hand, obj)
+
+        snap("approach")
+        run(c.approach_dist / c.approach_speed, lambda s: start + s * c.approach_dist * approach,
+            check_approach=True)
+        run(0.05, check_approach=True)
+        snap("reached")
+        d.ctrl[3:5] = self.gripper.max_width  # past closed: the force saturates at grip_force
+        run(c.close_time)
+        snap("closed")
+        X_closed = self._object_pose()
+        hand_closed = d.qpos[self._hand_qpos].copy()
+        top = X_WG[:3, 3] + np.array([0.0, 0.0, c.lift_height])
+        run(c.lift_height / c.lift_speed,
+            lambda s: X_WG[:3, 3] + np.array([0.0, 0.0, s * c.lift_height]))
+        lifted = self._object_pose()[2, 3] - z0 >= c.success_lift
+        snap("lifted")
+        across = np.cross([0.0, 0.0, 1.0], X_WG[:3, 0])
+        norm = np.linalg.norm(across)
+        across = across / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+        period = c.shake_cycles / c.shake_frequency
+        for axis in (np.array([0.0, 0.0, 1.0]), across):
+            run(period, lambda s, ax=axis: top + ax * c.shake_amplitude * math.sin(
+                2 * math.pi * c.shake_cycles * s))
+        d.ctrl[:3] = top
+        run(c.hold_time)
+        snap("shaken")
+        X_end = self._object_pose()
+        rise = float(X_end[2, 3] - z0)
+        pairs = self._contacts()
+        both = all(self._touching(pairs, np.array([p]), obj) for p in pads)
+        # the object's displacement relative to the hand, from closed to the end
+        moved = (X_end[:3, 3] - d.qpos[self._hand_qpos]) - (X_closed[:3, 3] - hand_closed)
+        return TrialResult(held=bool(rise >= c.success_lift and both), lifted=bool(lifted),
+                           approach_contact=bool(approach_contact),
+                           table_contact=bool(table_contact), settle_deg=float(settle_deg),
+                           unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise)

@@ -1,0 +1,143 @@
+"""The MuJoCo grasp trials: obvious grasps, determinism, the decomposition cache, the extra."""
+
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+pytest.importorskip("mujoco", reason="the physics extra is not installed "
+                    "(pip install -e '.[physics]'; make install installs it)")
+pytest.importorskip("coacd", reason="the physics extra is not installed")
+
+from dexgen import physics  # noqa: E402
+from dexgen.physics import PhysicsConfig, PhysicsScene, convex_parts, require_physics  # noqa: E402
+from dexgen.transforms import make_pose  # noqa: E402
+
+DOWN = [0.0, 0.0, -1.0]
+
+
+def grasp(center, axis, approach=DOWN):
+    """X_OG of a grasp closing along ``axis`` through ``center``, approaching along
+    ``approach`` (object frame = world frame here: the objects rest at X_WO = identity)."""
+    x = np.asarray(axis, float) / np.linalg.norm(axis)
+    z = np.asarray(approach, float) / np.linalg.norm(approach)
+    return make_pose(np.stack([x, np.cross(z, x), z], axis=1), np.asarray(center, float))
+
+
+def resting(mesh):
+    """X_WO putting a mesh's lowest point on the table."""
+    return make_pose(np.eye(3), [0.0, 0.0, -mesh.vertices[:, 2].min()])
+
+
+BOX = trimesh.creation.box((0.06, 0.03, 0.04))
+CYLINDER = trimesh.creation.cylinder(radius=0.015, height=0.08, sections=32)
+CYLINDER.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+
+
+@pytest.mark.parametrize("force", [10.0, 20.0, 40.0])
+def test_obvious_grasps_hold_and_obvious_bad_ones_fail(force):
+    cfg = PhysicsConfig(grip_force=force)
+    box = PhysicsScene(BOX, cfg=cfg)
+    X = resting(BOX)
+    good = [box.trial(X, grasp([0, 0, 0], [0, 1, 0]), 0.5),  # through the 3 cm faces' centres
+            box.trial(X, grasp([0, 0, 0.005], [0, 1, 0]), 0.5)]
+    cyl = PhysicsScene(CYLINDER, cfg=cfg)
+    good.append(cyl.trial(resting(CYLINDER), grasp([0, 0, 0], [0, 1, 0]), 0.5))  # across
+    for r in good:
+        assert r.held and r.lifted and not r.approach_contact and not r.unstable, r
+        assert r.rise > 0.1 and r.slip < 0.01
+    bad = {"wider than the opening": box.trial(X, grasp([0, 0, 0], [1, 0, 0]), 0.5),
+           "above the object": box.trial(X, grasp([0, 0, 0.06], [0, 1, 0]), 0.5),
+           "a corner chord": box.trial(X, grasp([0.027, 0.0125, 0.0], [1, -1, 0]), 0.5)}
+    for name, r in bad.items():
+        assert not r.held, (name, r)
+    assert bad["wider than the opening"].approach_contact
+    assert bad["above the object"].rise < 0.01
+
+
+def test_a_trial_is_deterministic():
+    a = PhysicsScene(BOX).trial(resting(BOX), grasp([0.01, 0, 0], [0, 1, 0]), 0.4)
+    b = PhysicsScene(BOX).trial(resting(BOX), grasp([0.01, 0, 0], [0, 1, 0]), 0.4)
+    assert a == b
+
+
+def test_a_tipping_pose_counts_as_unstable():
+    tall = trimesh.creation.box((0.02, 0.02, 0.12))
+    tilted = make_pose(trimesh.transformations.rotation_matrix(0.3, [1, 0, 0])[:3, :3],
+                       [0, 0, 0.07])
+    scene = PhysicsScene(tall)
+    _, angle = scene.settle(tilted, 0.5)
+    assert angle > 5.0
+    assert scene.trial(tilted, grasp([0, 0, 0], [1, 0, 0]), 0.5).unstable
+    _, upright = scene.settle(resting(tall), 0.5)
+    assert upright < 1.0
+
+
+def test_decomposition_is_cached_by_sha(tmp_path, monkeypatch):
+    ell = trimesh.boolean.union([trimesh.creation.box((0.06, 0.02, 0.02)),
+                                 trimesh.creation.box((0.02, 0.02, 0.06)).apply_translation(
+                                     [0.02, 0, 0.03])], engine="manifold")
+    assert not physics.is_convex(ell, 0.01) and physics.is_convex(BOX, 0.01)
+    cfg = PhysicsConfig()
+    first = convex_parts(ell, cfg, tmp_path, "abc123")
+    assert len(first) >= 2 and len(list(tmp_path.glob("abc123-*.npz"))) == 1
+    import coacd
+
+    def no_second_run(*args, **kwargs):
+        raise AssertionError("decomposed again")
+
+    monkeypatch.setattr(coacd, "run_coacd", no_second_run)
+    again = convex_parts(ell, cfg, tmp_path, "abc123")
+    assert all(np.array_equal(a, b) for a, b in zip(first, again))
+    assert len(convex_parts(BOX, cfg, tmp_path, "box")) == 1  # a convex mesh: its hull
+
+
+def test_missing_extra_says_how_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    with pytest.raises(ImportError, match=r"pip install -e '\.\[physics\]'"):
+        require_physics()
+
+
+def test_agreement_table_by_hand():
+    from dexgen.physics_check import agreement_table
+
+    label = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0, 0], bool)
+    held = np.array([1, 1, 1, 0, 1, 0, 0, 0, 0, 0], bool)
+    a = agreement_table(label, held, natural_rate=0.2)
+    assert a["confusion"] == {"tp": 3, "fp": 1, "fn": 1, "tn": 5}
+    assert a["agreement"]["value"] == pytest.approx(0.8)
+    assert a["precision"]["value"] == pytest.approx(0.75)
+    assert a["recall"]["value"] == pytest.approx(0.75)
+    # at a 20 % positive share: 0.2 * 3/4 + 0.8 * 5/6 agree; precision 0.15 / (0.15 + 0.8 / 6)
+    assert a["agreement_natural"] == pytest.approx(0.2 * 0.75 + 0.8 * 5 / 6)
+    assert a["precision_natural"] == pytest.approx(0.15 / (0.15 + 0.8 / 6))
+    lo, hi = a["agreement"]["ci95"]
+    assert lo < 0.8 < hi
+
+
+def test_physics_check_report_matches_its_trials(tmp_path):
+    import json
+
+    from dexgen.cli import main
+    from dexgen.procedural import generate_meshes
+
+    generate_meshes(tmp_path / "meshes", 2, seed=3, family="convex")
+    assert main(["physics-check", str(tmp_path / "meshes"), "--out", str(tmp_path / "audit"),
+                 "--objects", "2", "--grasps", "6", "--workers", "1",
+                 "--protocol", "fast"]) == 0
+    report = json.loads((tmp_path / "audit" / "report.json").read_text())
+    trials = [t for o in json.loads((tmp_path / "audit" / "trials.json").read_text())["objects"]
+              for t in o["trials"]]
+    assert report["trials"] == len(trials) and 0 < len(trials) <= 12
+    stable = [t for t in trials if not t["unstable"]]
+    c = report["strict"]["confusion"]
+    assert sum(c.values()) == len(stable)
+    strict = [t["held"] and not t["approach_contact"] for t in stable]
+    assert c["tp"] == sum(t["label"] and s for t, s in zip(stable, strict))
+    assert report["pushing_allowed"]["confusion"]["tp"] == sum(
+        t["label"] and t["held"] for t in stable)
+    for name in ("report.md", "audit.png", "trials.png"):
+        assert (tmp_path / "audit" / name).stat().st_size > 0
+    # no collision-free label had the hand touch the object on the way in
+    assert not any(t["collision_free"] and t["approach_contact"] for t in trials)
