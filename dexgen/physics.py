@@ -37,6 +37,8 @@ import trimesh
 from .gripper import GripperConfig, box_layout
 
 PROTOCOLS = ("default", "fast")
+OBJECT, TABLE, HAND = 1, 2, 3
+HAND_OBJECT, HAND_TABLE = 4 * OBJECT + HAND, 4 * TABLE + HAND
 #: Seconds between updates of the hand's target and looks at the contacts.
 CONTROL_PERIOD = 0.004
 INSTALL_HINT = ("the physics check needs the optional extra 'physics' (MuJoCo and CoACD): "
@@ -299,6 +301,12 @@ class PhysicsScene:
         self._pads = (m.geom("pad_l").id, m.geom("pad_r").id)
         self._hand_geoms = np.array([m.geom(n).id for n in ("palm", "pad_l", "pad_r")])
         self._contact_geoms = np.concatenate([self._obj_geoms, [self._table], self._hand_geoms])
+        #: geom id -> group (0 other, 1 object, 2 table, 3 hand); a contact's pair code is
+        #: 4 * min(group) + max(group)
+        self._group = np.zeros(m.ngeom, dtype=np.int64)
+        self._group[self._obj_geoms] = OBJECT
+        self._group[self._table] = TABLE
+        self._group[self._hand_geoms] = HAND
         self._obj_qpos = m.jnt_qposadr[m.joint("object").id]
         self._hand_qpos = np.array([m.jnt_qposadr[m.joint(f"hand_{a}").id] for a in "xyz"])
         self._finger_qpos = np.array([m.jnt_qposadr[m.joint(n).id]
@@ -317,10 +325,16 @@ class PhysicsScene:
         return np.asarray(d.contact.geom[:d.ncon]).reshape(-1, 2)
 
     def _touching(self, pairs: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether any contact joins a geom of ``a`` and one of ``b`` (id arrays)."""
         if not len(pairs):
             return False
         ia, ib = np.isin(pairs, a), np.isin(pairs, b)
         return bool(np.any((ia[:, 0] & ib[:, 1]) | (ia[:, 1] & ib[:, 0])))
+
+    def _pair_codes(self) -> np.ndarray:
+        """The pair code (4 min(group) + max(group)) of every current contact."""
+        g = self._group[self._contacts()]
+        return 4 * g.min(axis=1) + g.max(axis=1)
 
     def _object_pose(self) -> np.ndarray:
         q = self.data.qpos[self._obj_qpos:self._obj_qpos + 7]
@@ -382,8 +396,7 @@ class PhysicsScene:
         d.ctrl[3:5] = 0.0
         mj.mj_forward(m, d)
         z0 = X_settled[2, 3]
-        obj, table, hand, pads = self._obj_geoms, np.array([self._table]), self._hand_geoms, \
-            self._pads
+        obj, pads = self._obj_geoms, self._pads
         approach_contact = table_contact = False
         dt = c.timestep
 
@@ -407,10 +420,10 @@ class PhysicsScene:
                     d.ctrl[:3] = target((i + 1) / n)
                 mj.mj_step(m, d, chunk)
                 if d.ncon:
-                    pairs = self._contacts()
-                    table_contact |= self._touching(pairs, hand, table)
-                    if check_approach and not approach_contact:
-                        approach_contact = self._touching(pairs, hand, obj)
+                    codes = self._pair_codes()
+                    table_contact |= bool(np.any(codes == HAND_TABLE))
+                    if check_approach:
+                        approach_contact |= bool(np.any(codes == HAND_OBJECT))
 
         snap("approach")
         run(c.approach_dist / c.approach_speed, lambda s: start + s * c.approach_dist * approach,
