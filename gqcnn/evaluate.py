@@ -42,11 +42,13 @@ from dexgen.meshes import MeshEntry
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import ImageNoiseConfig
 from dexgen.objects import ObjectCache
+from dexgen.physics import PhysicsConfig
 from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
 from dexgen.shards import dataset_meshes
 from dexgen.shards import read_manifest as read_dataset
 from dexgen.state import StateConfig, sample_state
+from dexgen.transforms import invert
 
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
@@ -56,6 +58,7 @@ from .ranking import ranking_markdown, ranking_metrics, wilson_interval
 
 log = logging.getLogger(__name__)
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
+GROUND_TRUTHS = ("analytic", "physics", "both")
 REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
 
 
@@ -75,10 +78,18 @@ class EvalConfig:
     labels: LabelConfig | None = None
     #: The policy; its image sampler's gripper is always the ground truth's.
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    #: "analytic" (the label rule), or "physics" / "both": every policy's grasp is also executed
+    #: in MuJoCo (:mod:`dexgen.physics`, extra [physics]) and both outcomes are reported, the
+    #: physical one first with "physics".
+    ground_truth: str = "analytic"
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if self.ground_truth not in GROUND_TRUTHS:
+            raise ValueError(f"ground_truth must be one of {GROUND_TRUTHS}, got "
+                             f"{self.ground_truth!r}")
 
 
 class HeldOutError(ValueError):
@@ -141,6 +152,17 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         cfg.policy.sampler, gripper=labels.gripper))
     policy = CEMPolicy(model, policy_cfg)
     objects = ObjectCache(meshes_dir, entries)
+    physical = cfg.ground_truth != "analytic"
+    if physical:
+        from dexgen.physics import PhysicsScene, require_physics
+
+        require_physics()
+
+    @functools.cache
+    def scene(index: int):
+        """The MuJoCo scene of object ``index`` (its decomposition cached next to the meshes)."""
+        return PhysicsScene(objects[index].mesh, labels.gripper, cfg.physics,
+                            Path(meshes_dir) / ".physics", entries[index].sha256)
 
     @functools.cache
     def mesh_grasps(index: int) -> Grasps:
@@ -215,6 +237,18 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                                 success=bool(g.success[0]))
         else:
             row["gqcnn"].update(success=False, reason=plan.reason)
+        if physical:
+            X_OW = invert(state.X_WO)
+            for name in POLICIES:
+                X_G = (plan.X_CG if name == "gqcnn" else X_C[row[name]["index"]]) if row[
+                    name]["found"] else None
+                if X_G is None:
+                    row[name]["physics_success"] = False
+                    continue
+                res = scene(state.object_index).trial(state.X_WO, X_OW @ state.X_WC @ X_G,
+                                                      state.mu)
+                row[name]["physics"] = res.to_json()
+                row[name]["physics_success"] = bool(res.held and not res.approach_contact)
         # Graspable: a sampled candidate succeeds, or else one of the mesh's own grasps would.
         row["graspable"] = bool(row["oracle"]["success"]) or graspable(
             obj, mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
@@ -257,6 +291,17 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         entry["precision_q_gt_0_5"] = (sum(confident) / len(confident) if confident
                                        else None)
         entry["confident_trials"] = len(confident)
+        if any("physics_success" in t[name] for t in trials):
+            phys = [bool(t[name].get("physics_success")) for t in trials]
+            kp = int(sum(phys))
+            entry["physics_success_rate"] = kp / n if n else float("nan")
+            entry["physics_ci95"] = list(wilson_interval(kp, n))
+            entry["physics_successes"] = kp
+            tried = [(a, b) for t, a, b in zip(trials, succ, phys) if t[name].get("found")]
+            entry["physics_agreement"] = (sum(a == b for a, b in tried) / len(tried) if tried
+                                          else float("nan"))
+            entry["physics_unstable"] = sum(bool(t[name].get("physics", {}).get("unstable"))
+                                            for t in trials)
         missed = sum(not t[name].get("found") for t in fit)
         entry["no_grasp_graspable_rate"] = missed / len(fit) if fit else float("nan")
         policies[name] = entry
@@ -267,6 +312,7 @@ def summarize(trials: list[dict], cfg: EvalConfig, threshold: float) -> dict:
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
     return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise.kind,
+            "ground_truth": cfg.ground_truth,
             "graspable_trials": len(fit), "policies": policies, "objects": objects}
 
 
@@ -286,6 +332,20 @@ def markdown(report: dict) -> str:
                      f"{e['no_grasp_rate']:.1%} / {e['no_grasp_graspable_rate']:.1%} | "
                      f"{e['seconds_median']:.3f} / "
                      f"{e['seconds_p95']:.3f} |")
+    if any("physics_success_rate" in e for e in report["policies"].values()):
+        lines += ["", "The same planned grasps executed in MuJoCo (`dexgen.physics`: approach, "
+                  "close, lift, shake; success = held and no contact on the way in) beside the "
+                  "analytic ground truth:", "",
+                  "| policy | physics success (95 % CI) | analytic success | agreement (trials "
+                  "with a grasp) | unstable poses |", "|---|---|---|---|---|"]
+        rows = [(name, e) for name, e in report["policies"].items()]
+        if report.get("ground_truth") == "physics":
+            rows.sort(key=lambda r: -r[1]["physics_success_rate"])
+        for name, e in rows:
+            lo, hi = e["physics_ci95"]
+            lines.append(f"| {name} | {e['physics_success_rate']:.1%} ({lo:.1%}–{hi:.1%}) | "
+                         f"{e['success_rate']:.1%} | {e['physics_agreement']:.1%} | "
+                         f"{e['physics_unstable']} |")
     if "ranking" in report:
         lines += [""] + ranking_markdown(report["ranking"])
     lines += ["", "| object | trials | " + " | ".join(POLICIES) + " |",

@@ -68,6 +68,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                      if v is not None}
         if args.noise is not None:
             overrides["noise"] = dataclasses.replace(cfg.noise, kind=args.noise)
+        if args.ground_truth is not None:
+            overrides["ground_truth"] = args.ground_truth
         cfg = dataclasses.replace(cfg, **overrides)
     except (ConfigError, ValueError) as exc:
         return _fail(str(exc))
@@ -75,11 +77,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         report = evaluate(args.model, args.meshes, args.out, cfg)
     except HeldOutError as exc:
         return _fail(f"refusing to evaluate on {args.meshes}: {exc}")
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ImportError) as exc:
         return _fail(str(exc))
     for name, e in report["policies"].items():
+        phys = (f", physics {e['physics_success_rate']:.1%}" if "physics_success_rate" in e
+                else "")
         sys.stderr.write(f"{name:>9}: success {e['success_rate']:.1%} "
-                         f"[{e['ci95'][0]:.1%}, {e['ci95'][1]:.1%}], no grasp "
+                         f"[{e['ci95'][0]:.1%}, {e['ci95'][1]:.1%}]{phys}, no grasp "
                          f"{e['no_grasp_rate']:.1%}, plan {e['seconds_median']:.3f} s\n")
     sys.stderr.write(f"report in {args.out}/report.md\n")
     return 0
@@ -111,5 +115,8 @@ def register(sub) -> None:
     e.add_argument("--noise", choices=("none", "sensor", "dexnet"), default=None,
                    help="planning-image noise: none, the structured-light sensor model, or "
                         "Dex-Net's training noise (default: the config's, sensor)")
+    e.add_argument("--ground-truth", choices=("analytic", "physics", "both"), default=None,
+                   help="also execute every planned grasp in MuJoCo (physics, both; extra "
+                        "[physics]) and report both outcomes (default: the config's, analytic)")
     e.add_argument("--out", default="data/evaluations/default")
     e.set_defaults(func=_evaluate)

@@ -70,3 +70,24 @@ def test_same_seed_same_report(tiny_model, tmp_path):
     assert 0 <= rank["oracle_top1_success"] <= 1
     assert "mean within-image AUC" in (tmp_path / "a" / "report.md").read_text()
     assert (tmp_path / "a" / "success.png").exists() and (tmp_path / "a" / "gallery.png").exists()
+
+
+def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
+    pytest.importorskip("mujoco", reason="the physics extra is not installed")
+    from dexgen.procedural import generate_meshes
+
+    generate_meshes(tmp_path / "heldout", 2, seed=9, family="convex")
+    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3, ground_truth="both"),
+                              policy=PolicyConfig(num_gmm_samples=20, num_iters=1))
+    r = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "ev", cfg)
+    trials = json.loads((tmp_path / "ev" / "report.json").read_text())["trials"]
+    for name, e in r["policies"].items():
+        phys = [t[name]["physics_success"] for t in trials]
+        assert e["physics_successes"] == sum(phys)
+        for t in trials:  # a physical success needs a grasp, held, with a clean approach
+            if t[name]["physics_success"]:
+                assert t[name]["found"] and t[name]["physics"]["held"]
+                assert not t[name]["physics"]["approach_contact"]
+    assert "executed in MuJoCo" in (tmp_path / "ev" / "report.md").read_text()
+    with pytest.raises(ValueError, match="ground_truth must be one of"):
+        EvalConfig(ground_truth="mujoco")
