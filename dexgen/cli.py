@@ -56,7 +56,7 @@ def _mesh_config(args: argparse.Namespace):
 
     extent = None if args.keep_scale else args.min_extent
     return MeshConfig(target_min_extent=extent, min_stable_probability=args.min_probability,
-                      max_hole_edges=args.max_hole_edges)
+                      max_hole_edges=args.max_hole_edges, settle_check=args.settle_check)
 
 
 def _report_meshes(manifest: dict, out_dir: str) -> int:
@@ -72,7 +72,7 @@ def _cmd_meshes_import(args: argparse.Namespace) -> int:
 
     try:
         manifest = import_meshes(args.src_dir, args.out_dir, _mesh_config(args), args.workers)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, ImportError) as exc:
         return _fail(str(exc))
     return _report_meshes(manifest, args.out_dir)
 
@@ -83,7 +83,7 @@ def _cmd_meshes_generate(args: argparse.Namespace) -> int:
     try:
         manifest = generate_meshes(args.out_dir, args.count, args.seed, args.complexity,
                                    args.family, _mesh_config(args), args.workers)
-    except ValueError as exc:
+    except (ValueError, ImportError) as exc:
         return _fail(str(exc))
     return _report_meshes(manifest, args.out_dir)
 
@@ -434,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="drop stable poses less likely than this")
         p.add_argument("--max-hole-edges", type=int, default=64,
                        help="fill holes up to this many boundary edges")
+        p.add_argument("--settle-check", action="store_true",
+                       help="drop stable poses that turn > 5 deg when released in MuJoCo "
+                            "(extra [physics])")
         p.add_argument("--workers", type=int, default=1)
     imp.set_defaults(func=_cmd_meshes_import)
     gen.set_defaults(func=_cmd_meshes_generate)

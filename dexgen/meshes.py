@@ -46,6 +46,9 @@ class MeshConfig:
     min_stable_probability: float = 0.01
     #: Holes with at most this many boundary edges are filled.
     max_hole_edges: int = 64
+    #: Release every stable pose in MuJoCo (extra [physics]) and drop those that turn more
+    #: than ``dexgen.physics.PhysicsConfig.unstable_deg`` while settling.
+    settle_check: bool = False
 
 
 @dataclass(frozen=True)
@@ -236,6 +239,39 @@ def _import_one(args: tuple[str, str, str, MeshConfig]) -> tuple[dict | None, di
         return None, {"source": src, "reason": f"unexpected {type(exc).__name__}: {exc}"}
 
 
+def settle_check_entry(entry: dict, out_dir: str | Path) -> dict:
+    """A manifest entry with the stable poses that stand when released in MuJoCo: each pose's
+    settling rotation in ``settle_deg``, the others dropped (counted in ``unstable_poses``).
+    Raises :class:`MeshError` when none stands."""
+    from .physics import PhysicsConfig, PhysicsScene
+
+    cfg = PhysicsConfig()
+    out = Path(out_dir)
+    mesh = trimesh.load(str(out / entry["file"]), force="mesh", process=False)
+    scene = PhysicsScene(mesh, cfg=cfg, cache_dir=out / ".physics", key=entry["sha256"])
+    poses = np.asarray(entry["stable_poses"], dtype=np.float64).reshape(-1, 4, 4)
+    angles = np.array([scene.settle(X, 0.5)[1] for X in poses])
+    keep = angles <= cfg.unstable_deg
+    if not keep.any():
+        raise MeshError(f"none of its {len(poses)} stable poses stands in MuJoCo (settling "
+                        f"rotations {np.round(angles, 1).tolist()} deg > {cfg.unstable_deg})")
+    probs = np.asarray(entry["stable_probabilities"])[keep]
+    return {**entry, "stable_poses": poses[keep].tolist(), "stable_probabilities": probs.tolist(),
+            "num_stable_poses": int(keep.sum()), "settle_deg": angles[keep].tolist(),
+            "unstable_poses": int((~keep).sum())}
+
+
+def _settle_checked(job, out_dir: str, args) -> tuple[dict | None, dict | None]:
+    """``job(args)`` followed by :func:`settle_check_entry` (one bad mesh is one rejection)."""
+    ok, bad = job(args)
+    if ok is None:
+        return ok, bad
+    try:
+        return settle_check_entry(ok, out_dir), None
+    except MeshError as exc:
+        return None, {"source": ok["source"], "reason": str(exc)}
+
+
 def find_mesh_files(src_dir: str | Path) -> list[Path]:
     """All mesh files under ``src_dir`` (recursively), sorted."""
     src = Path(src_dir)
@@ -257,6 +293,14 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
     ``(entry dict, None)`` or ``(None, rejection dict)`` (default: import a file)."""
     job = job or _import_one
     from .progress import progress_bar
+
+    if cfg.settle_check:
+        from functools import partial
+
+        from .physics import require_physics
+
+        require_physics()
+        job = partial(_settle_checked, job, str(out_dir))
 
     out_dir.mkdir(parents=True, exist_ok=True)
     entries, rejected = [], []

@@ -141,3 +141,30 @@ def test_physics_check_report_matches_its_trials(tmp_path):
         assert (tmp_path / "audit" / name).stat().st_size > 0
     # no collision-free label had the hand touch the object on the way in
     assert not any(t["collision_free"] and t["approach_contact"] for t in trials)
+
+
+def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
+    import json
+
+    from dexgen.cli import main
+    from dexgen.meshes import MeshError, settle_check_entry
+
+    src = tmp_path / "src"
+    src.mkdir()
+    trimesh.creation.box((0.02, 0.03, 0.12)).export(src / "post.stl")
+    assert main(["meshes", "import", str(src), str(tmp_path / "out"), "--settle-check"]) == 0
+    entry = json.loads((tmp_path / "out" / "manifest.json").read_text())["meshes"][0]
+    # a box's face poses all stand: every one kept, with its (small) settling rotation
+    assert entry["unstable_poses"] == 0 and len(entry["settle_deg"]) == entry["num_stable_poses"]
+    assert max(entry["settle_deg"]) < 1.0
+    # a pose listed as stable that tips over (the post tilted 0.3 rad) is dropped
+    tilted = make_pose(trimesh.transformations.rotation_matrix(0.3, [1, 0, 0])[:3, :3],
+                       [0, 0, 0.07])
+    bad = {**entry, "stable_poses": [entry["stable_poses"][0], tilted.tolist()],
+           "stable_probabilities": [0.6, 0.4]}
+    checked = settle_check_entry(bad, tmp_path / "out")
+    assert checked["unstable_poses"] == 1 and checked["num_stable_poses"] == 1
+    assert checked["stable_probabilities"] == [0.6]
+    with pytest.raises(MeshError, match="none of its 1 stable poses stands"):
+        settle_check_entry({**bad, "stable_poses": [tilted.tolist()],
+                            "stable_probabilities": [1.0]}, tmp_path / "out")
