@@ -19,7 +19,7 @@ import logging
 import sys
 import time
 
-from . import __version__
+from . import __version__, meshes_cmd, physics_cmd
 from .command import command_parser, fail, run_command
 
 log = logging.getLogger("dexgen")
@@ -49,64 +49,6 @@ def _cmd_quality(args: argparse.Namespace) -> int:
     out = results if isinstance(data, list) else results[0]
     sys.stdout.write(json.dumps(out, indent=args.indent) + "\n")
     return 0
-
-
-def _mesh_config(args: argparse.Namespace):
-    from .meshes import MeshConfig
-
-    extent = None if args.keep_scale else args.min_extent
-    return MeshConfig(target_min_extent=extent, min_stable_probability=args.min_probability,
-                      max_hole_edges=args.max_hole_edges, settle_check=args.settle_check)
-
-
-def _report_meshes(manifest: dict, out_dir: str) -> int:
-    n_ok, bad = len(manifest["meshes"]), manifest["rejected"]
-    sys.stderr.write(f"{n_ok} meshes written to {out_dir}, {len(bad)} rejected\n")
-    for r in bad:
-        sys.stderr.write(f"  rejected {r['source']}: {r['reason']}\n")
-    return 0 if n_ok else 1
-
-
-def _cmd_meshes_import(args: argparse.Namespace) -> int:
-    from .meshes import import_meshes
-
-    try:
-        manifest = import_meshes(args.src_dir, args.out_dir, _mesh_config(args), args.workers)
-    except (FileNotFoundError, ImportError) as exc:
-        return _fail(str(exc))
-    return _report_meshes(manifest, args.out_dir)
-
-
-def _cmd_meshes_generate(args: argparse.Namespace) -> int:
-    from .procedural import generate_meshes
-
-    try:
-        manifest = generate_meshes(args.out_dir, args.count, args.seed, args.complexity,
-                                   args.family, _mesh_config(args), args.workers)
-    except (ValueError, ImportError) as exc:
-        return _fail(str(exc))
-    return _report_meshes(manifest, args.out_dir)
-
-
-def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
-    from .pybullet_set import import_pybullet
-
-    try:
-        manifests = import_pybullet(args.out_dir, _mesh_config(args), args.workers, args.limit)
-    except RuntimeError as exc:
-        return _fail(str(exc))
-    codes = [_report_meshes(m, f"{args.out_dir}/{split}") for split, m in manifests.items()]
-    return max(codes)
-
-
-def _cmd_meshes_merge(args: argparse.Namespace) -> int:
-    from .meshes import merge_meshes
-
-    try:
-        manifest = merge_meshes(args.out_dir, args.src_dirs)
-    except (FileNotFoundError, ValueError) as exc:
-        return _fail(str(exc))
-    return _report_meshes(manifest, args.out_dir)
 
 
 def _cmd_show_state(args: argparse.Namespace) -> int:
@@ -310,33 +252,6 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_physics_check(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from .config import ConfigError, load_config
-    from .physics_check import AuditConfig, physics_check
-
-    try:
-        audit = load_config(AuditConfig, args.config) if args.config else AuditConfig()
-        over = {k: v for k, v in (("objects", args.objects), ("grasps", args.grasps),
-                                  ("seed", args.seed)) if v is not None}
-        physics = audit.physics
-        if args.grip_force is not None:
-            physics = dataclasses.replace(physics, grip_force=args.grip_force)
-        if args.protocol is not None:
-            physics = dataclasses.replace(physics, protocol=args.protocol)
-        audit = dataclasses.replace(audit, physics=physics, **over)
-        report = physics_check(args.source, args.out, audit, args.workers)
-    except (ConfigError, FileNotFoundError, ValueError, ImportError) as exc:
-        return _fail(str(exc))
-    a = report["strict"]
-    sys.stderr.write(f"{args.out}: {report['trials']} trials on {report['objects']} objects, "
-                     f"agreement {a['agreement']['value']:.1%}, precision "
-                     f"{a['precision']['value']:.1%} (strict), "
-                     f"{report['trials_per_second']:.1f} trials/s\n")
-    return 0
-
-
 def _fail(message: str) -> int:
     return fail("dexgen", message)
 
@@ -349,41 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--indent", type=int, default=None, help="indent the JSON output")
     q.set_defaults(func=_cmd_quality)
 
-    meshes = sub.add_parser("meshes", help="mesh intake").add_subparsers(dest="action",
-                                                                          required=True)
-    imp = meshes.add_parser("import", help="import a folder of OBJ/STL/PLY/OFF/GLB files")
-    imp.add_argument("src_dir")
-    imp.add_argument("out_dir")
-    gen = meshes.add_parser("generate", help="make procedural objects")
-    gen.add_argument("out_dir")
-    gen.add_argument("-n", "--count", type=int, required=True)
-    gen.add_argument("-s", "--seed", type=int, required=True)
-    gen.add_argument("--complexity", type=int, default=2, help="1 (simple) to 5 (detailed)")
-    gen.add_argument("--family", default=None,
-                     help="convex, superquadric, union or extrusion (default: all, in turn)")
-    pyb = meshes.add_parser("import-pybullet",
-                            help="pybullet_data's random objects and single objects "
-                                 "(extra [pybullet]) into OUT_DIR/train and OUT_DIR/heldout")
-    pyb.add_argument("out_dir")
-    pyb.add_argument("--limit", type=int, default=None, help="only the first N objects")
-    pyb.set_defaults(func=_cmd_meshes_import_pybullet)
-    mrg = meshes.add_parser("merge", help="one mesh folder from several (ids must be unique)")
-    mrg.add_argument("out_dir")
-    mrg.add_argument("src_dirs", nargs="+")
-    mrg.set_defaults(func=_cmd_meshes_merge)
-    pc = sub.add_parser("physics-check", help="execute a dataset's (or mesh folder's) labelled "
-                        "grasps in MuJoCo and report how often the labels agree (extra [physics])")
-    pc.add_argument("source", help="a dataset folder or a mesh folder")
-    pc.add_argument("--out", required=True, help="report folder")
-    pc.add_argument("--config", default=None, help="YAML audit config (dexgen.physics_check."
-                    "AuditConfig: objects, grasps, seed, physics)")
-    pc.add_argument("--objects", type=int, default=None, help="objects to audit (default 20)")
-    pc.add_argument("--grasps", type=int, default=None, help="grasps per object (default 25)")
-    pc.add_argument("--seed", type=int, default=None)
-    pc.add_argument("--grip-force", type=float, default=None, help="N (default 20)")
-    pc.add_argument("--protocol", choices=("default", "fast"), default=None)
-    pc.add_argument("--workers", type=int, default=2)
-    pc.set_defaults(func=_cmd_physics_check)
+    meshes_cmd.register(sub)
+    physics_cmd.register(sub)
     show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
     show.add_argument("--seed", type=int, default=0)
@@ -426,20 +308,6 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--count", type=int, default=48)
     sh.add_argument("--seed", type=int, default=0)
     sh.set_defaults(func=_cmd_show)
-    for p in (imp, gen, pyb):
-        p.add_argument("--min-extent", type=float, default=0.04,
-                       help="scale the smallest extent to this (m); default 0.04 as Dex-Net")
-        p.add_argument("--keep-scale", action="store_true", help="keep the file's scale")
-        p.add_argument("--min-probability", type=float, default=0.01,
-                       help="drop stable poses less likely than this")
-        p.add_argument("--max-hole-edges", type=int, default=64,
-                       help="fill holes up to this many boundary edges")
-        p.add_argument("--settle-check", action="store_true",
-                       help="drop stable poses that turn > 5 deg when released in MuJoCo "
-                            "(extra [physics])")
-        p.add_argument("--workers", type=int, default=1)
-    imp.set_defaults(func=_cmd_meshes_import)
-    gen.set_defaults(func=_cmd_meshes_generate)
     return parser
 
 

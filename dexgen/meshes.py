@@ -239,39 +239,6 @@ def _import_one(args: tuple[str, str, str, MeshConfig]) -> tuple[dict | None, di
         return None, {"source": src, "reason": f"unexpected {type(exc).__name__}: {exc}"}
 
 
-def settle_check_entry(entry: dict, out_dir: str | Path) -> dict:
-    """A manifest entry with the stable poses that stand when released in MuJoCo: each pose's
-    settling rotation in ``settle_deg``, the others dropped (counted in ``unstable_poses``).
-    Raises :class:`MeshError` when none stands."""
-    from .physics import PhysicsConfig, PhysicsScene
-
-    cfg = PhysicsConfig()
-    out = Path(out_dir)
-    mesh = trimesh.load(str(out / entry["file"]), force="mesh", process=False)
-    scene = PhysicsScene(mesh, cfg=cfg, cache_dir=out / ".physics", key=entry["sha256"])
-    poses = np.asarray(entry["stable_poses"], dtype=np.float64).reshape(-1, 4, 4)
-    angles = np.array([scene.settle(X, 0.5)[1] for X in poses])
-    keep = angles <= cfg.unstable_deg
-    if not keep.any():
-        raise MeshError(f"none of its {len(poses)} stable poses stands in MuJoCo (settling "
-                        f"rotations {np.round(angles, 1).tolist()} deg > {cfg.unstable_deg})")
-    probs = np.asarray(entry["stable_probabilities"])[keep]
-    return {**entry, "stable_poses": poses[keep].tolist(), "stable_probabilities": probs.tolist(),
-            "num_stable_poses": int(keep.sum()), "settle_deg": angles[keep].tolist(),
-            "unstable_poses": int((~keep).sum())}
-
-
-def _settle_checked(job, out_dir: str, args) -> tuple[dict | None, dict | None]:
-    """``job(args)`` followed by :func:`settle_check_entry` (one bad mesh is one rejection)."""
-    ok, bad = job(args)
-    if ok is None:
-        return ok, bad
-    try:
-        return settle_check_entry(ok, out_dir), None
-    except MeshError as exc:
-        return None, {"source": ok["source"], "reason": str(exc)}
-
-
 def find_mesh_files(src_dir: str | Path) -> list[Path]:
     """All mesh files under ``src_dir`` (recursively), sorted."""
     src = Path(src_dir)
@@ -298,9 +265,10 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
         from functools import partial
 
         from .physics import require_physics
+        from .settle import settle_checked
 
         require_physics()
-        job = partial(_settle_checked, job, str(out_dir))
+        job = partial(settle_checked, job, str(out_dir))
 
     out_dir.mkdir(parents=True, exist_ok=True)
     entries, rejected = [], []
@@ -360,51 +328,3 @@ def load_entry_mesh(
         raise ValueError(f"{path}: checksum mismatch (the file changed or is corrupted)")
     return trimesh.load(str(path), force="mesh", process=False)
 
-
-def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
-    """One mesh folder holding the meshes of several (e.g. procedural and pybullet_data objects
-    in one dataset): files hard-linked (copied across file systems) and checked against their
-    manifests, entries sorted by id; returns the manifest. Ids must be unique across folders."""
-    import os
-    import shutil
-
-    out = Path(out_dir)
-    if not src_dirs:
-        raise ValueError("merge needs at least one mesh folder")
-    entries: dict[str, dict] = {}
-    sources = []
-    for src in map(Path, src_dirs):
-        if src.resolve() == out.resolve():
-            raise ValueError(f"{src}: the output folder cannot be one of the inputs")
-        path = src / MANIFEST
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise FileNotFoundError(f"{path}: cannot read the mesh manifest ({exc.strerror})"
-                                    ) from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: corrupted manifest ({exc})") from None
-        sources.append({"dir": str(src), "meshes": len(data["meshes"]), "config": data.get(
-            "config")})
-        for d in data["meshes"]:
-            if d["id"] in entries:
-                raise ValueError(f"{path}: mesh id {d['id']!r} is also in an earlier folder; "
-                                 "ids must be unique to merge")
-            entries[d["id"]] = {**d, "_src": src}
-    out.mkdir(parents=True, exist_ok=True)
-    for d in entries.values():
-        src_file, dst_file = d["_src"] / d["file"], out / d["file"]
-        if sha256_file(src_file) != d["sha256"]:
-            raise ValueError(f"{src_file}: checksum mismatch against its manifest")
-        if not (dst_file.exists() and sha256_file(dst_file) == d["sha256"]):
-            dst_file.unlink(missing_ok=True)
-            try:
-                os.link(src_file, dst_file)
-            except OSError:
-                shutil.copy2(src_file, dst_file)
-    meshes = [{k: v for k, v in d.items() if k != "_src"} for _, d in sorted(entries.items())]
-    manifest = {"kind": "dexgen-meshes", "version": __version__, "config": sources[0]["config"],
-                "meshes": meshes, "rejected": [], "merged_from": sources}
-    write_json(out / MANIFEST, manifest)
-    log.info("%d meshes from %d folders merged into %s", len(meshes), len(sources), out)
-    return manifest

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from dexgen.mesh_tools import merge_meshes
 from dexgen.meshes import (
     MeshConfig,
     import_meshes,
     load_entry_mesh,
-    merge_meshes,
     read_manifest,
 )
 from dexgen.procedural import FAMILIES, generate_meshes, generate_object

@@ -147,7 +147,7 @@ def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
     import json
 
     from dexgen.cli import main
-    from dexgen.meshes import MeshError, settle_check_entry
+    from dexgen.settle import NoStandingPose, settle_check_entry
 
     src = tmp_path / "src"
     src.mkdir()
@@ -165,6 +165,6 @@ def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
     checked = settle_check_entry(bad, tmp_path / "out")
     assert checked["unstable_poses"] == 1 and checked["num_stable_poses"] == 1
     assert checked["stable_probabilities"] == [0.6]
-    with pytest.raises(MeshError, match="none of its 1 stable poses stands"):
+    with pytest.raises(NoStandingPose, match="none of its 1 stable poses stands"):
         settle_check_entry({**bad, "stable_poses": [tilted.tolist()],
                             "stable_probabilities": [1.0]}, tmp_path / "out")

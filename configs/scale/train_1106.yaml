@@ -1,0 +1,4 @@
+# The scale study (README "Scale"): configs/train.yaml on 1106 of data/datasets/scale's training objects.
+epochs: 8
+threads: 2
+train_objects: 1106

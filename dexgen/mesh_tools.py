@@ -1,0 +1,61 @@
+"""Operations on whole mesh folders: merging several into one (``dexgen meshes merge``)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+from . import __version__
+from .files import write_json
+from .meshes import MANIFEST, sha256_file
+
+log = logging.getLogger(__name__)
+
+
+def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
+    """One mesh folder holding the meshes of several (e.g. procedural and pybullet_data objects
+    in one dataset): files hard-linked (copied across file systems) and checked against their
+    manifests, entries sorted by id; returns the manifest. Ids must be unique across folders."""
+    out = Path(out_dir)
+    if not src_dirs:
+        raise ValueError("merge needs at least one mesh folder")
+    entries: dict[str, dict] = {}
+    sources = []
+    for src in map(Path, src_dirs):
+        if src.resolve() == out.resolve():
+            raise ValueError(f"{src}: the output folder cannot be one of the inputs")
+        path = src / MANIFEST
+        try:
+            data = json.loads(path.read_text())
+        except OSError as exc:
+            raise FileNotFoundError(f"{path}: cannot read the mesh manifest ({exc.strerror})"
+                                    ) from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: corrupted manifest ({exc})") from None
+        sources.append({"dir": str(src), "meshes": len(data["meshes"]), "config": data.get(
+            "config")})
+        for d in data["meshes"]:
+            if d["id"] in entries:
+                raise ValueError(f"{path}: mesh id {d['id']!r} is also in an earlier folder; "
+                                 "ids must be unique to merge")
+            entries[d["id"]] = {**d, "_src": src}
+    out.mkdir(parents=True, exist_ok=True)
+    for d in entries.values():
+        src_file, dst_file = d["_src"] / d["file"], out / d["file"]
+        if sha256_file(src_file) != d["sha256"]:
+            raise ValueError(f"{src_file}: checksum mismatch against its manifest")
+        if not (dst_file.exists() and sha256_file(dst_file) == d["sha256"]):
+            dst_file.unlink(missing_ok=True)
+            try:
+                os.link(src_file, dst_file)
+            except OSError:
+                shutil.copy2(src_file, dst_file)
+    meshes = [{k: v for k, v in d.items() if k != "_src"} for _, d in sorted(entries.items())]
+    manifest = {"kind": "dexgen-meshes", "version": __version__, "config": sources[0]["config"],
+                "meshes": meshes, "rejected": [], "merged_from": sources}
+    write_json(out / MANIFEST, manifest)
+    log.info("%d meshes from %d folders merged into %s", len(meshes), len(sources), out)
+    return manifest
