@@ -141,7 +141,8 @@ def _rate(k: int, n: int) -> dict:
 def agreement_table(label: np.ndarray, outcome: np.ndarray, natural_rate: float) -> dict:
     """Label (n,) bool against physical outcome (n,) bool: the confusion matrix, agreement,
     precision and recall of the positive labels (Wilson 95 % intervals), and agreement and
-    precision reweighted from the sample's positive rate to ``natural_rate``."""
+    recall reweighted from the sample's positive rate to ``natural_rate`` (the precision,
+    P(held | positive label), does not depend on that rate)."""
     label, outcome = np.asarray(label, bool), np.asarray(outcome, bool)
     tp = int(np.sum(label & outcome))
     fp = int(np.sum(label & ~outcome))
@@ -151,14 +152,15 @@ def agreement_table(label: np.ndarray, outcome: np.ndarray, natural_rate: float)
     out = {"n": n, "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
            "agreement": _rate(tp + tn, n), "precision": _rate(tp, tp + fp),
            "recall": _rate(tp, tp + fn)}
-    # P(held | label) per class, recombined at the natural share of positive labels
+    # P(held | label) per class (independent of how many of each class were sampled, so the
+    # precision is the natural one), recombined at the natural share of positive labels
     held_pos = tp / (tp + fp) if tp + fp else float("nan")
     held_neg = fn / (fn + tn) if fn + tn else float("nan")
     p = natural_rate
     out["natural_positive_rate"] = p
     out["agreement_natural"] = p * held_pos + (1 - p) * (1 - held_neg)
     held = p * held_pos + (1 - p) * held_neg
-    out["precision_natural"] = p * held_pos / held if held > 0 else float("nan")
+    out["recall_natural"] = p * held_pos / held if held > 0 else float("nan")
     return out
 
 
@@ -294,7 +296,7 @@ def report_markdown(r: dict) -> list[str]:
              f"{r['seconds_per_trial']:.3f} s per trial, {r['trials_per_second']:.1f} trials/s "
              f"with {r['workers']} workers; label threshold {r['threshold']:g}.", "",
              "| counting | agreement (95 % CI) | precision of positive labels | recall | "
-             "agreement / precision at the natural positive rate | TP | FP | FN | TN |",
+             "agreement / recall at the natural positive rate | TP | FP | FN | TN |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, key in (("strict (approach contact fails)", "strict"),
                       ("pushing allowed", "pushing_allowed")):
@@ -302,7 +304,7 @@ def report_markdown(r: dict) -> list[str]:
         c = a["confusion"]
         lines.append(f"| {name} | {_pct(a['agreement'])} | {_pct(a['precision'])} | "
                      f"{_pct(a['recall'])} | {a['agreement_natural']:.1%} / "
-                     f"{a['precision_natural']:.1%} (rate {a['natural_positive_rate']:.1%}) | "
+                     f"{a['recall_natural']:.1%} (rate {a['natural_positive_rate']:.1%}) | "
                      f"{c['tp']} | {c['fp']} | {c['fn']} | {c['tn']} |")
     e = r["epsilon_auc"]
     lines += ["", f"Robust epsilon as a predictor of holding (strict): ROC AUC {e['all']:.3f} "

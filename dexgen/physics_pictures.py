@@ -26,21 +26,12 @@ def save_audit_plots(objects: list[dict], report: dict, out: Path) -> None:
     eps = np.array([t["robust_epsilon"] for t in trials])
     ok = np.array([t["held"] and not t["approach_contact"] for t in trials], bool)
     fig, (ax, cm) = plt.subplots(1, 2, figsize=(10.5, 4.2), constrained_layout=True)
+    free = np.array([t["collision_free"] for t in trials], bool)
     if len(eps):
         edges = np.unique(np.quantile(eps, np.linspace(0, 1, 9)))
-        idx = np.clip(np.searchsorted(edges, eps, side="right") - 1, 0, len(edges) - 2)
-        mids, rates, lo, hi = [], [], [], []
-        for b in range(len(edges) - 1):
-            sel = idx == b
-            if not sel.any():
-                continue
-            k, n = int(ok[sel].sum()), int(sel.sum())
-            a, c = wilson_interval(k, n)
-            mids.append(float(np.median(eps[sel])))
-            rates.append(k / n)
-            lo.append(k / n - a)
-            hi.append(c - k / n)
-        ax.errorbar(mids, rates, yerr=[lo, hi], fmt="o-", capsize=3)
+        for sel_all, name in ((np.ones(len(eps), bool), "all trials"),
+                              (free, "collision-free by the label")):
+            _binned(ax, eps[sel_all], ok[sel_all], edges, name)
     ax.axvline(report["threshold"], color="grey", ls="--", label="label threshold")
     ax.set_xlabel("robust epsilon (bins of equal count)")
     ax.set_ylabel("held in MuJoCo (strict)")
@@ -57,6 +48,23 @@ def save_audit_plots(objects: list[dict], report: dict, out: Path) -> None:
     cm.set_title(f"strict agreement {report['strict']['agreement']['value']:.1%}")
     fig.savefig(out / "audit.png", dpi=110)
     plt.close(fig)
+
+
+def _binned(ax, eps: np.ndarray, ok: np.ndarray, edges: np.ndarray, name: str) -> None:
+    """Success rate per epsilon bin (95 % Wilson intervals) as one curve."""
+    idx = np.clip(np.searchsorted(edges, eps, side="right") - 1, 0, len(edges) - 2)
+    mids, rates, lo, hi = [], [], [], []
+    for b in range(len(edges) - 1):
+        sel = idx == b
+        if not sel.any():
+            continue
+        k, n = int(ok[sel].sum()), int(sel.sum())
+        a, c = wilson_interval(k, n)
+        mids.append(float(np.median(eps[sel])))
+        rates.append(k / n)
+        lo.append(k / n - a)
+        hi.append(c - k / n)
+    ax.errorbar(mids, rates, yerr=[lo, hi], fmt="o-", capsize=3, label=name)
 
 
 def _project(points: np.ndarray, h: np.ndarray) -> np.ndarray:

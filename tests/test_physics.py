@@ -109,9 +109,10 @@ def test_agreement_table_by_hand():
     assert a["agreement"]["value"] == pytest.approx(0.8)
     assert a["precision"]["value"] == pytest.approx(0.75)
     assert a["recall"]["value"] == pytest.approx(0.75)
-    # at a 20 % positive share: 0.2 * 3/4 + 0.8 * 5/6 agree; precision 0.15 / (0.15 + 0.8 / 6)
+    # at a 20 % positive share: 0.2 * 3/4 + 0.8 * 5/6 agree; of what holds, 0.15 / (0.15 +
+    # 0.8 / 6) is labelled positive
     assert a["agreement_natural"] == pytest.approx(0.2 * 0.75 + 0.8 * 5 / 6)
-    assert a["precision_natural"] == pytest.approx(0.15 / (0.15 + 0.8 / 6))
+    assert a["recall_natural"] == pytest.approx(0.15 / (0.15 + 0.8 / 6))
     lo, hi = a["agreement"]["ci95"]
     assert lo < 0.8 < hi
 
