@@ -71,6 +71,8 @@ class TrialResult:
     held : the object rose >= success_lift and both pads touch it at the end;
     lifted : it had risen >= success_lift at the end of the lift (before the shake);
     approach_contact : the hand touched the object during the approach (before closing);
+    approach_table : it touched the table during the approach (the label's collision check
+        covers the object and the table at the grasp and along the approach);
     table_contact : the hand touched the table at any time;
     settle_deg : how far the object turned while settling; unstable : above ``unstable_deg``;
     slip : the object's displacement relative to the hand from closed to the end (m);
@@ -80,15 +82,23 @@ class TrialResult:
     held: bool
     lifted: bool
     approach_contact: bool
+    approach_table: bool
     table_contact: bool
     settle_deg: float
     unstable: bool
     slip: float
     rise: float
 
+    @property
+    def strict(self) -> bool:
+        """Success as the label claims it: held, and nothing touched on the way in."""
+        return self.held and not (self.approach_contact or self.approach_table)
+
     def to_json(self) -> dict:
-        return {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v))
-                for k, v in asdict(self).items()}
+        d = {k: (bool(v) if isinstance(v, bool | np.bool_) else float(v))
+             for k, v in asdict(self).items()}
+        d["strict"] = self.strict
+        return d
 
 
 class PhysicsScene:
@@ -222,7 +232,7 @@ class PhysicsScene:
         mj.mj_forward(m, d)
         z0 = X_settled[2, 3]
         obj, pads = self._obj_geoms, self._pads
-        approach_contact = table_contact = False
+        approach_contact = approach_table = table_contact = False
         dt = c.timestep
 
         def snap(phase: str) -> None:
@@ -238,7 +248,7 @@ class PhysicsScene:
         def run(seconds: float, target=None, check_approach: bool = False) -> None:
             """Step ``seconds``, the hand's target updated and contacts looked at every
             ``CONTROL_PERIOD``."""
-            nonlocal approach_contact, table_contact
+            nonlocal approach_contact, approach_table, table_contact
             n = max(1, int(round(seconds / (dt * chunk))))
             for i in range(n):
                 if target is not None:
@@ -246,9 +256,11 @@ class PhysicsScene:
                 mj.mj_step(m, d, chunk)
                 if d.ncon:
                     codes = self._pair_codes()
-                    table_contact |= bool(np.any(codes == HAND_TABLE))
+                    on_table = bool(np.any(codes == HAND_TABLE))
+                    table_contact |= on_table
                     if check_approach:
                         approach_contact |= bool(np.any(codes == HAND_OBJECT))
+                        approach_table |= on_table
 
         snap("approach")
         run(c.approach_dist / c.approach_speed, lambda s: start + s * c.approach_dist * approach,
@@ -283,5 +295,6 @@ class PhysicsScene:
         moved = (X_end[:3, 3] - d.qpos[self._hand_qpos]) - (X_closed[:3, 3] - hand_closed)
         return TrialResult(held=bool(rise >= c.success_lift and both), lifted=bool(lifted),
                            approach_contact=bool(approach_contact),
+                           approach_table=bool(approach_table),
                            table_contact=bool(table_contact), settle_deg=float(settle_deg),
                            unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise)

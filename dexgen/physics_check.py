@@ -11,7 +11,8 @@ For a dataset (its manifest's config) or a mesh folder (the default dataset conf
    along the label's first clear approach frame (the vertical one when none is clear), in a
    :class:`dexgen.physics.PhysicsScene` trial;
 3. ``report.json`` + ``report.md``: label against outcome, counted strictly (the hand touching
-   the object during the approach is a failure, as "collision-free" claims) and with pushing
+   the object or the table during the approach is a failure, as "collision-free" claims) and
+   with pushing
    allowed; agreement, precision and recall of positive labels with 95 % intervals, and the
    same reweighted to the objects' natural positive rate; ROC AUC of robust epsilon; per family;
    agreement for other thresholds; trials on poses that do not stand are counted apart. Plots:
@@ -185,7 +186,7 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
     free = np.array([t["collision_free"] for t in stable], bool)
     label = np.array([t["label"] for t in stable], bool)
     held = np.array([t["held"] for t in stable], bool)
-    touched = np.array([t["approach_contact"] for t in stable], bool)
+    touched = np.array([t["approach_contact"] or t["approach_table"] for t in stable], bool)
     strict = held & ~touched
     r = {"objects": len(objects), "trials": len(trials), "stable_trials": len(stable),
          "unstable_trials": len(trials) - len(stable), "threshold": threshold,
@@ -309,7 +310,8 @@ def report_markdown(r: dict) -> list[str]:
     e = r["epsilon_auc"]
     lines += ["", f"Robust epsilon as a predictor of holding (strict): ROC AUC {e['all']:.3f} "
               f"over all trials, {e['clear_in_both']:.3f} over those clear in both checks; the "
-              f"hand touched the object on the way in on {r['approach_contact_rate']:.1%}.", "",
+              f"hand touched the object or the table on the way in on "
+              f"{r['approach_contact_rate']:.1%}.", "",
               "| threshold δ | agreement (strict) |", "|---|---|"]
     lines += [f"| {d} | {_pct(a)} |" for d, a in r["by_threshold"].items()]
     lines += ["", "| family | trials | labelled positive | held | agreement (strict) |",

@@ -24,7 +24,7 @@ def save_audit_plots(objects: list[dict], report: dict, out: Path) -> None:
     the label threshold, and the strict confusion matrix."""
     trials = [t for o in objects for t in o["trials"] if not t["unstable"]]
     eps = np.array([t["robust_epsilon"] for t in trials])
-    ok = np.array([t["held"] and not t["approach_contact"] for t in trials], bool)
+    ok = np.array([t["strict"] for t in trials], bool)
     fig, (ax, cm) = plt.subplots(1, 2, figsize=(10.5, 4.2), constrained_layout=True)
     free = np.array([t["collision_free"] for t in trials], bool)
     if len(eps):
@@ -100,7 +100,7 @@ def save_trial_strip(objects: list[dict], cfg, physics: PhysicsConfig, path: Pat
     picks = []
     for want_label, want_held in ((True, True), (True, False), (False, True), (False, False)):
         found = [t for t in trials if t["label"] == want_label and
-                 (t["held"] and not t["approach_contact"]) == want_held]
+                 t["strict"] == want_held]
         if found:
             picks.append(found[0])
     picks = picks[:rows]
@@ -121,8 +121,8 @@ def save_trial_strip(objects: list[dict], cfg, physics: PhysicsConfig, path: Pat
         X_OG = np.array(t["X_OG"])
         h = (np.array(t["X_WO"])[:3, :3] @ X_OG[:3, 0]) * np.array([1.0, 1.0, 0.0])
         h = h / np.linalg.norm(h) if np.linalg.norm(h) > 1e-9 else np.array([1.0, 0.0, 0.0])
-        verdict = ("held, but touched it on the way in" if res.held and res.approach_contact
-                   else "held" if res.held else "not held")
+        verdict = ("held" if res.strict else "held, but touched on the way in" if res.held
+                   else "not held")
         centre = float(np.array(t["X_WO"])[:3, 3] @ h)
         for ax, phase in zip(row, phases):
             _, X_WO, X_WH, opening = by_phase[phase]

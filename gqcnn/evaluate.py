@@ -248,7 +248,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                 res = scene(state.object_index).trial(state.X_WO, X_OW @ state.X_WC @ X_G,
                                                       state.mu)
                 row[name]["physics"] = res.to_json()
-                row[name]["physics_success"] = bool(res.held and not res.approach_contact)
+                row[name]["physics_success"] = res.strict
         # Graspable: a sampled candidate succeeds, or else one of the mesh's own grasps would.
         row["graspable"] = bool(row["oracle"]["success"]) or graspable(
             obj, mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,

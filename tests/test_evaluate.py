@@ -88,6 +88,7 @@ def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
             if t[name]["physics_success"]:
                 assert t[name]["found"] and t[name]["physics"]["held"]
                 assert not t[name]["physics"]["approach_contact"]
+                assert not t[name]["physics"]["approach_table"]
     assert "executed in MuJoCo" in (tmp_path / "ev" / "report.md").read_text()
     with pytest.raises(ValueError, match="ground_truth must be one of"):
         EvalConfig(ground_truth="mujoco")

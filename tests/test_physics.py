@@ -45,7 +45,7 @@ def test_obvious_grasps_hold_and_obvious_bad_ones_fail(force):
     cyl = PhysicsScene(CYLINDER, cfg=cfg)
     good.append(cyl.trial(resting(CYLINDER), grasp([0, 0, 0], [0, 1, 0]), 0.5))  # across
     for r in good:
-        assert r.held and r.lifted and not r.approach_contact and not r.unstable, r
+        assert r.strict and r.lifted and not r.unstable, r
         assert r.rise > 0.1 and r.slip < 0.01
     bad = {"wider than the opening": box.trial(X, grasp([0, 0, 0], [1, 0, 0]), 0.5),
            "above the object": box.trial(X, grasp([0, 0, 0.06], [0, 1, 0]), 0.5),
@@ -134,14 +134,16 @@ def test_physics_check_report_matches_its_trials(tmp_path):
     stable = [t for t in trials if not t["unstable"]]
     c = report["strict"]["confusion"]
     assert sum(c.values()) == len(stable)
-    strict = [t["held"] and not t["approach_contact"] for t in stable]
+    strict = [t["held"] and not (t["approach_contact"] or t["approach_table"]) for t in stable]
+    assert strict == [t["strict"] for t in stable]
     assert c["tp"] == sum(t["label"] and s for t, s in zip(stable, strict))
     assert report["pushing_allowed"]["confusion"]["tp"] == sum(
         t["label"] and t["held"] for t in stable)
     for name in ("report.md", "audit.png", "trials.png"):
         assert (tmp_path / "audit" / name).stat().st_size > 0
-    # no collision-free label had the hand touch the object on the way in
-    assert not any(t["collision_free"] and t["approach_contact"] for t in trials)
+    # no collision-free label had the hand touch the object or the table on the way in
+    assert not any(t["collision_free"] and (t["approach_contact"] or t["approach_table"])
+                   for t in trials)
 
 
 def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
