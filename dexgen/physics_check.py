@@ -202,8 +202,8 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
          "seconds_per_trial": float(np.mean([t["seconds"] for t in trials])) if trials else
          float("nan")}
     for d in THRESHOLDS:
-        lab = is_positive(eps, free, d)
-        r["by_threshold"][f"{d:g}"] = agreement_table(lab, strict, natural_rate)["agreement"]
+        a = agreement_table(is_positive(eps, free, d), strict, natural_rate)
+        r["by_threshold"][f"{d:g}"] = {k: a[k] for k in ("agreement", "precision", "recall")}
     for fam in sorted({t["family"] for t in stable}):
         sel = np.array([t["family"] == fam for t in stable])
         r["by_family"][fam] = {"trials": int(sel.sum()),
@@ -312,8 +312,9 @@ def report_markdown(r: dict) -> list[str]:
               f"over all trials, {e['clear_in_both']:.3f} over those clear in both checks; the "
               f"hand touched the object or the table on the way in on "
               f"{r['approach_contact_rate']:.1%}.", "",
-              "| threshold δ | agreement (strict) |", "|---|---|"]
-    lines += [f"| {d} | {_pct(a)} |" for d, a in r["by_threshold"].items()]
+              "| threshold δ | agreement (strict) | precision | recall |", "|---|---|---|---|"]
+    lines += [f"| {d} | {_pct(a['agreement'])} | {_pct(a['precision'])} | {_pct(a['recall'])} |"
+              for d, a in r["by_threshold"].items()]
     lines += ["", "| family | trials | labelled positive | held | agreement (strict) |",
               "|---|---|---|---|---|"]
     lines += [f"| {f} | {a['trials']} | {a['label_positive']} | {a['held']} | "
