@@ -24,6 +24,7 @@ bench:
 	$(BIN)/python -m benchmarks.bench_dataset
 	$(BIN)/python -m benchmarks.bench_train --dataset data/datasets/default
 	$(BIN)/python -m benchmarks.bench_plan
+	$(BIN)/python -m benchmarks.bench_physics
 
 TRAIN_OBJECTS ?= 600
 HELDOUT_OBJECTS ?= 50
