@@ -43,3 +43,16 @@ def write_text(path: str | Path, text: str) -> None:
 def write_json(path: str | Path, obj, indent: int | None = 1) -> None:
     """Write ``obj`` as JSON to ``path`` atomically."""
     write_text(path, json.dumps(obj, indent=indent))
+
+
+def read_json(path: str | Path, what: str = "manifest", hint: str = ""):
+    """A JSON file's content; a missing or unreadable file is a FileNotFoundError and bad JSON a
+    ValueError, both naming the file, ``what`` it should be and ``hint`` (how to make one)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except OSError as exc:
+        raise FileNotFoundError(f"{path}: cannot read the {what} ({exc.strerror})"
+                                + (f"; {hint}" if hint else "")) from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: corrupted {what} ({exc})") from None

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import shutil
 from pathlib import Path
 
 from . import __version__
-from .files import write_json
+from .files import read_json, write_json
 from .meshes import MANIFEST, sha256_file
 
 log = logging.getLogger(__name__)
@@ -28,13 +27,7 @@ def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
         if src.resolve() == out.resolve():
             raise ValueError(f"{src}: the output folder cannot be one of the inputs")
         path = src / MANIFEST
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise FileNotFoundError(f"{path}: cannot read the mesh manifest ({exc.strerror})"
-                                    ) from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: corrupted manifest ({exc})") from None
+        data = read_json(path, "mesh manifest")
         sources.append({"dir": str(src), "meshes": len(data["meshes"]), "config": data.get(
             "config")})
         for d in data["meshes"]:

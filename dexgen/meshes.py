@@ -11,7 +11,6 @@ One bad file never stops an import: :func:`import_meshes` records it with the re
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -23,7 +22,7 @@ import trimesh
 
 from . import __version__
 from .config import to_dict
-from .files import atomic_path, write_json
+from .files import atomic_path, read_json, write_json
 
 log = logging.getLogger(__name__)
 
@@ -308,14 +307,8 @@ def import_meshes(src_dir: str | Path, out_dir: str | Path, cfg: MeshConfig | No
 
 def read_manifest(mesh_dir: str | Path) -> list[MeshEntry]:
     """The meshes of a folder written by ``dexgen meshes import`` or ``generate``."""
-    path = Path(mesh_dir) / MANIFEST
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise FileNotFoundError(f"{path}: cannot read the mesh manifest ({exc.strerror}); "
-                                "make one with `dexgen meshes import` or `generate`") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: corrupted manifest ({exc})") from None
+    data = read_json(Path(mesh_dir) / MANIFEST, "mesh manifest",
+                     "make one with `dexgen meshes import` or `generate`")
     return [MeshEntry.from_json(d) for d in data["meshes"]]
 
 

@@ -21,7 +21,6 @@ For a dataset (its manifest's config) or a mesh folder (the default dataset conf
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .collision import approach_clear, approach_frames
+from .files import read_json
 from .labels import is_positive, label_object
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_meshes
@@ -218,13 +218,7 @@ def audit_source(source: str | Path) -> tuple[DatasetConfig, float | None]:
     """The dataset config of a dataset folder (its manifest's, and its positive rate) or of a
     mesh folder (the defaults on those meshes, natural rate None: from the audited objects)."""
     path = Path(source) / "manifest.json"
-    try:
-        manifest = json.loads(path.read_text())
-    except OSError as exc:
-        raise FileNotFoundError(f"{path}: cannot read ({exc.strerror}); give a dataset folder "
-                                "or a mesh folder") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: corrupted manifest ({exc})") from None
+    manifest = read_json(path, "manifest", "give a dataset folder or a mesh folder")
     kind = manifest.get("kind")
     if kind == "dexgen-dataset":
         return dataset_config(manifest, str(path)), float(manifest["positive_rate"])

@@ -136,6 +136,13 @@ def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
     hand_act = "\n".join(f'<position name="act_{a}" joint="hand_{a}" kp="{kp}"/>' for a in "xyz")
     finger_kp = 4.0 * cfg.grip_force / w  # >= 2 grip_force short of the target w: saturated
     force = f"{-cfg.grip_force:.9g} {cfg.grip_force:.9g}"
+    fingers = "\n".join(
+        f'''  <body name="finger_{side}" pos="{_floats(jaw.centre)}" gravcomp="1">
+    <joint name="finger_{side}" type="slide" axis="{axis} 0 0" range="0 {w / 2}"
+           damping="{cfg.finger_damping}"/>
+    <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
+    <geom name="pad_{side}" type="box" size="{_floats(jaw.extents / 2)}" class="contact" mass="0"/>
+  </body>''' for side, jaw, axis in (("l", jaw_l, 1), ("r", jaw_r, -1)))
     return f"""<mujoco model="grasp_trial">
 <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 <option timestep="{cfg.timestep}" cone="elliptic" impratio="{cfg.impratio}" gravity="0 0 -9.81"/>
@@ -158,18 +165,7 @@ def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
   <inertial pos="0 0 0" mass="{cfg.hand_mass}" diaginertia="1e-3 1e-3 1e-3"/>
   <geom name="palm" type="box" size="{_floats(palm.extents / 2)}" pos="{_floats(palm.centre)}"
         class="contact" mass="0"/>
-  <body name="finger_l" pos="{_floats(jaw_l.centre)}" gravcomp="1">
-    <joint name="finger_l" type="slide" axis="1 0 0" range="0 {w / 2}"
-           damping="{cfg.finger_damping}"/>
-    <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
-    <geom name="pad_l" type="box" size="{_floats(jaw_l.extents / 2)}" class="contact" mass="0"/>
-  </body>
-  <body name="finger_r" pos="{_floats(jaw_r.centre)}" gravcomp="1">
-    <joint name="finger_r" type="slide" axis="-1 0 0" range="0 {w / 2}"
-           damping="{cfg.finger_damping}"/>
-    <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
-    <geom name="pad_r" type="box" size="{_floats(jaw_r.extents / 2)}" class="contact" mass="0"/>
-  </body>
+{fingers}
 </body>
 </body>
 </worldbody>
