@@ -48,6 +48,8 @@ __all__ = ["PROTOCOLS", "PhysicsConfig", "PhysicsScene", "TrialResult", "convex_
 
 OBJECT, TABLE, HAND = 1, 2, 3
 HAND_OBJECT, HAND_TABLE = 4 * OBJECT + HAND, 4 * TABLE + HAND
+#: How close (m, per axis) the hand must come to the grasp pose before the jaws close.
+REACH_TOLERANCE = 2e-4
 #: Seconds between updates of the hand's target and looks at the contacts.
 CONTROL_PERIOD = 0.004
 INSTALL_HINT = ("the physics check needs the optional extra 'physics' (MuJoCo and CoACD): "
@@ -245,15 +247,20 @@ class PhysicsScene:
 
         chunk = max(1, int(round(CONTROL_PERIOD / dt)))
 
-        def run(seconds: float, target=None, check_approach: bool = False) -> None:
+        def run(seconds: float, target=None, check_approach: bool = False,
+                until_reached: bool = False) -> None:
             """Step ``seconds``, the hand's target updated and contacts looked at every
-            ``CONTROL_PERIOD``."""
+            ``CONTROL_PERIOD``; ``until_reached``: stop early once the hand is within
+            ``REACH_TOLERANCE`` of its target (at most ``seconds``)."""
             nonlocal approach_contact, approach_table, table_contact
             n = max(1, int(round(seconds / (dt * chunk))))
             for i in range(n):
                 if target is not None:
                     d.ctrl[:3] = target((i + 1) / n)
                 mj.mj_step(m, d, chunk)
+                if until_reached and np.max(np.abs(d.qpos[self._hand_qpos] - d.ctrl[:3])) < \
+                        REACH_TOLERANCE:
+                    break
                 if d.ncon:
                     codes = self._pair_codes()
                     on_table = bool(np.any(codes == HAND_TABLE))
@@ -265,7 +272,9 @@ class PhysicsScene:
         snap("approach")
         run(c.approach_dist / c.approach_speed, lambda s: start + s * c.approach_dist * approach,
             check_approach=True)
-        run(0.05, check_approach=True)
+        # the position servo lags the moving target (about v kv / kp = 9 mm): the hand closes
+        # only once it is at the grasp pose, so the grasp depth is the label's
+        run(c.reach_time, check_approach=True, until_reached=True)
         snap("reached")
         d.ctrl[3:5] = self.gripper.max_width  # past closed: the force saturates at grip_force
         run(c.close_time)

@@ -34,6 +34,8 @@ class PhysicsConfig:
     unstable_deg: float = 5.0
     approach_dist: float = 0.1
     approach_speed: float = 0.25
+    #: At most this long at the end of the approach for the hand to settle on the grasp pose.
+    reach_time: float = 0.4
     close_time: float = 0.3
     lift_height: float = 0.15
     lift_speed: float = 0.3

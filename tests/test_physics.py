@@ -171,3 +171,13 @@ def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
     with pytest.raises(NoStandingPose, match="none of its 1 stable poses stands"):
         settle_check_entry({**bad, "stable_poses": [tilted.tolist()],
                             "stable_probabilities": [1.0]}, tmp_path / "out")
+
+
+def test_the_jaws_close_at_the_grasp_pose():
+    # the position servo lags a moving target; the hand must be at the grasp before closing
+    X_OG = grasp([0.01, 0, 0.005], [0, 1, 0])
+    frames = []
+    PhysicsScene(BOX).trial(resting(BOX), X_OG, 0.5, frames)
+    reached = {f[0]: f for f in frames}["reached"]
+    X_WG = resting(BOX) @ X_OG
+    assert np.linalg.norm(reached[2][:3, 3] - X_WG[:3, 3]) < 5e-4
