@@ -39,9 +39,9 @@ from .physics_model import (
     convex_parts,
     is_convex,
     matrix_wxyz,
-    quat_wxyz,
     scene_xml,
 )
+from .transforms import pose_to_quaternion
 
 __all__ = ["PROTOCOLS", "PhysicsConfig", "PhysicsScene", "TrialResult", "convex_parts", "is_convex",
            "require_physics", "scene_xml"]
@@ -121,8 +121,8 @@ class PhysicsScene:
         self.parts = len(parts)
         volume = float(abs(mesh.volume))
         mass = volume * self.cfg.density
-        inertia = np.asarray(mesh.moment_inertia, dtype=np.float64) * (
-            mass / volume if volume > 0 else 1.0) * (1.0 if mesh.is_volume else 0.0)
+        inertia = (np.asarray(mesh.moment_inertia, dtype=np.float64) * self.cfg.density
+                   if mesh.is_volume else np.zeros((3, 3)))
         if not np.all(np.linalg.eigvalsh(inertia) > 0):  # a degenerate mesh: a solid box's
             e = np.asarray(mesh.extents, dtype=np.float64)
             inertia = np.diag(mass / 12.0 * (e[[1, 0, 0]] ** 2 + e[[2, 2, 1]] ** 2))
@@ -131,7 +131,6 @@ class PhysicsScene:
             scene_xml(parts, mass, inertia, self.gripper, self.cfg))
         self.data = self.mj.MjData(self.model)
         m = self.model
-        self._obj_body = m.body("object").id
         self._palm_body = m.body("palm").id
         self._obj_geoms = np.array([m.geom(f"obj{i}").id for i in range(len(parts))])
         self._table = m.geom("table").id
@@ -180,9 +179,12 @@ class PhysicsScene:
         X[:3, 3] = q[:3]
         return X
 
-    def _reset(self, mu: float) -> None:
+    def _reset(self, mu: float, X_WO: np.ndarray) -> None:
+        """A fresh simulation with friction ``mu`` and the object at rest at X_WO (4, 4)."""
         self.mj.mj_resetData(self.model, self.data)
         self._set_friction(mu)
+        a = self._obj_qpos
+        self.data.qpos[a:a + 7] = pose_to_quaternion(X_WO)
 
     def _park_hand(self) -> None:
         far = np.array([3.0, 3.0, 1.0])
@@ -198,11 +200,8 @@ class PhysicsScene:
         X = np.array(X_WO, dtype=np.float64)
         p_W = self.mesh.vertices @ X[:3, :3].T + X[:3, 3]
         X[2, 3] -= p_W[:, 2].min()
-        self._reset(mu)
+        self._reset(mu, X)
         self._park_hand()
-        a = self._obj_qpos
-        self.data.qpos[a:a + 3] = X[:3, 3]
-        self.data.qpos[a + 3:a + 7] = quat_wxyz(X[:3, :3])
         self.mj.mj_forward(self.model, self.data)
         self.mj.mj_step(self.model, self.data, int(round(self.cfg.settle_time / self.cfg.timestep)))
         X_settled = self._object_pose()
@@ -220,12 +219,9 @@ class PhysicsScene:
         X_settled, settle_deg = self.settle(X_WO, mu)
         unstable = settle_deg > c.unstable_deg
         # the settled state again, with the hand put at the start of its approach
-        self._reset(mu)
-        a = self._obj_qpos
-        d.qpos[a:a + 3] = X_settled[:3, 3]
-        d.qpos[a + 3:a + 7] = quat_wxyz(X_settled[:3, :3])
+        self._reset(mu, X_settled)
         X_WG = X_settled @ np.asarray(X_OG, dtype=np.float64)
-        m.body_quat[self._palm_body] = quat_wxyz(X_WG[:3, :3])
+        m.body_quat[self._palm_body] = pose_to_quaternion(X_WG)[3:]
         approach = X_WG[:3, 2]
         start = X_WG[:3, 3] - c.approach_dist * approach
         d.qpos[self._hand_qpos] = start
@@ -258,9 +254,6 @@ class PhysicsScene:
                 if target is not None:
                     d.ctrl[:3] = target((i + 1) / n)
                 mj.mj_step(m, d, chunk)
-                if until_reached and np.max(np.abs(d.qpos[self._hand_qpos] - d.ctrl[:3])) < \
-                        REACH_TOLERANCE:
-                    break
                 if d.ncon:
                     codes = self._pair_codes()
                     on_table = bool(np.any(codes == HAND_TABLE))
@@ -268,6 +261,9 @@ class PhysicsScene:
                     if check_approach:
                         approach_contact |= bool(np.any(codes == HAND_OBJECT))
                         approach_table |= on_table
+                if until_reached and np.max(np.abs(d.qpos[self._hand_qpos] - d.ctrl[:3])) < \
+                        REACH_TOLERANCE:
+                    break
 
         snap("approach")
         run(c.approach_dist / c.approach_speed, lambda s: start + s * c.approach_dist * approach,

@@ -119,14 +119,15 @@ def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -
         collider = obj.collider(state.X_WO, lc.gripper)
         X_WG = next((X for X in frames if approach_clear(
             collider, X, lc.collision.approach_dist, lc.collision.approach_step)), frames[0])
+        X_OG = invert(state.X_WO) @ X_WG
         t1 = time.perf_counter()
-        res = scene.trial(state.X_WO, invert(state.X_WO) @ X_WG, state.mu)
+        res = scene.trial(state.X_WO, X_OG, state.mu)
         out["trials"].append({
             "object": entry.id, "family": out["family"], "pose": k, "grasp": g,
             "robust_epsilon": float(labels.robust.robust_epsilon[g]),
             "collision_free": bool(labels.collision_free[k, g]),
-            "label": bool(positive[i]), "mu": float(state.mu), "X_OG": (
-                invert(state.X_WO) @ X_WG).tolist(), "X_WO": np.asarray(state.X_WO).tolist(),
+            "label": bool(positive[i]), "mu": float(state.mu), "X_OG": X_OG.tolist(),
+            "X_WO": np.asarray(state.X_WO).tolist(),
             "seconds": time.perf_counter() - t1, **res.to_json()})
         out["poses"][str(k)] = res.settle_deg
     out["convex_parts"] = scene.parts

@@ -180,15 +180,8 @@ def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
 </mujoco>"""
 
 
-def quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) of a rotation matrix (3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
-
-
 def matrix_wxyz(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix (3, 3) of a quaternion (w, x, y, z), as MuJoCo stores them."""
     from scipy.spatial.transform import Rotation
 
     w, x, y, z = q
