@@ -29,6 +29,9 @@ class CollisionConfig:
     approach_angles_deg: tuple[float, ...] = (0.0, -5.0, 5.0, -10.0, 10.0)
     approach_dist: float = 0.1
     approach_step: float = 0.005
+    #: A clearance margin (m): the gripper's boxes grown by this on every side for the sweep, so
+    #: a grasp whose gripper passes closer than it to the object or the table is not clear.
+    clearance: float = 0.0
 
 
 def table_parallel(axes_W: np.ndarray, tolerance_deg: float) -> np.ndarray:
@@ -73,7 +76,7 @@ def collision_free(mesh: trimesh.Trimesh, X_WO: np.ndarray, centers_O: np.ndarra
     Grasps that are not table-parallel are reported as not collision-free.
     """
     cfg = cfg or CollisionConfig()
-    collider = collider or GripperCollider(gripper, mesh, X_WO)
+    collider = collider or GripperCollider(gripper, mesh, X_WO, clearance=cfg.clearance)
     c_W = transform_points(X_WO, centers_O)
     a_W = rotate_vectors(X_WO, axes_O)
     parallel = table_parallel(a_W, cfg.parallel_tolerance_deg)

@@ -120,16 +120,21 @@ class GripperCollider:
     ``collides(X_WG)`` says whether the gripper at pose ``X_WG`` (grasp frame in the world)
     touches the object (at ``X_WO``) or the table (the half-space z <= 0). ``object_geometry``,
     the object's BVH (:func:`mesh_geometry`) when already built, is shared instead of rebuilt
-    (one BVH per object for all its poses).
+    (one BVH per object for all its poses). ``clearance`` (m) grows every box by that much on
+    each side (a margin; box grippers only).
     """
 
     def __init__(self, cfg: GripperConfig, object_mesh: trimesh.Trimesh, X_WO: np.ndarray,
                  opening: float | None = None, table: bool = True,
-                 object_geometry: fcl.BVHModel | None = None) -> None:
+                 object_geometry: fcl.BVHModel | None = None, clearance: float = 0.0) -> None:
         if cfg.mesh_file is not None:
+            if clearance:
+                raise ValueError("collision.clearance needs the box gripper (the gripper has a "
+                                 f"mesh_file, {cfg.mesh_file})")
             parts = [(mesh_geometry(gripper_mesh(cfg)), np.eye(4))]
         else:
-            parts = [(fcl.Box(*ext), X) for ext, X in gripper_boxes(cfg, opening)]
+            parts = [(fcl.Box(*(ext + 2.0 * clearance)), X)
+                     for ext, X in gripper_boxes(cfg, opening)]
         self._parts = [(fcl.CollisionObject(g, fcl_transform(np.eye(4))), X) for g, X in parts]
         geometry = object_geometry if object_geometry is not None else mesh_geometry(object_mesh)
         self._object = fcl.CollisionObject(geometry, fcl_transform(X_WO))

@@ -116,7 +116,8 @@ def label_object(obj: GraspObject | trimesh.Trimesh, stable_poses: np.ndarray,
     for k, X_WO in enumerate(poses):
         parallel[k], free[k] = collision_free(obj.mesh, X_WO, grasps.centers, grasps.axes,
                                               cfg.gripper, cfg.collision,
-                                              obj.collider(X_WO, cfg.gripper))
+                                              obj.collider(X_WO, cfg.gripper,
+                                                           cfg.collision.clearance))
     if timings is not None:
         timings["grasps_labels"] = timings.get("grasps_labels", 0.0) + t1 - t0
         timings["collisions"] = timings.get("collisions", 0.0) + time.perf_counter() - t1
@@ -145,7 +146,7 @@ def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarr
     X_OG = invert(X_WO)[None] @ X_WG
     labels = robust_epsilon(obj.caster, X_OG[:, :3, 3], X_OG[:, :3, 0], mu,
                             cfg.gripper.max_width, rng, cfg.robust)
-    collider = obj.collider(X_WO, cfg.gripper)
+    collider = obj.collider(X_WO, cfg.gripper, cfg.collision.clearance)
     free = np.array([approach_clear(collider, X, cfg.collision.approach_dist,
                                     cfg.collision.approach_step) for X in X_WG], dtype=bool)
     return GraspOutcomes(labels.robust_epsilon, free,

@@ -51,15 +51,17 @@ class GraspObject:
         """Depth (H, W) float32 and mask (H, W) bool of the object at X_WO on the table."""
         return self.renderer.render(X_WO, X_WC, intrinsics)
 
-    def collider(self, X_WO: np.ndarray, gripper: GripperConfig) -> GripperCollider:
-        """The python-fcl collider of ``gripper`` against this object at X_WO (4, 4) and the
-        table, cached."""
-        key = (np.asarray(X_WO, dtype=np.float64).tobytes(), gripper)
+    def collider(self, X_WO: np.ndarray, gripper: GripperConfig,
+                 clearance: float = 0.0) -> GripperCollider:
+        """The python-fcl collider of ``gripper`` (its boxes grown by ``clearance``) against
+        this object at X_WO (4, 4) and the table, cached."""
+        key = (np.asarray(X_WO, dtype=np.float64).tobytes(), gripper, clearance)
         found = self._colliders.get(key)
         if found is None:
             if self._bvh is None:
                 self._bvh = mesh_geometry(self.mesh)
-            found = GripperCollider(gripper, self.mesh, X_WO, object_geometry=self._bvh)
+            found = GripperCollider(gripper, self.mesh, X_WO, object_geometry=self._bvh,
+                                    clearance=clearance)
             self._colliders[key] = found
             while len(self._colliders) > MAX_COLLIDERS:
                 self._colliders.popitem(last=False)

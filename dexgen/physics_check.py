@@ -116,7 +116,7 @@ def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -
         c_W = transform_points(state.X_WO, labels.grasps.centers[g:g + 1])[0]
         a_W = rotate_vectors(state.X_WO, labels.grasps.axes[g:g + 1])[0]
         frames = approach_frames(c_W, a_W, lc.collision.approach_angles_deg)
-        collider = obj.collider(state.X_WO, lc.gripper)
+        collider = obj.collider(state.X_WO, lc.gripper, lc.collision.clearance)
         X_WG = next((X for X in frames if approach_clear(
             collider, X, lc.collision.approach_dist, lc.collision.approach_step)), frames[0])
         X_OG = invert(state.X_WO) @ X_WG

@@ -50,6 +50,10 @@ class RobustConfig:
     num_cone_faces: int = 8
     finger_radius: float = 0.01
     torque_scaling: float = 10.0
+    #: A perturbed grasp whose opened jaws (``opening / 2`` either side of its centre along the
+    #: axis) would start inside the object lands on it and scores 0 (off: the jaws always close
+    #: from outside, as Dex-Net's).
+    jaw_landing: bool = False
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,19 @@ def grasp_rotations(axes: np.ndarray) -> np.ndarray:
     return np.stack([a, t1, np.cross(a, t1)], axis=-1)
 
 
+def jaws_clear(centers: np.ndarray, axes: np.ndarray, points: np.ndarray,
+               opening: float) -> np.ndarray:
+    """Whether both contacts (n, 2, 3) lie between the jaws opened to ``opening`` about the
+    centres (n, 3) along the axes (n, 3): (n,) bool. A contact beyond ``opening / 2`` on its side
+    means that jaw would come down on the object instead of beside it."""
+    c = np.asarray(centers, dtype=np.float64)
+    a = np.asarray(axes, dtype=np.float64)
+    s0 = np.einsum("ij,ij->i", c - points[:, 0], a)
+    s1 = np.einsum("ij,ij->i", points[:, 1] - c, a)
+    half = opening / 2.0
+    return (s0 <= half) & (s1 <= half)
+
+
 def contact_wrenches(caster: MeshRayCaster, centers: np.ndarray, axes: np.ndarray,
                      mu: np.ndarray, opening: float, cfg: RobustConfig
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +95,8 @@ def contact_wrenches(caster: MeshRayCaster, centers: np.ndarray, axes: np.ndarra
     grasps and their indices (k,) (grasps whose jaws miss the object are left out).
     """
     points, normals, valid = close_jaws(caster, centers, axes, opening)
+    if cfg.jaw_landing:
+        valid &= jaws_clear(centers, axes, points, opening)
     idx = np.flatnonzero(valid)
     mu_v = np.clip(np.asarray(mu, dtype=np.float64)[idx], 0.0, None)
     model = ContactModel("soft", cfg.num_cone_faces, finger_radius=cfg.finger_radius)

@@ -112,6 +112,31 @@ def test_gripper_collisions_with_table_and_object():
     assert par.tolist() == [True, False] and free.tolist() == [True, False]
 
 
+def test_clearance_margin_grows_the_gripper():
+    X_WO = make_pose(np.eye(3), [0, 0, 0.02])
+    X = approach_frames(np.array([0, 0, 0.02]), np.array([1.0, 0, 0]), (0.0,))[0]
+    # the 4 cm cube between jaws opened to 5 cm: 5 mm either side, tips 15 mm above the table
+    assert not GripperCollider(GripperConfig(), CUBE, X_WO, clearance=0.004).collides(X)
+    assert GripperCollider(GripperConfig(), CUBE, X_WO, clearance=0.006).collides(X)
+    with pytest.raises(ValueError, match="box gripper"):
+        GripperCollider(GripperConfig(mesh_file="g.stl"), CUBE, X_WO, clearance=0.001)
+
+
+def test_jaw_landing_fails_a_grasp_whose_jaw_starts_inside_the_object():
+    caster = MeshRayCaster(CUBE)
+    centers = np.array([[0.0, 0, 0], [0.004, 0, 0], [0.01, 0, 0]])
+    axes = np.tile([1.0, 0, 0], (3, 1))
+    mu = np.full(3, 0.5)
+    eps, fc = contact_epsilon(caster, centers, axes, mu, 0.05, CFG)
+    assert fc.all()  # closing from outside, every centre on the line gives the same contacts
+    landing = RobustConfig(jaw_landing=True)
+    eps_l, fc_l = contact_epsilon(caster, centers, axes, mu, 0.05, landing)
+    # jaws 25 mm either side of the centre: a centre 4 mm off still straddles the 40 mm cube,
+    # 10 mm off puts the -x jaw's start 5 mm inside it
+    assert fc_l.tolist() == [True, True, False] and eps_l[2] == 0.0
+    assert eps_l[:2] == pytest.approx(eps[:2])
+
+
 def test_same_seed_same_grasps_and_labels():
     mesh = trimesh.creation.cylinder(0.015, 0.05, sections=24)
     poses, _ = mesh.compute_stable_poses()

@@ -144,6 +144,14 @@ def test_physics_check_report_matches_its_trials(tmp_path):
     # no collision-free label had the hand touch the object or the table on the way in
     assert not any(t["collision_free"] and (t["approach_contact"] or t["approach_table"])
                    for t in trials)
+    # a label change judged on the same trials: relabelling without a change gives the audit's
+    # table, a threshold nothing passes leaves no positive label
+    from dexgen.label_audit import judge
+
+    judged = judge(tmp_path / "audit", {"same": {}, "none": {"threshold": 1.0}})
+    assert judged["same"]["confusion"] == judged["audit"]["confusion"] == c
+    none = judged["none"]["confusion"]
+    assert none["tp"] == none["fp"] == 0 and none["fn"] + none["tn"] == len(stable)
 
 
 def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
