@@ -37,6 +37,7 @@ from .labels import is_positive, label_object
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_meshes
 from .physics import PhysicsConfig, PhysicsScene, require_physics
+from .robust import perturb_poses
 from .stats import wilson_interval
 from .transforms import invert, rotate_vectors, transform_points
 from .unit import DatasetConfig, dataset_config, unit_seed
@@ -56,6 +57,10 @@ class AuditConfig:
     objects: int = 20
     grasps: int = 25
     seed: int = 0
+    #: Per audited grasp, this many more executions under the labels' own perturbations (object
+    #: and gripper pose, friction; :func:`dexgen.robust.perturb_poses`): the physical
+    #: counterpart of robust epsilon. 0: the nominal trial only.
+    perturbed: int = 0
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
@@ -122,13 +127,20 @@ def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -
         X_OG = invert(state.X_WO) @ X_WG
         t1 = time.perf_counter()
         res = scene.trial(state.X_WO, X_OG, state.mu)
+        extra = {}
+        if audit.perturbed:
+            prng = np.random.default_rng(np.random.SeedSequence(
+                [audit.seed, zlib.crc32(entry.id.encode("utf-8")), 0xA0D17, k, g]))
+            X_s, mu_s = perturb_poses(X_OG, state.mu, audit.perturbed, prng, lc.robust)
+            extra["perturbed_strict"] = [scene.trial(state.X_WO, X, m).strict
+                                         for X, m in zip(X_s, mu_s)]
         out["trials"].append({
             "object": entry.id, "family": out["family"], "pose": k, "grasp": g,
             "robust_epsilon": float(labels.robust.robust_epsilon[g]),
             "collision_free": bool(labels.collision_free[k, g]),
             "label": bool(positive[i]), "mu": float(state.mu), "X_OG": X_OG.tolist(),
             "X_WO": np.asarray(state.X_WO).tolist(),
-            "seconds": time.perf_counter() - t1, **res.to_json()})
+            "seconds": time.perf_counter() - t1, **res.to_json(), **extra})
         out["poses"][str(k)] = res.settle_deg
     out["convex_parts"] = scene.parts
     out["seconds"] = time.perf_counter() - t0
@@ -205,6 +217,8 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
     for d in THRESHOLDS:
         a = agreement_table(is_positive(eps, free, d), strict, natural_rate)
         r["by_threshold"][f"{d:g}"] = {k: a[k] for k in ("agreement", "precision", "recall")}
+    if stable and "perturbed_strict" in stable[0]:
+        r["perturbed"] = perturbed_summary(stable, label, eps)
     for fam in sorted({t["family"] for t in stable}):
         sel = np.array([t["family"] == fam for t in stable])
         r["by_family"][fam] = {"trials": int(sel.sum()),
@@ -213,6 +227,24 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
                                "label_positive": int(label[sel].sum()),
                                "held": int(strict[sel].sum())}
     return r
+
+
+def perturbed_summary(stable: list[dict], label: np.ndarray, eps: np.ndarray) -> dict:
+    """Robust epsilon and the labels against the physical success rate under the labels'
+    perturbations (each trial's ``perturbed_strict``): the mean rate of positive and negative
+    labels, agreement etc. of the label with "holds in at least half of them", and the ROC AUC
+    of robust epsilon for that."""
+    from scipy.stats import spearmanr
+
+    rate = np.array([np.mean(t["perturbed_strict"]) for t in stable])
+    robust_held = rate >= 0.5
+    varied = len(rate) > 2 and np.ptp(rate) > 0 and np.ptp(eps) > 0
+    rho = spearmanr(eps, rate).statistic if varied else float("nan")
+    return {"executions": len(stable[0]["perturbed_strict"]),
+            "rate_positive": float(rate[label].mean()) if label.any() else float("nan"),
+            "rate_negative": float(rate[~label].mean()) if (~label).any() else float("nan"),
+            "majority": agreement_table(label, robust_held, float(np.mean(label))),
+            "epsilon_auc": _auc(robust_held, eps), "spearman": float(rho)}
 
 
 def audit_source(source: str | Path) -> tuple[DatasetConfig, float | None]:
@@ -310,6 +342,15 @@ def report_markdown(r: dict) -> list[str]:
               "| threshold δ | agreement (strict) | precision | recall |", "|---|---|---|---|"]
     lines += [f"| {d} | {_pct(a['agreement'])} | {_pct(a['precision'])} | {_pct(a['recall'])} |"
               for d, a in r["by_threshold"].items()]
+    if "perturbed" in r:
+        pr = r["perturbed"]
+        lines += ["", f"Under the labels' own perturbations ({pr['executions']} executions per "
+                  f"grasp): positive labels held in {pr['rate_positive']:.1%} of them, negative "
+                  f"ones in {pr['rate_negative']:.1%}; against \"held in at least half\" the "
+                  f"labels agree on {_pct(pr['majority']['agreement'])} (precision "
+                  f"{_pct(pr['majority']['precision'])}, recall "
+                  f"{_pct(pr['majority']['recall'])}); robust epsilon ROC AUC "
+                  f"{pr['epsilon_auc']:.3f}, Spearman {pr['spearman']:.3f} with the rate."]
     lines += ["", "| family | trials | labelled positive | held | agreement (strict) |",
               "|---|---|---|---|---|"]
     lines += [f"| {f} | {a['trials']} | {a['label_positive']} | {a['held']} | "

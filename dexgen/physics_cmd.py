@@ -17,7 +17,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         audit = load_config(AuditConfig, args.config) if args.config else AuditConfig()
         over = {k: v for k, v in (("objects", args.objects), ("grasps", args.grasps),
-                                  ("seed", args.seed)) if v is not None}
+                                  ("seed", args.seed),
+                                  ("perturbed", args.perturbed)) if v is not None}
         physics = audit.physics
         if args.grip_force is not None:
             physics = dataclasses.replace(physics, grip_force=args.grip_force)
@@ -45,6 +46,8 @@ def register(sub) -> None:
     pc.add_argument("--objects", type=int, default=None, help="objects to audit (default 20)")
     pc.add_argument("--grasps", type=int, default=None, help="grasps per object (default 25)")
     pc.add_argument("--seed", type=int, default=None)
+    pc.add_argument("--perturbed", type=int, default=None, help="per grasp, this many more "
+                    "executions under the labels' pose and friction perturbations (default 0)")
     pc.add_argument("--grip-force", type=float, default=None, help="N (default 20)")
     pc.add_argument("--protocol", choices=("default", "fast"), default=None)
     pc.add_argument("--workers", type=int, default=2)

@@ -51,8 +51,11 @@ class LogProgress:
         eta = (f", eta {(self.total - self.n) / rate:.0f} s"
                if self.total and rate > 0 and self.n < self.total else "")
         extra = f", {self.postfix}" if self.postfix else ""
-        log.info("%s: %d/%d %s%s in %.0f s, %.1f %s/s%s%s", self.desc, self.n, self.total,
-                 self.unit, share, elapsed, rate, self.unit, eta, extra)
+        # slow work (a few objects a minute) as seconds per item rather than "0.0 obj/s"
+        speed = (f"{rate:.1f} {self.unit}/s" if rate >= 1 or self.n == 0
+                 else f"{1 / rate:.1f} s/{self.unit}")
+        log.info("%s: %d/%d %s%s in %.0f s, %s%s%s", self.desc, self.n, self.total,
+                 self.unit, share, elapsed, speed, eta, extra)
 
     def __enter__(self) -> LogProgress:
         return self

@@ -125,19 +125,34 @@ def perturb_grasps(centers: np.ndarray, axes: np.ndarray, mu: float, rng: np.ran
     Returns centres (G S, 3), axes (G S, 3) and frictions (G S,), grasp-major.
     """
     g, s = len(centers), cfg.num_samples
-    R_OG = grasp_rotations(axes)
-    dR_o = Rotation.from_rotvec(rng.normal(0, cfg.obj_rot_sigma, (g * s, 3))).as_matrix()
-    dt_o = rng.normal(0, cfg.obj_trans_sigma, (g * s, 3))
-    dR_g = Rotation.from_rotvec(rng.normal(0, cfg.grasp_rot_sigma, (g * s, 3))).as_matrix()
-    dt_g = rng.normal(0, cfg.grasp_trans_sigma, (g * s, 3))
-    mu_s = np.clip(rng.normal(mu, cfg.friction_sigma, g * s), 0.0, None)
-    R = np.repeat(R_OG, s, axis=0)
-    cc = np.repeat(np.asarray(centers, dtype=np.float64), s, axis=0)
+    X_OG = np.tile(np.eye(4), (g, 1, 1))
+    X_OG[:, :3, :3] = grasp_rotations(axes)
+    X_OG[:, :3, 3] = centers
+    X_new, mu_s = perturb_poses(X_OG, mu, s, rng, cfg)
+    return X_new[:, :3, 3], X_new[:, :3, 0], mu_s
+
+
+def perturb_poses(X_OG: np.ndarray, mu: float, count: int, rng: np.random.Generator,
+                  cfg: RobustConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` perturbed copies of each grasp pose X_OG (G, 4, 4), seen from the perturbed
+    object, and their frictions: X_O'G' (G count, 4, 4) and mu' (G count,), grasp-major.
+
+    X_O'G' = dX_obj^-1 X_OG dX_grip: R' = dR_o^T R dR_g, t' = dR_o^T (R dt_g + t - dt_o).
+    """
+    X_OG = np.asarray(X_OG, dtype=np.float64).reshape(-1, 4, 4)
+    n = len(X_OG) * count
+    dR_o = Rotation.from_rotvec(rng.normal(0, cfg.obj_rot_sigma, (n, 3))).as_matrix()
+    dt_o = rng.normal(0, cfg.obj_trans_sigma, (n, 3))
+    dR_g = Rotation.from_rotvec(rng.normal(0, cfg.grasp_rot_sigma, (n, 3))).as_matrix()
+    dt_g = rng.normal(0, cfg.grasp_trans_sigma, (n, 3))
+    mu_s = np.clip(rng.normal(mu, cfg.friction_sigma, n), 0.0, None)
+    R = np.repeat(X_OG[:, :3, :3], count, axis=0)
+    t = np.repeat(X_OG[:, :3, 3], count, axis=0)
     dR_oT = np.swapaxes(dR_o, -1, -2)
-    # X_O'G' = dX_obj^-1 X_OG dX_grip: R' = dR_o^T R dR_g, t' = dR_o^T (R dt_g + c - dt_o).
-    R_new = dR_oT @ R @ dR_g
-    t_new = np.einsum("nij,nj->ni", dR_oT, np.einsum("nij,nj->ni", R, dt_g) + cc - dt_o)
-    return t_new, R_new[:, :, 0], mu_s
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, :3, :3] = dR_oT @ R @ dR_g
+    out[:, :3, 3] = np.einsum("nij,nj->ni", dR_oT, np.einsum("nij,nj->ni", R, dt_g) + t - dt_o)
+    return out, mu_s
 
 
 def robust_epsilon(caster: MeshRayCaster, centers: np.ndarray, axes: np.ndarray, mu: float,

@@ -127,3 +127,10 @@ def test_progress_lines_in_a_log(caplog):
         quiet.close()
         quiet.close()
     assert len([r for r in caplog.records if r.name == "progress"]) == 1
+    slow = LogProgress(4, "physics", "obj", interval_s=3600.0)
+    slow.t0 -= 60.0  # one object done after a minute: a rate in seconds per object
+    slow.update()
+    with caplog.at_level(logging.INFO, logger="progress"):
+        caplog.clear()
+        slow.close()
+    assert "60.0 s/obj" in caplog.records[-1].getMessage()

@@ -126,7 +126,7 @@ def test_physics_check_report_matches_its_trials(tmp_path):
     generate_meshes(tmp_path / "meshes", 2, seed=3, family="convex")
     assert main(["physics-check", str(tmp_path / "meshes"), "--out", str(tmp_path / "audit"),
                  "--objects", "2", "--grasps", "6", "--workers", "1",
-                 "--protocol", "fast"]) == 0
+                 "--protocol", "fast", "--perturbed", "2"]) == 0
     report = json.loads((tmp_path / "audit" / "report.json").read_text())
     trials = [t for o in json.loads((tmp_path / "audit" / "trials.json").read_text())["objects"]
               for t in o["trials"]]
@@ -139,6 +139,11 @@ def test_physics_check_report_matches_its_trials(tmp_path):
     assert c["tp"] == sum(t["label"] and s for t, s in zip(stable, strict))
     assert report["pushing_allowed"]["confusion"]["tp"] == sum(
         t["label"] and t["held"] for t in stable)
+    # the perturbed executions: two per trial, summarised as rates of each label class
+    assert all(len(t["perturbed_strict"]) == 2 for t in trials)
+    rates = [np.mean(t["perturbed_strict"]) for t in stable if t["label"]]
+    if rates:
+        assert report["perturbed"]["rate_positive"] == pytest.approx(np.mean(rates))
     for name in ("report.md", "audit.png", "trials.png"):
         assert (tmp_path / "audit" / name).stat().st_size > 0
     # no collision-free label had the hand touch the object or the table on the way in
