@@ -132,8 +132,9 @@ def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -
             prng = np.random.default_rng(np.random.SeedSequence(
                 [audit.seed, zlib.crc32(entry.id.encode("utf-8")), 0xA0D17, k, g]))
             X_s, mu_s = perturb_poses(X_OG, state.mu, audit.perturbed, prng, lc.robust)
-            extra["perturbed_strict"] = [scene.trial(state.X_WO, X, m).strict
-                                         for X, m in zip(X_s, mu_s)]
+            runs = [scene.trial(state.X_WO, X, m) for X, m in zip(X_s, mu_s)]
+            extra["perturbed_held"] = [r.held for r in runs]
+            extra["perturbed_strict"] = [r.strict for r in runs]
         out["trials"].append({
             "object": entry.id, "family": out["family"], "pose": k, "grasp": g,
             "robust_epsilon": float(labels.robust.robust_epsilon[g]),
@@ -230,21 +231,26 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
 
 
 def perturbed_summary(stable: list[dict], label: np.ndarray, eps: np.ndarray) -> dict:
-    """Robust epsilon and the labels against the physical success rate under the labels'
-    perturbations (each trial's ``perturbed_strict``): the mean rate of positive and negative
-    labels, agreement etc. of the label with "holds in at least half of them", and the ROC AUC
-    of robust epsilon for that."""
+    """Robust epsilon and the labels against the physical success rates under the labels'
+    perturbations (each trial's ``perturbed_held`` and ``perturbed_strict``), counted with pushing
+    allowed (``held``: what robust epsilon, which ignores collisions, claims) and strictly: per
+    counting the mean rate of positive and negative labels, the label's agreement etc. with "holds
+    in at least half of them", robust epsilon's ROC AUC for that and its Spearman correlation with
+    the rate."""
     from scipy.stats import spearmanr
 
-    rate = np.array([np.mean(t["perturbed_strict"]) for t in stable])
-    robust_held = rate >= 0.5
-    varied = len(rate) > 2 and np.ptp(rate) > 0 and np.ptp(eps) > 0
-    rho = spearmanr(eps, rate).statistic if varied else float("nan")
-    return {"executions": len(stable[0]["perturbed_strict"]),
+    out: dict = {"executions": len(stable[0]["perturbed_strict"])}
+    for counting in ("held", "strict"):
+        rate = np.array([np.mean(t[f"perturbed_{counting}"]) for t in stable])
+        majority = rate >= 0.5
+        varied = len(rate) > 2 and np.ptp(rate) > 0 and np.ptp(eps) > 0
+        out[counting] = {
             "rate_positive": float(rate[label].mean()) if label.any() else float("nan"),
             "rate_negative": float(rate[~label].mean()) if (~label).any() else float("nan"),
-            "majority": agreement_table(label, robust_held, float(np.mean(label))),
-            "epsilon_auc": _auc(robust_held, eps), "spearman": float(rho)}
+            "majority": agreement_table(label, majority, float(np.mean(label))),
+            "epsilon_auc": _auc(majority, eps),
+            "spearman": float(spearmanr(eps, rate).statistic) if varied else float("nan")}
+    return out
 
 
 def audit_source(source: str | Path) -> tuple[DatasetConfig, float | None]:
@@ -345,12 +351,16 @@ def report_markdown(r: dict) -> list[str]:
     if "perturbed" in r:
         pr = r["perturbed"]
         lines += ["", f"Under the labels' own perturbations ({pr['executions']} executions per "
-                  f"grasp): positive labels held in {pr['rate_positive']:.1%} of them, negative "
-                  f"ones in {pr['rate_negative']:.1%}; against \"held in at least half\" the "
-                  f"labels agree on {_pct(pr['majority']['agreement'])} (precision "
-                  f"{_pct(pr['majority']['precision'])}, recall "
-                  f"{_pct(pr['majority']['recall'])}); robust epsilon ROC AUC "
-                  f"{pr['epsilon_auc']:.3f}, Spearman {pr['spearman']:.3f} with the rate."]
+                  "grasp):", "",
+                  "| counting | held, positive labels | held, negative labels | agreement with "
+                  "\"held in at least half\" | precision | recall | robust-ε AUC | Spearman |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name, key in (("pushing allowed", "held"), ("strict", "strict")):
+            a = pr[key]
+            m = a["majority"]
+            lines.append(f"| {name} | {a['rate_positive']:.1%} | {a['rate_negative']:.1%} | "
+                         f"{_pct(m['agreement'])} | {_pct(m['precision'])} | "
+                         f"{_pct(m['recall'])} | {a['epsilon_auc']:.3f} | {a['spearman']:.3f} |")
     lines += ["", "| family | trials | labelled positive | held | agreement (strict) |",
               "|---|---|---|---|---|"]
     lines += [f"| {f} | {a['trials']} | {a['label_positive']} | {a['held']} | "

@@ -140,10 +140,12 @@ def test_physics_check_report_matches_its_trials(tmp_path):
     assert report["pushing_allowed"]["confusion"]["tp"] == sum(
         t["label"] and t["held"] for t in stable)
     # the perturbed executions: two per trial, summarised as rates of each label class
-    assert all(len(t["perturbed_strict"]) == 2 for t in trials)
-    rates = [np.mean(t["perturbed_strict"]) for t in stable if t["label"]]
+    assert all(len(t["perturbed_strict"]) == len(t["perturbed_held"]) == 2 for t in trials)
+    assert all(h or not s for t in trials for h, s in zip(t["perturbed_held"],
+                                                          t["perturbed_strict"]))
+    rates = [np.mean(t["perturbed_held"]) for t in stable if t["label"]]
     if rates:
-        assert report["perturbed"]["rate_positive"] == pytest.approx(np.mean(rates))
+        assert report["perturbed"]["held"]["rate_positive"] == pytest.approx(np.mean(rates))
     for name in ("report.md", "audit.png", "trials.png"):
         assert (tmp_path / "audit" / name).stat().st_size > 0
     # no collision-free label had the hand touch the object or the table on the way in
