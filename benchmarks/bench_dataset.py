@@ -15,9 +15,9 @@ import time
 from pathlib import Path
 
 from dexgen.config import load_config
+from dexgen.files import sha256_file
 from dexgen.pipeline import STAGES, DatasetConfig, generate_dataset
 from dexgen.procedural import generate_meshes
-from dexgen.shards import sha256_file
 
 
 def main() -> None:

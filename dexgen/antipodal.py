@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import trimesh
 
+from .config import NON_NEGATIVE, Range
 from .mechanics.contacts import tangent_basis
 from .raycast import MeshRayCaster
 
@@ -38,14 +40,14 @@ RAY_OFFSET = 1e-7
 class AntipodalConfig:
     """Antipodal sampling (defaults as Dex-Net 2.0)."""
 
-    num_grasps: int = 100
-    sampling_friction: float = 0.6
-    min_contact_dist: float = 0.0025
-    surface_points: int = 500
-    directions_per_point: int = 2
-    max_rounds: int = 8
-    dedup_dist: float = 0.0025
-    dedup_alpha: float = 0.005
+    num_grasps: Annotated[int, Range(ge=1, le=100_000)] = 100
+    sampling_friction: Annotated[float, NON_NEGATIVE] = 0.6
+    min_contact_dist: Annotated[float, NON_NEGATIVE] = 0.0025
+    surface_points: Annotated[int, Range(ge=1, le=1_000_000)] = 500
+    directions_per_point: Annotated[int, Range(ge=1, le=1000)] = 2
+    max_rounds: Annotated[int, Range(ge=1, le=1000)] = 8
+    dedup_dist: Annotated[float, NON_NEGATIVE] = 0.0025
+    dedup_alpha: Annotated[float, NON_NEGATIVE] = 0.005
 
 
 @dataclass(frozen=True)

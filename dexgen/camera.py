@@ -5,20 +5,23 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+
+from .config import POSITIVE, Range
 
 
 @dataclass(frozen=True)
 class Intrinsics:
     """fx, fy, cx, cy in pixels; width, height in pixels. Default: a Primesense Carmine."""
 
-    fx: float = 525.0
-    fy: float = 525.0
-    cx: float = 319.5
-    cy: float = 239.5
-    width: int = 640
-    height: int = 480
+    fx: Annotated[float, POSITIVE] = 525.0
+    fy: Annotated[float, POSITIVE] = 525.0
+    cx: Annotated[float, Range(ge=-1e5, le=1e5)] = 319.5
+    cy: Annotated[float, Range(ge=-1e5, le=1e5)] = 239.5
+    width: Annotated[int, Range(ge=1, le=100_000)] = 640
+    height: Annotated[int, Range(ge=1, le=100_000)] = 480
 
     def __post_init__(self) -> None:
         if self.fx <= 0 or self.fy <= 0 or self.width <= 0 or self.height <= 0:

@@ -16,11 +16,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import time
 
 from . import __version__, meshes_cmd, physics_cmd
 from .command import command_parser, fail, run_command
+from .workers import process_pool
 
 log = logging.getLogger("dexgen")
 
@@ -39,6 +41,10 @@ def _cmd_quality(args: argparse.Namespace) -> int:
         return _fail(f"cannot read {source}: {exc.strerror}")
     except json.JSONDecodeError as exc:
         return _fail(f"{source} is not valid JSON: {exc}")
+    except RecursionError:
+        return _fail(f"{source}: nested too deeply to be a grasp")
+    except UnicodeDecodeError as exc:
+        return _fail(f"{source} is not UTF-8 text ({exc.reason})")
     t0 = time.perf_counter()
     try:
         grasps = parse_grasps(data)
@@ -47,8 +53,20 @@ def _cmd_quality(args: argparse.Namespace) -> int:
     results = evaluate_grasps(grasps, workers=args.workers)
     log.info("evaluated %d grasps in %.2f s", len(results), time.perf_counter() - t0)
     out = results if isinstance(data, list) else results[0]
-    sys.stdout.write(json.dumps(out, indent=args.indent) + "\n")
+    # strict JSON: a measure that is undefined for a grasp (NaN, infinite) is written as null
+    sys.stdout.write(json.dumps(_finite_or_null(out), indent=args.indent, allow_nan=False)
+                     + "\n")
     return 0
+
+
+def _finite_or_null(v):
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite_or_null(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite_or_null(x) for x in v]
+    return v
 
 
 def _cmd_show_state(args: argparse.Namespace) -> int:
@@ -130,7 +148,6 @@ def _label_stats_job(args):
 
 
 def _cmd_label_stats(args: argparse.Namespace) -> int:
-    from concurrent.futures import ProcessPoolExecutor
 
     from tqdm import tqdm
 
@@ -141,7 +158,7 @@ def _cmd_label_stats(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as exc:
         return _fail(str(exc))
     jobs = [(args.mesh_dir, e, args.seed) for e in entries]
-    with ProcessPoolExecutor(args.workers) as pool:
+    with process_pool(args.workers) as pool:
         rows = list(tqdm(pool.map(_label_stats_job, jobs), total=len(jobs), desc="label",
                          unit="obj", disable=None))
     n = sum(r["datapoints"] for r in rows)

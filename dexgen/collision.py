@@ -13,10 +13,12 @@ For an object resting in a stable pose ``X_WO`` on the table:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import trimesh
 
+from .config import NON_NEGATIVE, POSITIVE, Range
 from .gripper import GripperCollider, GripperConfig
 from .transforms import make_pose, rotate_vectors, transform_points
 
@@ -25,13 +27,14 @@ from .transforms import make_pose, rotate_vectors, transform_points
 class CollisionConfig:
     """The table-parallel filter and the approach sweep (angles in degrees, lengths in m)."""
 
-    parallel_tolerance_deg: float = 5.0
-    approach_angles_deg: tuple[float, ...] = (0.0, -5.0, 5.0, -10.0, 10.0)
-    approach_dist: float = 0.1
-    approach_step: float = 0.005
+    parallel_tolerance_deg: Annotated[float, Range(ge=0.0, le=90.0)] = 5.0
+    approach_angles_deg: Annotated[tuple[float, ...], Range(ge=-90.0, le=90.0)] = (
+        0.0, -5.0, 5.0, -10.0, 10.0)
+    approach_dist: Annotated[float, NON_NEGATIVE] = 0.1
+    approach_step: Annotated[float, POSITIVE] = 0.005
     #: A clearance margin (m): the gripper's boxes grown by this on every side for the sweep, so
     #: a grasp whose gripper passes closer than it to the object or the table is not clear.
-    clearance: float = 0.0
+    clearance: Annotated[float, NON_NEGATIVE] = 0.0
 
 
 def table_parallel(axes_W: np.ndarray, tolerance_deg: float) -> np.ndarray:

@@ -12,6 +12,7 @@ output it produced.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -25,6 +26,42 @@ class ConfigError(ValueError):
     """A config file is malformed; the message names the file and the key."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The allowed values of a number, declared beside its field as
+    ``Annotated[float, Range(gt=0)]`` and checked when a config is loaded (each element of a
+    tuple; ``None`` of an optional field passes). Every float must also be finite unless
+    ``finite`` is false (a bound may then be ``inf``)."""
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    finite: bool = True
+
+    def describe(self) -> str:
+        low = (f">= {self.ge:g}" if self.ge is not None else
+               f"> {self.gt:g}" if self.gt is not None else "")
+        high = (f"<= {self.le:g}" if self.le is not None else
+                f"< {self.lt:g}" if self.lt is not None else "")
+        return " and ".join(p for p in (low, high) if p) or "finite"
+
+    def allows(self, v: float) -> bool:
+        if self.finite and not math.isfinite(v):
+            return False
+        return not ((self.ge is not None and not v >= self.ge)
+                    or (self.gt is not None and not v > self.gt)
+                    or (self.le is not None and not v <= self.le)
+                    or (self.lt is not None and not v < self.lt))
+
+
+#: Common ranges.
+POSITIVE = Range(gt=0.0)
+NON_NEGATIVE = Range(ge=0.0)
+FRACTION = Range(ge=0.0, le=1.0)
+AT_LEAST_ONE = Range(ge=1)
+
+
 def _type_name(tp) -> str:
     return getattr(tp, "__name__", str(tp))
 
@@ -32,6 +69,11 @@ def _type_name(tp) -> str:
 def _convert(value, tp, where: str, source: str):
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
+    if origin is typing.Annotated:
+        out = _convert(value, args[0], where, source)
+        for rule in (a for a in args[1:] if isinstance(a, Range)):
+            _check_range(out, rule, where, source)
+        return out
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -60,6 +102,8 @@ def _convert(value, tp, where: str, source: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: '{where}' must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{source}: '{where}' must be a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -68,11 +112,22 @@ def _convert(value, tp, where: str, source: str):
     raise ConfigError(f"{source}: '{where}': unsupported type {_type_name(tp)}")
 
 
+def _check_range(value, rule: Range, where: str, source: str) -> None:
+    """Raise ConfigError unless ``value`` (a number, a tuple of numbers or None) is in
+    ``rule``."""
+    if value is None:
+        return
+    for i, v in enumerate(value if isinstance(value, tuple) else (value,)):
+        if not rule.allows(v):
+            at = f"{where}[{i}]" if isinstance(value, tuple) else where
+            raise ConfigError(f"{source}: '{at}' must be {rule.describe()}, got {v!r}")
+
+
 def _build(cls, data, where: str, source: str):
     prefix = f"{where}." if where else ""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: '{where or '<top>'}' must be a mapping, got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls, include_extras=True)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in data:
         if key not in names:
@@ -96,6 +151,19 @@ def _build(cls, data, where: str, source: str):
 def from_dict(cls, data: dict, source: str = "<config>"):
     """Build dataclass ``cls`` from a mapping holding what differs from its defaults."""
     return _build(cls, data, "", source)
+
+
+def with_overrides(cfg, overrides: dict, source: str = "command line"):
+    """``cfg`` with the nested ``overrides`` (e.g. ``{"physics": {"grip_force": 10.0}}``, the
+    values of command-line flags) applied and checked as a loaded file's values are: a
+    :class:`ConfigError` names ``source`` and the key path."""
+    def merge(base: dict, over: dict) -> dict:
+        out = dict(base)
+        for key, value in over.items():
+            out[key] = (merge(base.get(key) or {}, value) if isinstance(value, dict)
+                        else value)
+        return out
+    return from_dict(type(cfg), merge(to_dict(cfg), overrides), source)
 
 
 def load_config(cls, path: str | Path):

@@ -4,10 +4,12 @@ under a real name (a rename within one folder is atomic on POSIX file systems).
 
 ``atomic_path`` serves writers that take a path (h5py, ``torch.save``, ``np.savez`` with a file
 handle); ``write_text`` and ``write_json`` cover text. A failed write removes its temporary file.
+``sha256_file`` is the checksum every manifest records and every reader verifies.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Iterator
@@ -56,3 +58,12 @@ def read_json(path: str | Path, what: str = "manifest", hint: str = ""):
                                 + (f"; {hint}" if hint else "")) from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: corrupted {what} ({exc})") from None
+
+
+def sha256_file(path: str | Path) -> str:
+    """The hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

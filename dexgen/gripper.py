@@ -14,11 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import fcl
 import numpy as np
 import trimesh
 
+from .config import NON_NEGATIVE, POSITIVE
 from .transforms import make_pose
 
 
@@ -26,10 +28,10 @@ from .transforms import make_pose
 class GripperConfig:
     """A parallel-jaw gripper; default the Dex-Net 2.0 (ABB YuMi-like) gripper, metres."""
 
-    max_width: float = 0.05
-    jaw_size: tuple[float, float, float] = (0.005, 0.02, 0.03)
-    tip_depth: float = 0.005
-    palm_size: tuple[float, float, float] = (0.07, 0.03, 0.02)  # along x, y, z
+    max_width: Annotated[float, POSITIVE] = 0.05
+    jaw_size: Annotated[tuple[float, float, float], POSITIVE] = (0.005, 0.02, 0.03)
+    tip_depth: Annotated[float, NON_NEGATIVE] = 0.005
+    palm_size: Annotated[tuple[float, float, float], POSITIVE] = (0.07, 0.03, 0.02)  # along x, y, z
     #: Optional gripper mesh (overrides the boxes) and its pose in the grasp frame (row-major 4x4).
     mesh_file: str | None = None
     mesh_pose: tuple[float, ...] = field(default=tuple(np.eye(4).ravel().tolist()))

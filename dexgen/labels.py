@@ -26,13 +26,14 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import trimesh
 
 from .antipodal import AntipodalConfig, Grasps, sample_antipodal
 from .collision import CollisionConfig, approach_clear, collision_free
-from .config import ConfigError, from_dict
+from .config import NON_NEGATIVE, ConfigError, from_dict
 from .gripper import GripperConfig
 from .objects import GraspObject
 from .robust import RobustConfig, RobustLabels, robust_epsilon
@@ -50,9 +51,9 @@ class LabelConfig:
     robust: RobustConfig = field(default_factory=RobustConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     #: The friction of the dataset's robust epsilon (the state sampler's mean).
-    friction: float = 0.5
+    friction: Annotated[float, NON_NEGATIVE] = 0.5
     #: A grasp is positive when its robust epsilon exceeds this (and it is collision-free).
-    threshold: float = 0.002
+    threshold: Annotated[float, NON_NEGATIVE] = 0.002
 
 
 def is_positive(robust_eps: np.ndarray, collision_free: np.ndarray | None,

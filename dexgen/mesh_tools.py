@@ -8,8 +8,8 @@ import shutil
 from pathlib import Path
 
 from . import __version__
-from .files import read_json, write_json
-from .meshes import MANIFEST, sha256_file
+from .files import read_json, sha256_file, write_json
+from .meshes import MANIFEST
 
 log = logging.getLogger(__name__)
 

@@ -10,19 +10,19 @@ One bad file never stops an import: :func:`import_meshes` records it with the re
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import trimesh
 
 from . import __version__
-from .config import to_dict
-from .files import atomic_path, read_json, write_json
+from .config import FRACTION, NON_NEGATIVE, POSITIVE, Range, to_dict
+from .files import atomic_path, read_json, sha256_file, write_json
+from .workers import process_pool
 
 log = logging.getLogger(__name__)
 
@@ -40,14 +40,20 @@ class MeshConfig:
     """Mesh intake: scaling and stable poses."""
 
     #: Scale so that the smallest extent is this many metres; null keeps the file's scale.
-    target_min_extent: float | None = 0.04
+    target_min_extent: Annotated[float | None, POSITIVE] = 0.04
     #: Stable poses with a lower probability are dropped.
-    min_stable_probability: float = 0.01
+    min_stable_probability: Annotated[float, FRACTION] = 0.01
     #: Holes with at most this many boundary edges are filled.
-    max_hole_edges: int = 64
+    max_hole_edges: Annotated[int, NON_NEGATIVE] = 64
     #: Release every stable pose in MuJoCo (extra [physics]) and drop those that turn more
     #: than ``dexgen.physics.PhysicsConfig.unstable_deg`` while settling.
     settle_check: bool = False
+    #: A mesh with more faces is decimated (quadric, fast-simplification) to this many before
+    #: anything else: the cost of intake and of every later ray cast stays bounded.
+    max_faces: Annotated[int, Range(ge=100, le=10_000_000)] = 200_000
+    #: Stable poses are computed on the convex hull; a hull with more vertices is decimated to
+    #: about this many first (trimesh's method costs about the square of the hull's size).
+    max_hull_vertices: Annotated[int, Range(ge=8, le=20_000)] = 1000
 
 
 @dataclass(frozen=True)
@@ -79,14 +85,6 @@ class MeshEntry:
                    float(d["scale"]), float(d["volume"]), tuple(d["extents"]),
                    np.asarray(d["stable_poses"], dtype=np.float64).reshape(-1, 4, 4),
                    np.asarray(d["stable_probabilities"], dtype=np.float64))
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
@@ -189,25 +187,56 @@ def canonicalize(
     return m, scale
 
 
-def stable_poses(mesh: trimesh.Trimesh, min_probability: float) -> tuple[np.ndarray, np.ndarray]:
+def decimate(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
+    """The mesh itself when it has at most ``max_faces`` faces, else its quadric decimation to
+    about that many (fast-simplification); a failure is a :class:`MeshError`."""
+    if len(mesh.faces) <= max_faces:
+        return mesh
+    import fast_simplification
+
+    n = len(mesh.faces)
+    try:
+        v, f = fast_simplification.simplify(np.asarray(mesh.vertices, np.float32),
+                                            np.asarray(mesh.faces, np.int32),
+                                            target_reduction=1.0 - max_faces / n)
+    except Exception as exc:  # noqa: BLE001 - the C extension raises several kinds
+        raise MeshError(f"{n} faces (limit max_faces {max_faces}) and decimation failed "
+                        f"({type(exc).__name__}: {exc})") from None
+    log.info("decimated %d faces to %d (max_faces %d)", n, len(f), max_faces)
+    return trimesh.Trimesh(np.asarray(v, np.float64), np.asarray(f), process=False)
+
+
+def stable_poses(mesh: trimesh.Trimesh, min_probability: float,
+                 max_hull_vertices: int = 1000) -> tuple[np.ndarray, np.ndarray]:
     """Resting poses X_WO (P, 4, 4) on the table z = 0 and their probabilities (P,), the poses
-    below ``min_probability`` dropped and the rest sorted by probability."""
-    transforms, probs = mesh.compute_stable_poses(center_mass=mesh.center_mass, sigma=0.0,
+    below ``min_probability`` dropped and the rest sorted by probability. A convex hull of more
+    than ``max_hull_vertices`` vertices is decimated first (then each pose is shifted so that
+    the mesh itself rests on z = 0)."""
+    hull = mesh.convex_hull
+    bounded = len(hull.vertices) > max_hull_vertices
+    if bounded:
+        small = decimate(hull, max(4, 2 * max_hull_vertices - 4))
+        hull = trimesh.convex.convex_hull(small.vertices)
+    transforms, probs = hull.compute_stable_poses(center_mass=mesh.center_mass, sigma=0.0,
                                                   n_samples=1, threshold=0.0)
+    transforms = np.asarray(transforms, dtype=np.float64)
+    if bounded and len(transforms):
+        z = np.einsum("pj,nj->pn", transforms[:, 2, :3], mesh.vertices).min(axis=1)
+        transforms[:, 2, 3] = -z
     keep = probs >= min_probability
     order = np.argsort(-probs[keep], kind="stable")
-    return np.asarray(transforms)[keep][order], np.asarray(probs)[keep][order]
+    return transforms[keep][order], np.asarray(probs)[keep][order]
 
 
 def process_mesh(mesh: trimesh.Trimesh, cfg: MeshConfig) -> tuple[trimesh.Trimesh, float,
                                                                  np.ndarray, np.ndarray]:
-    """Clean, canonicalise and scale a mesh and compute its stable poses."""
-    clean = clean_mesh(mesh, cfg.max_hole_edges)
+    """Bound its size, clean, canonicalise and scale a mesh and compute its stable poses."""
+    clean = clean_mesh(decimate(mesh, cfg.max_faces), cfg.max_hole_edges)
     canon, scale = canonicalize(clean, cfg.target_min_extent)
     # Meshes are stored as float32 PLY: compute everything from exactly what will be stored.
     canon = trimesh.Trimesh(canon.vertices.astype(np.float32).astype(np.float64), canon.faces,
                             process=False)
-    poses, probs = stable_poses(canon, cfg.min_stable_probability)
+    poses, probs = stable_poses(canon, cfg.min_stable_probability, cfg.max_hull_vertices)
     if len(poses) == 0:
         raise MeshError(f"no stable pose with probability >= {cfg.min_stable_probability}")
     return canon, scale, poses, probs
@@ -274,7 +303,7 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
     t0 = time.perf_counter()
     with progress_bar(len(jobs), desc, "mesh") as bar:
         if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            with process_pool(workers) as pool:
                 results = pool.map(job, jobs, chunksize=1)
                 for ok, bad in results:
                     (entries.append(ok) if ok else rejected.append(bad))

@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 
+from .config import NON_NEGATIVE, Range
 from .image_sampler.depth_image import check_depth_image, inpaint_depth
 from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
 from .labels import LabelConfig, grasp_outcomes
@@ -41,9 +43,9 @@ class OnPolicyConfig:
     """Image-sampled datapoints per view (see the module docstring)."""
 
     #: Candidates drawn and labelled per view (the sampler's num_samples); 0: none.
-    per_view: int = 0
+    per_view: Annotated[int, Range(ge=0, le=100_000)] = 0
     #: On the first this many views of each stable pose (each row costs ~10 ms on one core).
-    views_per_pose: int = 1
+    views_per_pose: Annotated[int, NON_NEGATIVE] = 1
     #: The image noise the sampler sees (the sensor model by default).
     noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
     #: The image sampler; its gripper is always the labels' gripper.

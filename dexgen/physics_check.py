@@ -25,13 +25,14 @@ import logging
 import math
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
 from .collision import approach_clear, approach_frames
+from .config import AT_LEAST_ONE, NON_NEGATIVE, Range
 from .files import read_json
 from .labels import is_positive, label_object
 from .meshes import MeshEntry
@@ -41,6 +42,7 @@ from .robust import perturb_poses
 from .stats import wilson_interval
 from .transforms import invert, rotate_vectors, transform_points
 from .unit import DatasetConfig, dataset_config, unit_seed
+from .workers import process_pool
 
 log = logging.getLogger(__name__)
 
@@ -54,13 +56,13 @@ CACHE = ".physics"
 class AuditConfig:
     """What the audit samples and how it simulates."""
 
-    objects: int = 20
-    grasps: int = 25
-    seed: int = 0
+    objects: Annotated[int, AT_LEAST_ONE] = 20
+    grasps: Annotated[int, AT_LEAST_ONE] = 25
+    seed: Annotated[int, NON_NEGATIVE] = 0
     #: Per audited grasp, this many more executions under the labels' own perturbations (object
     #: and gripper pose, friction; :func:`dexgen.robust.perturb_poses`): the physical
     #: counterpart of robust epsilon. 0: the nominal trial only.
-    perturbed: int = 0
+    perturbed: Annotated[int, Range(ge=0, le=1000)] = 0
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
 
@@ -286,7 +288,7 @@ def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | 
     results = []
     with progress_bar(len(jobs), "physics", "obj") as bar:
         if workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            with process_pool(workers) as pool:
                 for r in pool.map(audit_object, jobs, chunksize=1):
                     results.append(r)
                     bar.update()

@@ -9,9 +9,7 @@ from .command import fail
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from .config import ConfigError, load_config
+    from .config import ConfigError, load_config, with_overrides
     from .physics_check import AuditConfig, physics_check
 
     try:
@@ -19,12 +17,9 @@ def run(args: argparse.Namespace) -> int:
         over = {k: v for k, v in (("objects", args.objects), ("grasps", args.grasps),
                                   ("seed", args.seed),
                                   ("perturbed", args.perturbed)) if v is not None}
-        physics = audit.physics
-        if args.grip_force is not None:
-            physics = dataclasses.replace(physics, grip_force=args.grip_force)
-        if args.protocol is not None:
-            physics = dataclasses.replace(physics, protocol=args.protocol)
-        audit = dataclasses.replace(audit, physics=physics, **over)
+        physics = {k: v for k, v in (("grip_force", args.grip_force),
+                                     ("protocol", args.protocol)) if v is not None}
+        audit = with_overrides(audit, {**over, "physics": physics})
         report = physics_check(args.source, args.out, audit, args.workers)
     except (ConfigError, FileNotFoundError, ValueError, ImportError) as exc:
         return fail("dexgen", str(exc))

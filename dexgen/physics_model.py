@@ -8,10 +8,12 @@ import hashlib
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import trimesh
 
+from .config import NON_NEGATIVE, POSITIVE, Range
 from .gripper import GripperConfig, box_layout
 
 PROTOCOLS = ("default", "fast")
@@ -23,36 +25,36 @@ class PhysicsConfig:
 
     #: "default", or "fast" (coarser step, shorter settling, closing and shake).
     protocol: str = "default"
-    timestep: float = 0.001
-    density: float = 1000.0
-    grip_force: float = 20.0
+    timestep: Annotated[float, POSITIVE] = 0.001
+    density: Annotated[float, POSITIVE] = 1000.0
+    grip_force: Annotated[float, POSITIVE] = 20.0
     #: Torsional friction coefficient (m); None: the labels' 2/3 mu r with r = finger_radius.
-    torsion: float | None = None
-    finger_radius: float = 0.01
-    impratio: float = 10.0
-    settle_time: float = 0.6
-    unstable_deg: float = 5.0
-    approach_dist: float = 0.1
-    approach_speed: float = 0.25
+    torsion: Annotated[float | None, NON_NEGATIVE] = None
+    finger_radius: Annotated[float, POSITIVE] = 0.01
+    impratio: Annotated[float, POSITIVE] = 10.0
+    settle_time: Annotated[float, NON_NEGATIVE] = 0.6
+    unstable_deg: Annotated[float, NON_NEGATIVE] = 5.0
+    approach_dist: Annotated[float, NON_NEGATIVE] = 0.1
+    approach_speed: Annotated[float, POSITIVE] = 0.25
     #: At most this long at the end of the approach for the hand to settle on the grasp pose.
-    reach_time: float = 0.4
-    close_time: float = 0.3
-    lift_height: float = 0.15
-    lift_speed: float = 0.3
-    shake_amplitude: float = 0.02
-    shake_frequency: float = 2.0
-    shake_cycles: int = 1
-    hold_time: float = 0.2
-    success_lift: float = 0.1
-    hand_mass: float = 0.5
-    finger_mass: float = 0.05
-    hand_stiffness: float = 4000.0
-    hand_damping: float = 150.0
-    finger_damping: float = 40.0
+    reach_time: Annotated[float, NON_NEGATIVE] = 0.4
+    close_time: Annotated[float, NON_NEGATIVE] = 0.3
+    lift_height: Annotated[float, NON_NEGATIVE] = 0.15
+    lift_speed: Annotated[float, POSITIVE] = 0.3
+    shake_amplitude: Annotated[float, NON_NEGATIVE] = 0.02
+    shake_frequency: Annotated[float, POSITIVE] = 2.0
+    shake_cycles: Annotated[int, NON_NEGATIVE] = 1
+    hold_time: Annotated[float, NON_NEGATIVE] = 0.2
+    success_lift: Annotated[float, NON_NEGATIVE] = 0.1
+    hand_mass: Annotated[float, POSITIVE] = 0.5
+    finger_mass: Annotated[float, POSITIVE] = 0.05
+    hand_stiffness: Annotated[float, POSITIVE] = 4000.0
+    hand_damping: Annotated[float, POSITIVE] = 150.0
+    finger_damping: Annotated[float, POSITIVE] = 40.0
     #: A mesh counts as convex when its hull's volume is within this fraction of its own.
-    convex_tolerance: float = 0.01
-    coacd_threshold: float = 0.05
-    max_convex_hulls: int = 16
+    convex_tolerance: Annotated[float, NON_NEGATIVE] = 0.01
+    coacd_threshold: Annotated[float, POSITIVE] = 0.05
+    max_convex_hulls: Annotated[int, Range(ge=1, le=256)] = 16
 
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:

@@ -20,13 +20,13 @@ import logging
 import shutil
 import time
 import zipfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import numpy as np
 
 from .config import to_dict
-from .files import atomic_path, write_json
+from .files import atomic_path, sha256_file, write_json
 from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
@@ -45,6 +45,7 @@ from .shards import (
     write_views,
 )
 from .unit import STAGES, DatasetConfig, Unit, dataset_config, generate_unit, unit_seed
+from .workers import process_pool
 
 __all__ = ["STAGES", "DatasetConfig", "Unit", "dataset_config", "generate_dataset",
            "generate_unit", "unit_seed"]
@@ -121,7 +122,7 @@ def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: 
         for d, e, i in todo:
             finish(e, i, generate_unit(d, e, i, cfg))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             futures = {pool.submit(generate_unit, d, e, i, cfg): (e, i) for d, e, i in todo}
             for fut in as_completed(futures):
                 e, i = futures[fut]
@@ -196,6 +197,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
         flush()
     flush(final=True)
     write_views(out / VIEWS, view_rows)
+    views_sha = sha256_file(out / VIEWS)
     split = object_split([e.id for e in entries], cfg.seed, cfg.validation_fraction)
     val = set(split["validation"])
     for o in objects:
@@ -210,7 +212,8 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     manifest.update({"meshes_dir": cfg.meshes_dir, "datapoints": total, "positives": positives,
                      "positive_rate": positives / total if total else float("nan"),
                      "grasps": total_grasps, "images": image_offset, "shards": shards,
-                     "views_file": VIEWS, "objects": objects, "split": split,
+                     "views_file": VIEWS, "views_sha256": views_sha, "objects": objects,
+                     "split": split,
                      "stage_seconds": timings})
     write_manifest(out, manifest)
     return manifest

@@ -15,11 +15,13 @@ the axis is horizontal, cut ``crop_size`` x ``crop_size`` pixels, and resize to 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
 
 from .camera import Intrinsics
+from .config import Range
 from .transforms import invert, rotate_vectors, transform_points
 
 
@@ -27,9 +29,9 @@ from .transforms import invert, rotate_vectors, transform_points
 class ProjectionConfig:
     """Image grasps and crops."""
 
-    crop_size: int = 96
-    out_size: int = 32
-    max_axis_tilt_deg: float = 30.0
+    crop_size: Annotated[int, Range(ge=2, le=4096)] = 96
+    out_size: Annotated[int, Range(ge=2, le=1024)] = 32
+    max_axis_tilt_deg: Annotated[float, Range(ge=0.0, le=90.0)] = 30.0
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
+from .files import sha256_file
 from .meshes import (
     MeshConfig,
     MeshError,
@@ -30,7 +31,6 @@ from .meshes import (
     load_mesh_file,
     process_mesh,
     run_import,
-    sha256_file,
     write_entry,
 )
 from .procedural import _from_manifold

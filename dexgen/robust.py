@@ -27,11 +27,13 @@ of the perturbations. Measured on 12 procedural objects (1,045 table-parallel da
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .antipodal import close_jaws
+from .config import NON_NEGATIVE, POSITIVE, Range
 from .mechanics.contacts import ContactModel, primitive_wrenches, tangent_basis
 from .mechanics.soft_pair import epsilon_soft_pair
 from .raycast import MeshRayCaster
@@ -41,15 +43,15 @@ from .raycast import MeshRayCaster
 class RobustConfig:
     """Robust epsilon parameters (defaults as Dex-Net 2.0)."""
 
-    num_samples: int = 25
-    friction_sigma: float = 0.1
-    grasp_trans_sigma: float = 0.005
-    grasp_rot_sigma: float = 0.001
-    obj_trans_sigma: float = 0.01
-    obj_rot_sigma: float = 0.01
-    num_cone_faces: int = 8
-    finger_radius: float = 0.01
-    torque_scaling: float = 10.0
+    num_samples: Annotated[int, Range(ge=1, le=10_000)] = 25
+    friction_sigma: Annotated[float, NON_NEGATIVE] = 0.1
+    grasp_trans_sigma: Annotated[float, NON_NEGATIVE] = 0.005
+    grasp_rot_sigma: Annotated[float, NON_NEGATIVE] = 0.001
+    obj_trans_sigma: Annotated[float, NON_NEGATIVE] = 0.01
+    obj_rot_sigma: Annotated[float, NON_NEGATIVE] = 0.01
+    num_cone_faces: Annotated[int, Range(ge=3, le=64)] = 8
+    finger_radius: Annotated[float, NON_NEGATIVE] = 0.01
+    torque_scaling: Annotated[float, POSITIVE] = 10.0
     #: A perturbed grasp whose opened jaws (``opening / 2`` either side of its centre along the
     #: axis) would start inside the object lands on it and scores 0 (off: the jaws always close
     #: from outside, as Dex-Net's).

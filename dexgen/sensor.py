@@ -52,11 +52,13 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
 
 from .camera import Intrinsics
+from .config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, Range
 
 log = logging.getLogger(__name__)
 
@@ -69,40 +71,40 @@ class SensorConfig:
 
     #: Camera-projector baseline, m, projector along the camera's +x (Kinect v1: 7.5 cm,
     #: Khoshelham & Oude Elberink 2012).
-    baseline: float = 0.075
+    baseline: Annotated[float, POSITIVE] = 0.075
     #: Disparity steps per pixel (Kinect v1: 1/8 px, Khoshelham & Oude Elberink 2012; Konolige &
     #: Mihelich, "Technical description of Kinect calibration", ROS wiki); 0 = no quantisation.
-    disparity_steps_per_px: int = 8
+    disparity_steps_per_px: Annotated[int, AT_LEAST_ONE] = 8
     #: Axial noise constant term, m (Nguyen, Izadi & Lovell 2012, eq. for 10-60 deg).
-    axial_a: float = 0.0012
+    axial_a: Annotated[float, NON_NEGATIVE] = 0.0012
     #: Axial noise quadratic coefficient, m / m^2 (ibid.).
-    axial_b: float = 0.0019
+    axial_b: Annotated[float, NON_NEGATIVE] = 0.0019
     #: Depth of the axial noise minimum, m (ibid.).
-    axial_z0: float = 0.4
+    axial_z0: Annotated[float, NON_NEGATIVE] = 0.4
     #: Steep-angle axial term coefficient, m^1.5: c / sqrt(z) theta^2 / (pi/2 - theta)^2 (ibid.).
-    axial_c: float = 0.0001
+    axial_c: Annotated[float, NON_NEGATIVE] = 0.0001
     #: Angle above which the steep-angle term applies, rad (60 deg, ibid.).
-    steep_angle: float = math.radians(60.0)
+    steep_angle: Annotated[float, Range(ge=0.0, le=math.pi / 2)] = math.radians(60.0)
     #: Lateral noise constant, px (Nguyen et al. 2012: sigma_L = 0.8 + 0.035 theta/(pi/2 - theta)).
-    lateral_a: float = 0.8
+    lateral_a: Annotated[float, NON_NEGATIVE] = 0.8
     #: Lateral noise angle coefficient, px (ibid.).
-    lateral_b: float = 0.035
+    lateral_b: Annotated[float, NON_NEGATIVE] = 0.035
     #: Lateral jitter applies within this many px of a depth edge (>= 3 sigma_L up to 80 deg).
-    jitter_radius_px: int = 3
+    jitter_radius_px: Annotated[int, Range(ge=0, le=100)] = 3
     #: Surfaces seen at more than this angle read 0, rad (80 deg; Nguyen et al. could not measure
     #: beyond ~70-80 deg).
-    max_angle: float = math.radians(80.0)
+    max_angle: Annotated[float, Range(ge=0.0, le=math.pi / 2)] = math.radians(80.0)
     #: A disparity jump over this, px, between 4-neighbours is a depth edge (1 px = 1.1 cm of
     #: depth at 0.65 m; our choice).
-    edge_disparity_px: float = 1.0
+    edge_disparity_px: Annotated[float, NON_NEGATIVE] = 1.0
     #: Probability that a pixel beside a depth edge reads 0 (our choice, like Kinect edge holes).
-    edge_dropout: float = 0.3
+    edge_dropout: Annotated[float, FRACTION] = 0.3
     #: Probability that any pixel reads 0 (our choice).
-    dropout: float = 0.002
+    dropout: Annotated[float, FRACTION] = 0.002
     #: Nearest valid depth, m (Kinect for Windows v1 near mode: 0.4 m).
-    min_range: float = 0.4
+    min_range: Annotated[float, NON_NEGATIVE] = 0.4
     #: Farthest valid depth, m (Kinect v1 default mode: 4 m).
-    max_range: float = 4.0
+    max_range: Annotated[float, POSITIVE] = 4.0
     #: Mark the projector shadow invalid.
     projector_shadow: bool = True
 

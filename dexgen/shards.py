@@ -13,6 +13,7 @@ readers index them through :data:`HAND_POSE`.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,11 +21,12 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .files import atomic_path, write_json
-from .meshes import sha256_file
+from .files import atomic_path, sha256_file, write_json
 from .transforms import pose_to_quaternion
 
 SCHEMA_VERSION = 1
+log = logging.getLogger(__name__)
+
 MANIFEST = "manifest.json"
 VIEWS = "views.h5"
 
@@ -125,23 +127,55 @@ def write_manifest(out_dir: Path, manifest: dict) -> None:
     write_json(Path(out_dir) / MANIFEST, manifest)
 
 
+#: What every dataset manifest holds, and the type of each.
+MANIFEST_KEYS = {"kind": str, "seed": int, "config": dict, "fields": dict, "datapoints": int,
+                 "shards": list, "objects": list, "split": dict, "meshes_dir": str}
+SHARD_KEYS = {"file": str, "count": int, "sha256": str}
+
+
 def read_manifest(out_dir: str | Path) -> dict:
+    """The dataset manifest of ``out_dir``, its structure checked; a ShardError names the file
+    and what is wrong."""
     path = Path(out_dir) / MANIFEST
     try:
-        return json.loads(path.read_text())
+        manifest = json.loads(path.read_text())
     except OSError as exc:
         raise ShardError(f"{path}: cannot read the dataset manifest ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise ShardError(f"{path}: corrupted manifest ({exc})") from None
+    if not isinstance(manifest, dict) or manifest.get("kind") != "dexgen-dataset":
+        kind = manifest.get("kind") if isinstance(manifest, dict) else type(manifest).__name__
+        raise ShardError(f"{path}: not a dexgen dataset manifest (kind {kind!r}, expected "
+                         "'dexgen-dataset')")
+    for key, tp in MANIFEST_KEYS.items():
+        if not isinstance(manifest.get(key), tp) or isinstance(manifest.get(key), bool):
+            kind = {str: "a string", int: "an integer", dict: "a mapping", list: "a list"}[tp]
+            raise ShardError(f"{path}: '{key}' is missing or not {kind}")
+    for i, shard in enumerate(manifest["shards"]):
+        if not isinstance(shard, dict) or not all(
+                isinstance(shard.get(k), tp) for k, tp in SHARD_KEYS.items()):
+            raise ShardError(f"{path}: shards[{i}] must hold file, count and sha256, got "
+                             f"{shard!r}")
+        if Path(shard["file"]).name != shard["file"]:
+            raise ShardError(f"{path}: shards[{i}].file must be a file name in the dataset "
+                             f"folder, got {shard['file']!r}")
+    return manifest
 
 
 def verify_dataset(out_dir: str | Path) -> list[str]:
-    """Problems found (empty when every shard exists, matches its sha256 and reads back)."""
+    """Problems found (empty when every shard exists, matches its sha256 and reads back, the
+    view table matches its sha256, and no other HDF5 file lies in the folder): missing,
+    corrupted, truncated, listed twice, extra or duplicated files."""
     out = Path(out_dir)
     manifest = read_manifest(out)
     problems = []
+    listed: dict[str, str] = {}
     for shard in manifest["shards"]:
         path = out / shard["file"]
+        if shard["file"] in listed:
+            problems.append(f"{path}: listed twice in the manifest")
+            continue
+        listed[shard["file"]] = shard["sha256"]
         if not path.exists():
             problems.append(f"{path}: missing")
             continue
@@ -153,8 +187,27 @@ def verify_dataset(out_dir: str | Path) -> list[str]:
                 if int(f.attrs["count"]) != shard["count"]:
                     problems.append(f"{path}: holds {f.attrs['count']} datapoints, manifest says "
                                     f"{shard['count']}")
-        except OSError as exc:
+        except (OSError, KeyError) as exc:
             problems.append(f"{path}: unreadable ({exc})")
+    views = out / manifest.get("views_file", VIEWS)
+    if not views.exists():
+        problems.append(f"{views}: missing")
+    elif "views_sha256" in manifest:
+        if sha256_file(views) != manifest["views_sha256"]:
+            problems.append(f"{views}: checksum mismatch (corrupted or truncated)")
+        else:
+            listed[views.name] = manifest["views_sha256"]
+    else:
+        log.warning("%s: the manifest records no checksum of %s (a dataset made before "
+                    "checksums); it is not verified", out / MANIFEST, views.name)
+        listed[views.name] = ""
+    by_sha = {sha: name for name, sha in listed.items() if sha}
+    for path in sorted(out.glob("*.h5")):
+        if path.name in listed:
+            continue
+        twin = by_sha.get(sha256_file(path))
+        problems.append(f"{path}: not in the manifest" + (f" (a copy of {twin})" if twin
+                                                           else " (a stray file)"))
     return problems
 
 

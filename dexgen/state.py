@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 
 from .camera import Intrinsics
+from .config import NON_NEGATIVE, POSITIVE, Range
 from .meshes import MeshEntry
 from .transforms import look_at, make_pose, rot_z
 
@@ -30,17 +32,27 @@ MAX_TRUNCATION_DRAWS = 64
 class StateConfig:
     """The Dex-Net 2.0 state sampler; angles in radians, lengths in metres."""
 
-    friction_mean: float = 0.5
-    friction_std: float = 0.1
-    friction_min: float = 0.0
-    friction_max: float = 1.0
+    friction_mean: Annotated[float, NON_NEGATIVE] = 0.5
+    friction_std: Annotated[float, NON_NEGATIVE] = 0.1
+    friction_min: Annotated[float, NON_NEGATIVE] = 0.0
+    friction_max: Annotated[float, NON_NEGATIVE] = 1.0
     #: Draw the stable pose by its probability instead of uniformly over the kept poses.
     pose_by_probability: bool = False
-    planar_translation: float = 0.1
-    camera_radius: tuple[float, float] = (0.65, 0.75)
-    camera_azimuth: tuple[float, float] = (0.0, 2.0 * math.pi)
-    camera_polar: tuple[float, float] = (0.05 * math.pi, 0.1 * math.pi)
+    planar_translation: Annotated[float, NON_NEGATIVE] = 0.1
+    camera_radius: Annotated[tuple[float, float], POSITIVE] = (0.65, 0.75)
+    camera_azimuth: Annotated[tuple[float, float], Range(ge=-4 * math.pi, le=4 * math.pi)] = (
+        0.0, 2.0 * math.pi)
+    camera_polar: Annotated[tuple[float, float], Range(ge=0.0, lt=math.pi / 2)] = (
+        0.05 * math.pi, 0.1 * math.pi)
     intrinsics: Intrinsics = field(default_factory=Intrinsics)
+
+    def __post_init__(self) -> None:
+        for name in ("friction", "camera_radius", "camera_azimuth", "camera_polar"):
+            lo, hi = ((self.friction_min, self.friction_max) if name == "friction"
+                      else getattr(self, name))
+            if lo > hi:
+                what = "friction_min, friction_max" if name == "friction" else name
+                raise ValueError(f"{what}: the low end {lo} is above the high end {hi}")
 
 
 @dataclass(frozen=True)

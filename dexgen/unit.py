@@ -13,10 +13,11 @@ from __future__ import annotations
 import time
 import zlib
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 
-from .config import from_dict
+from .config import AT_LEAST_ONE, NON_NEGATIVE, Range, from_dict
 from .labels import LabelConfig
 from .meshes import MeshEntry
 from .noise import ImageNoiseConfig
@@ -32,12 +33,12 @@ class DatasetConfig:
     """A dataset generation run."""
 
     meshes_dir: str = "data/meshes/train"
-    seed: int = 0
-    views_per_pose: int = 5
-    max_stable_poses: int = 10
-    max_objects: int | None = None
-    shard_size: int = 10000
-    validation_fraction: float = 0.2
+    seed: Annotated[int, NON_NEGATIVE] = 0
+    views_per_pose: Annotated[int, AT_LEAST_ONE] = 5
+    max_stable_poses: Annotated[int, AT_LEAST_ONE] = 10
+    max_objects: Annotated[int | None, AT_LEAST_ONE] = None
+    shard_size: Annotated[int, Range(ge=1, le=10_000_000)] = 10000
+    validation_fraction: Annotated[float, Range(gt=0.0, lt=1.0)] = 0.2
     #: The noise the mesh-sampled crops are cut through (none: clean renders; sensor: the
     #: structured-light model, inpainted as the planner sees it; dexnet: Dex-Net's augmentation).
     view_noise: ImageNoiseConfig = field(default_factory=lambda: ImageNoiseConfig(kind="none"))

@@ -20,10 +20,12 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import h5py
 import numpy as np
 
+from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
 from dexgen.on_policy import SOURCE_FIELD
@@ -203,11 +205,11 @@ class AugmentConfig:
     """Dex-Net 2.0's training-time augmentation."""
 
     enabled: bool = True
-    gamma_shape: float = 1000.0
-    gamma_scale: float = 0.001
-    gp_prob: float = 0.5
-    gp_sigma: float = 0.005
-    gp_bandwidth_px: float = 1.4142135623730951
+    gamma_shape: Annotated[float, POSITIVE] = 1000.0
+    gamma_scale: Annotated[float, POSITIVE] = 0.001
+    gp_prob: Annotated[float, FRACTION] = 0.5
+    gp_sigma: Annotated[float, NON_NEGATIVE] = 0.005
+    gp_bandwidth_px: Annotated[float, POSITIVE] = 1.4142135623730951
     rotate_flip: bool = True
 
 

@@ -29,11 +29,12 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
 from dexgen.antipodal import Grasps, sample_antipodal
-from dexgen.config import from_dict
+from dexgen.config import NON_NEGATIVE, Range, from_dict
 from dexgen.files import write_json, write_text
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
@@ -66,8 +67,8 @@ REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
 class EvalConfig:
     """An evaluation run."""
 
-    trials: int = 100
-    seed: int = 0
+    trials: Annotated[int, Range(ge=1, le=1_000_000)] = 100
+    seed: Annotated[int, NON_NEGATIVE] = 0
     #: The planning images' noise: kind "sensor" (the structured-light camera of
     #: :mod:`dexgen.sensor`: what one real depth image suffers), "none", or "dexnet" (Dex-Net's
     #: training augmentation, whose whole-image depth scale of +/- 3 % leaves no successful

@@ -16,7 +16,9 @@ Variants (``VARIANTS``):
 
 from __future__ import annotations
 
-import json
+import dataclasses
+import logging
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,7 +27,9 @@ import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from dexgen.files import atomic_path, write_json
+from dexgen.files import atomic_path, read_json, sha256_file, write_json
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -228,24 +232,62 @@ class GraspQualityModel:
         return np.concatenate(out)
 
     def save(self, model_dir: str | Path, extra: dict | None = None) -> None:
+        """Write the weights (atomically) and ``model.json``, which records their sha256."""
         d = Path(model_dir)
         d.mkdir(parents=True, exist_ok=True)
         with atomic_path(d / self.WEIGHTS) as tmp:
             torch.save(self.model.state_dict(), tmp)
         meta = {"variant": self.variant, "normalization": asdict(self.norm),
-                "threshold": self.threshold, "bf16": self.bf16, **(extra or {})}
+                "threshold": self.threshold, "bf16": self.bf16,
+                "weights_sha256": sha256_file(d / self.WEIGHTS), **(extra or {})}
         write_json(d / self.META, meta)
 
     @classmethod
     def load(cls, model_dir: str | Path) -> GraspQualityModel:
+        """Load a model directory, verifying ``model.json`` (its fields) and the weights (their
+        sha256, their tensors' names and shapes); every failure is a ValueError naming the
+        file."""
         d = Path(model_dir)
+        meta_path, weights = d / cls.META, d / cls.WEIGHTS
+        if not d.is_dir():
+            raise FileNotFoundError(f"{d}: no such model directory")
+        meta = read_json(meta_path, "model description", "train a model with gqcnn train")
+        if not isinstance(meta, dict):
+            raise ValueError(f"{meta_path}: must hold a JSON object, got {type(meta).__name__}")
+        variant = meta.get("variant")
+        if variant not in VARIANTS:
+            raise ValueError(f"{meta_path}: 'variant' must be one of {sorted(VARIANTS)}, got "
+                             f"{variant!r}")
+        norm = meta.get("normalization")
+        fields = {f.name for f in dataclasses.fields(Normalization)}
+        if not isinstance(norm, dict) or set(norm) != fields or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in norm.values()) or min(norm["im_std"], norm["z_std"]) <= 0:
+            raise ValueError(f"{meta_path}: 'normalization' must hold finite numbers "
+                             f"{sorted(fields)} with positive standard deviations, got {norm!r}")
+        if not weights.is_file():
+            raise FileNotFoundError(f"{weights}: the model's weights are missing")
+        want = meta.get("weights_sha256")
+        if want is None:
+            log.warning("%s records no weights checksum (a model saved before checksums); "
+                        "the weights are not verified", meta_path)
+        elif sha256_file(weights) != want:
+            raise ValueError(f"{weights}: checksum mismatch with {meta_path} (the weights are "
+                             "corrupted or were replaced)")
         try:
-            meta = json.loads((d / cls.META).read_text())
-            state = torch.load(d / cls.WEIGHTS, map_location="cpu", weights_only=True)
-        except (OSError, json.JSONDecodeError, RuntimeError) as exc:
-            raise ValueError(f"{d}: not a GQ-CNN model directory ({exc})") from None
-        model = build_model(meta["variant"])
-        model.load_state_dict(state)
+            state = torch.load(weights, map_location="cpu", weights_only=True)
+        except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+            raise ValueError(f"{weights}: not readable GQ-CNN weights ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+        model = build_model(variant)
+        try:
+            model.load_state_dict(state)
+        except (RuntimeError, TypeError, AttributeError) as exc:
+            raise ValueError(f"{weights}: not the weights of a {variant!r} network "
+                             f"({str(exc).splitlines()[0]})") from None
+        if not all(torch.isfinite(t).all() for t in state.values()
+                   if torch.is_floating_point(t)):
+            raise ValueError(f"{weights}: the weights hold NaN or infinite values")
         model = model.to(memory_format=torch.channels_last)
-        return cls(model, meta["variant"], Normalization(**meta["normalization"]),
-                   meta.get("threshold"), meta.get("bf16", False))
+        return cls(model, variant, Normalization(**{k: float(v) for k, v in norm.items()}),
+                   meta.get("threshold"), bool(meta.get("bf16", False)))

@@ -16,7 +16,6 @@ Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import math
 import sys
@@ -28,7 +27,7 @@ import numpy as np
 import torch
 
 from dexgen.camera import Intrinsics
-from dexgen.config import ConfigError, load_config
+from dexgen.config import ConfigError, load_config, with_overrides
 
 from .cpu import tune_cpu
 from .model import GraspQualityModel
@@ -170,18 +169,12 @@ def policy_config(args: argparse.Namespace) -> PolicyConfig:
     raises ``ConfigError`` for a bad file (naming it and the key), ``ValueError`` for a bad
     flag value."""
     cfg = DEFAULT_POLICY if args.config is None else load_config(PolicyConfig, args.config)
-    sampler = cfg.sampler
-    if args.num_seeds is not None:
-        sampler = dataclasses.replace(sampler, num_samples=args.num_seeds)
-    if args.clearance is not None:
-        sampler = dataclasses.replace(sampler, clearance=args.clearance)
+    sampler = {k: v for k, v in (("num_samples", args.num_seeds), ("clearance", args.clearance))
+               if v is not None}
     if args.opening is not None:
-        sampler = dataclasses.replace(
-            sampler, gripper=dataclasses.replace(sampler.gripper, max_width=args.opening))
-    cfg = dataclasses.replace(cfg, sampler=sampler)
-    if args.iters is not None:
-        cfg = dataclasses.replace(cfg, num_iters=args.iters)
-    return cfg
+        sampler["gripper"] = {"max_width": args.opening}
+    over = {"sampler": sampler, **({"num_iters": args.iters} if args.iters is not None else {})}
+    return with_overrides(cfg, over)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -194,10 +187,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = policy_config(args)
         result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
                             args.seed, cfg, args.bf16)
-    except ConfigError as exc:  # names the file and the key
-        print(f"gqcnn: error: bad --config: {exc}", file=sys.stderr)
+    except ConfigError as exc:  # names the file (or the command line) and the key
+        print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2
     print(result.to_json())

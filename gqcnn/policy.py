@@ -37,6 +37,7 @@ import logging
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -45,6 +46,7 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import ThreadpoolController
 
 from dexgen.camera import Intrinsics
+from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range
 from dexgen.image_sampler.candidates import (
     ImageCandidates,
     concat_candidates,
@@ -77,13 +79,15 @@ class PolicyConfig:
 
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
-    num_iters: int = 3
-    num_gmm_samples: int = 50
-    elite_frac: float = 0.25
-    gmm_component_frac: float = 0.4
-    gmm_reg_covar: float = 0.01  # added to the covariance diagonal (standardised units)
-    max_resample_rounds: int = 5  # GMM draws per iteration to replace invalid samples
-    batch: int = 512  # network batch
+    num_iters: Annotated[int, Range(ge=0, le=1000)] = 3
+    num_gmm_samples: Annotated[int, AT_LEAST_ONE] = 50
+    elite_frac: Annotated[float, Range(gt=0.0, le=1.0)] = 0.25
+    gmm_component_frac: Annotated[float, Range(gt=0.0, le=1.0)] = 0.4
+    #: added to the covariance diagonal (standardised units)
+    gmm_reg_covar: Annotated[float, POSITIVE] = 0.01
+    #: GMM draws per iteration to replace invalid samples
+    max_resample_rounds: Annotated[int, NON_NEGATIVE] = 5
+    batch: Annotated[int, AT_LEAST_ONE] = 512  # network batch
 
     def __post_init__(self) -> None:
         if self.num_iters < 0 or self.num_gmm_samples < 1 or self.max_resample_rounds < 1:

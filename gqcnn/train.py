@@ -21,12 +21,13 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 from torch import nn
 
-from dexgen.config import dump_config, to_dict
+from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range, dump_config, to_dict
 from dexgen.files import atomic_path
 from dexgen.labels import dataset_labels
 from dexgen.progress import progress_bar
@@ -45,35 +46,35 @@ class TrainConfig:
     """A training run (Dex-Net 2.0 recipe by default)."""
 
     variant: str = "small"
-    epochs: int = 10
-    batch_size: int = 64
-    base_lr: float = 0.01
-    momentum: float = 0.9
-    decay_rate: float = 0.95
-    decay_epochs: float = 0.66
-    weight_decay: float = 0.0005
+    epochs: Annotated[int, Range(ge=1, le=100_000)] = 10
+    batch_size: Annotated[int, Range(ge=1, le=1_000_000)] = 64
+    base_lr: Annotated[float, POSITIVE] = 0.01
+    momentum: Annotated[float, Range(ge=0.0, lt=1.0)] = 0.9
+    decay_rate: Annotated[float, Range(gt=0.0, le=1.0)] = 0.95
+    decay_epochs: Annotated[float, POSITIVE] = 0.66
+    weight_decay: Annotated[float, NON_NEGATIVE] = 0.0005
     require_collision_free: bool = True
     weighted_loss: bool = False
     split: str = "object"
-    validation_fraction: float = 0.2
-    seed: int = 0
+    validation_fraction: Annotated[float, Range(gt=0.0, lt=1.0)] = 0.2
+    seed: Annotated[int, NON_NEGATIVE] = 0
     #: "auto" (bf16 autocast when the CPU has AMX or AVX-512 BF16), "bf16" or "fp32".
     precision: str = "auto"
-    threads: int = 0
-    max_shards_in_memory: int = 2
-    max_train_samples_per_epoch: int = 0
+    threads: Annotated[int, Range(ge=0, le=1024)] = 0
+    max_shards_in_memory: Annotated[int, AT_LEAST_ONE] = 2
+    max_train_samples_per_epoch: Annotated[int, NON_NEGATIVE] = 0
     tensorboard: bool = False
     #: Training rows (shard order) that the logistic-regression baseline is fitted on.
-    baseline_rows: int = 100_000
+    baseline_rows: Annotated[int, AT_LEAST_ONE] = 100_000
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     #: Only the rows of this grasp source, for training and validation (0 mesh-sampled, 1 the
     #: image sampler's; datasets with on-policy rows); None: all.
-    grasp_source: int | None = None
+    grasp_source: Annotated[int | None, Range(ge=0, le=1)] = None
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
     #: Train on only this many of the dataset's training objects (a seeded choice, nested across
     #: counts; the validation split is unchanged); None: all of them.
-    train_objects: int | None = None
+    train_objects: Annotated[int | None, AT_LEAST_ONE] = None
 
 
 @dataclass(frozen=True)

@@ -56,21 +56,17 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from dexgen.config import ConfigError, load_config
+    from dexgen.config import ConfigError, load_config, with_overrides
 
     from .evaluate import EvalConfig, HeldOutError, evaluate
 
     try:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
-        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed))
-                     if v is not None}
+        overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
+                                       ("ground_truth", args.ground_truth)) if v is not None}
         if args.noise is not None:
-            overrides["noise"] = dataclasses.replace(cfg.noise, kind=args.noise)
-        if args.ground_truth is not None:
-            overrides["ground_truth"] = args.ground_truth
-        cfg = dataclasses.replace(cfg, **overrides)
+            overrides["noise"] = {"kind": args.noise}
+        cfg = with_overrides(cfg, overrides)
     except (ConfigError, ValueError) as exc:
         return _fail(str(exc))
     try:

@@ -145,6 +145,59 @@ def test_corrupted_and_truncated_shards_are_reported(smoke, capsys, tmp_path):
     assert shards[0].name in err and shards[1].name in err and "checksum" in err
 
 
+def test_every_file_of_a_dataset_is_verified(smoke, capsys, tmp_path):
+    """views.h5 has a checksum; a stray or duplicated shard, a shard listed twice and a
+    malformed manifest are reported; a resumed generate refuses a damaged dataset."""
+    import shutil
+
+    root, cfg = smoke
+    folder = tmp_path / "ds"
+    cfg = dataclasses.replace(cfg, shard_size=40)
+    manifest = generate_dataset(cfg, folder)
+    assert manifest["views_sha256"] == sha256_file(folder / "views.h5")
+    assert main(["inspect", str(folder)]) == 0
+    capsys.readouterr()
+    pristine = tmp_path / "pristine"
+    shutil.copytree(folder, pristine)
+
+    def reset():
+        shutil.rmtree(folder)
+        shutil.copytree(pristine, folder)
+
+    raw = bytearray((folder / "views.h5").read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    (folder / "views.h5").write_bytes(bytes(raw))
+    assert main(["inspect", str(folder)]) == 1
+    assert "views.h5: checksum mismatch" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="complete but damaged"):
+        generate_dataset(cfg, folder)
+    reset()
+    shutil.copy(folder / "shard_00000.h5", folder / "shard_00000 (copy).h5")
+    (folder / "shard_00099.h5").write_bytes(b"stray")
+    assert main(["inspect", str(folder)]) == 1
+    err = capsys.readouterr().err
+    assert "shard_00000 (copy).h5: not in the manifest (a copy of shard_00000.h5)" in err
+    assert "shard_00099.h5: not in the manifest (a stray file)" in err
+    reset()
+    m = json.loads((folder / "manifest.json").read_text())
+    m["shards"].append(m["shards"][0])
+    (folder / "manifest.json").write_text(json.dumps(m))
+    assert main(["inspect", str(folder)]) == 1
+    assert "shard_00000.h5: listed twice" in capsys.readouterr().err
+    for bad, message in (({}, "not a dexgen dataset manifest"),
+                         ([], "not a dexgen dataset manifest"),
+                         ({**m, "shards": {}}, "'shards' is missing or not a list"),
+                         ({**m, "datapoints": "many"}, "'datapoints' is missing or not an integer"),
+                         ({**m, "shards": [{"file": "../x.h5", "count": 1, "sha256": ""}]},
+                          "shards\\[0\\].file must be a file name")):
+        (folder / "manifest.json").write_text(json.dumps(bad))
+        assert main(["inspect", str(folder)]) == 2
+        err = capsys.readouterr().err
+        assert "manifest.json" in err and "Traceback" not in err
+        import re
+        assert re.search(message, err), err
+
+
 def test_killed_run_resumes_to_the_same_dataset(smoke, tmp_path):
     root, cfg = smoke
     reference = generate_dataset(cfg, tmp_path / "ref")
@@ -170,6 +223,46 @@ def test_killed_run_resumes_to_the_same_dataset(smoke, tmp_path):
     again = generate_dataset(cfg, out)
     assert again["datapoints"] == reference["datapoints"]
     assert digests(out) == digests(tmp_path / "ref")
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(c) for c in text.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return "\nState:\tZ" not in status
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_workers_end_with_a_killed_parent(smoke, tmp_path):
+    root, cfg = smoke
+    cfg_path = tmp_path / "smoke.yaml"
+    from dexgen.config import dump_config
+
+    dump_config(cfg, cfg_path)
+    proc = subprocess.Popen([sys.executable, "-m", "dexgen.cli", "generate", str(cfg_path),
+                             "--out", str(tmp_path / "ds"), "--workers", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    workers: list[int] = []
+    while time.time() < deadline and len(workers) < 2:
+        workers = _children(proc.pid)
+        time.sleep(0.01)
+    assert len(workers) >= 2, "the pool's workers never started"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers)
 
 
 def test_ray_backend_matches_process_pool(smoke, tmp_path):

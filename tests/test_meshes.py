@@ -166,3 +166,46 @@ def test_merged_folders_hold_every_mesh_once(tmp_path):
     (tmp_path / "b" / merged[-1].file).write_bytes(b"ply\n")
     with pytest.raises(ValueError, match="checksum mismatch"):
         merge_meshes(tmp_path / "ab2", [tmp_path / "a", tmp_path / "b"])
+
+
+def test_a_mesh_above_the_face_limit_is_decimated_and_rests_on_the_table():
+    from dexgen.meshes import MeshConfig, process_mesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=5)  # 20,480 faces, 10,242 hull vertices
+    sphere.apply_scale([0.05, 0.03, 0.02])
+    cfg = MeshConfig(max_faces=2000, max_hull_vertices=100)
+    canon, scale, poses, probs = process_mesh(sphere, cfg)
+    assert len(canon.faces) <= 2000 and canon.is_watertight
+    assert len(poses) >= 1 and np.all(probs >= cfg.min_stable_probability)
+    for X in poses:  # the mesh itself, not only the decimated hull, rests on z = 0
+        z = canon.vertices @ X[2, :3] + X[2, 3]
+        assert z.min() == pytest.approx(0.0, abs=1e-9)
+    # the ellipsoid rests on its flattest side (its smallest extent vertical) most often
+    R = poses[0][:3, :3]
+    assert abs(R[2] @ np.array([0.0, 0.0, 1.0])) > 0.99
+
+
+def test_a_1_3_m_face_mesh_is_imported_within_a_minute_and_2_gb(tmp_path):
+    """The issue's case: 1.3 M faces (an icosphere of 8 subdivisions) through `dexgen meshes
+    import`, in a child process whose peak memory is measured."""
+    import resource
+    import subprocess
+    import sys
+
+    src = tmp_path / "src"
+    src.mkdir()
+    big = trimesh.creation.icosphere(subdivisions=8)
+    assert len(big.faces) == 1_310_720
+    big.apply_scale([0.05, 0.03, 0.02])
+    big.export(src / "huge.ply")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = subprocess.run([sys.executable, "-m", "dexgen.cli", "meshes", "import", str(src),
+                        str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # CPU seconds, not wall time: a shared machine's other jobs do not count
+    seconds = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    peak_gb = after.ru_maxrss / 1024 ** 2
+    assert r.returncode == 0, r.stderr
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert len(manifest["meshes"]) == 1 and not manifest["rejected"]
+    assert seconds <= 60 and peak_gb <= 2.0, (seconds, peak_gb)

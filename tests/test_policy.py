@@ -346,7 +346,7 @@ def test_cli_config_file(capsys, files, tmp_path):
         0.045 * INTR.fx / plan["depth"])
     for text, message in (("sampler: {num_samples: 100, bogus: 1}\n", "'sampler.bogus'"),
                           ("num_iterations: 2\n", "'num_iterations'"),
-                          ("sampler: {num_samples: 0}\n", "num_samples must be >= 1"),
+                          ("sampler: {num_samples: 0}\n", "'sampler.num_samples' must be >= 1"),
                           ("sampler: [1, 2]\n", "'sampler'")):
         bad = tmp_path / "bad.yaml"
         bad.write_text(text)

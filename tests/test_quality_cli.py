@@ -70,6 +70,17 @@ def bad(base, **changes):
         (bad(LRW_GRASP, colour=1), "colour", "unknown key"),
         (bad(LRW_GRASP, soft_fingers=True), "soft_fingers", "spatial"),
         ({"wrenches": [[1, 2]]}, "wrenches", "(k, 3) or (k, 6)"),
+        # issue 15: what used to crash, hang, run out of memory or print nonsense
+        (bad(SOFT_PAIR, mu=1e155), "mu", "must be <= 100"),
+        (bad(SOFT_PAIR, points=[[0.03e300, 0, 0], [-0.03e300, 0, 0]]), "points", "beyond"),
+        (bad(LRW_GRASP, points=[[True, 1], [1, 1], [-2, -1], [2, 1]]), "points", "true/false"),
+        (bad(SOFT_PAIR, num_cone_faces=1e7), "num_cone_faces", "from 2 to 64"),
+        (bad(SOFT_PAIR, points=[[0.03, 0, 0]] * 200, normals=[[-1, 0, 0]] * 200), "points",
+         "beyond the limit 1024"),
+        ({"wrenches": [[1, 0, 0]] * 2000}, "wrenches", "beyond the limit"),
+        (bad(SOFT_PAIR, joint_angles=[0.1, 0.2]), "joint_mid", "missing"),
+        (bad(SOFT_PAIR, hand_jacobian=[[1, 0], [0, 1]]), "hand_jacobian", "expected 8 rows"),
+        (bad(SOFT_PAIR, torque_scaling=1e12), "torque_scaling", "must be in"),
     ],
 )
 def test_bad_input_names_grasp_and_field(tmp_path, capsys, grasp, field, words):
@@ -94,3 +105,26 @@ def test_console_script_runs(tmp_path):
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)) == 3
+
+
+def test_deep_nesting_and_binary_files_exit_2(tmp_path, capsys):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    assert main(["quality", str(deep)]) == 2
+    assert "nested too deeply" in capsys.readouterr().err
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(bytes(range(256)))
+    assert main(["quality", str(binary)]) == 2
+    assert "binary.json" in capsys.readouterr().err
+
+
+def test_output_is_strict_json(tmp_path, capsys):
+    """A measure undefined for a grasp is null, never NaN or Infinity (not JSON)."""
+    flat = {"points": [[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0]], "normals": [[1, 0, 0], [-1, 0, 0]],
+            "mu": 0.0}
+    code, out, _ = run(tmp_path, [SOFT_PAIR, flat], capsys)
+    assert code == 0
+
+    def refuse(name):
+        raise AssertionError(f"{name} in the output")
+    json.loads(out, parse_constant=refuse)

@@ -42,6 +42,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
@@ -51,6 +52,7 @@ from dexgen.camera import Intrinsics
 from dexgen.gripper import GripperConfig
 from dexgen.project import ProjectionConfig, crop_margin_px, wrap_axis_angle
 
+from ..config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, Range
 from .candidates import ImageCandidates, empty_candidates
 from .clearance import clear_depth, clearance_surface
 from .depth_image import check_depth_image, inpaint_depth
@@ -75,36 +77,42 @@ class SamplerConfig:
     """Antipodal candidates in a depth image (defaults: Dex-Net 2.0 / gqcnn's policy); the
     opening is the gripper's, ``gripper.max_width``."""
 
-    num_samples: int = 250
-    friction_coef: float = 0.8
-    depth_grad_thresh: float = 0.0025  # metres per pixel
-    smooth_sigma_px: float = 1.0  # Gaussian smoothing before the gradient (0: none)
+    num_samples: Annotated[int, Range(ge=1, le=100_000)] = 250
+    friction_coef: Annotated[float, NON_NEGATIVE] = 0.8
+    depth_grad_thresh: Annotated[float, POSITIVE] = 0.0025  # metres per pixel
+    #: Gaussian smoothing before the gradient (0: none)
+    smooth_sigma_px: Annotated[float, NON_NEGATIVE] = 1.0
     # Noisy images: while more than max_edge_fraction of the pixels are edges (depth edges are
     # curves, noise is everywhere), smooth more, by smoothing_step_px, up to the rounds given.
-    max_edge_fraction: float = 0.02
-    smoothing_step_px: float = 1.0
-    max_smoothing_rounds: int = 3
-    min_depth_offset: float = 0.005  # grasp depth in [d_centre + min, d_centre + max] (m)
-    max_depth_offset: float = 0.04
+    max_edge_fraction: Annotated[float, FRACTION] = 0.02
+    smoothing_step_px: Annotated[float, NON_NEGATIVE] = 1.0
+    max_smoothing_rounds: Annotated[int, NON_NEGATIVE] = 3
+    #: grasp depth in [d_centre + min, d_centre + max] (m)
+    min_depth_offset: Annotated[float, Range(ge=0.0, le=1.0)] = 0.005
+    max_depth_offset: Annotated[float, Range(ge=0.0, le=1.0)] = 0.04
     # Flat parts: when too few pairs clear the table at d_centre + min_depth_offset, the blocked
     # ones may rise to d_centre + min_depth_floor (a 1.2 cm thick part leaves 0.005 m + the
     # 0.005 m tips + the 0.002 m margin no room); min_depth_floor = min_depth_offset: never.
-    min_depth_floor: float = 0.002
-    min_dist_px: float = 2.0  # contacts at least this far apart (pixels)
-    border_margin_px: float | None = None  # None: half diagonal of the training crop
-    mask_dilation_px: int = 3  # edge pixels within this distance of the mask count
+    min_depth_floor: Annotated[float, Range(ge=0.0, le=1.0)] = 0.002
+    min_dist_px: Annotated[float, NON_NEGATIVE] = 2.0  # contacts at least this far apart (pixels)
+    #: None: half diagonal of the training crop
+    border_margin_px: Annotated[float | None, NON_NEGATIVE] = None
+    #: edge pixels within this distance of the mask count
+    mask_dilation_px: Annotated[int, Range(ge=0, le=1000)] = 3
     # No candidate from the depth edges (blurred, holed real depth): add the mask's boundary.
     mask_edge_fallback: bool = True
-    max_edge_pixels: int = 4000
-    max_pairs: int = 100_000
-    inpaint_scale: float = 0.5  # inpaint at this fraction of the resolution
+    max_edge_pixels: Annotated[int, AT_LEAST_ONE] = 4000
+    max_pairs: Annotated[int, AT_LEAST_ONE] = 100_000
+    #: inpaint at this fraction of the resolution
+    inpaint_scale: Annotated[float, Range(gt=0.0, le=1.0)] = 0.5
     # Jaw clearance: the grasp depth is capped so that the opened gripper (the boxes of
     # ``gripper``: jaw tips tip_depth beyond the centre, the palm behind the jaws), descending
     # along the camera's z, stays clearance_margin above the observed surface under its jaws
     # and palm (the evaluation's collision test, seen from the image).
     clearance: bool = True
-    clearance_margin: float = 0.002
-    max_clearance_tests: int = 2000  # pairs tested at most per image (~55 us each)
+    clearance_margin: Annotated[float, NON_NEGATIVE] = 0.002
+    #: pairs tested at most per image (~55 us each)
+    max_clearance_tests: Annotated[int, AT_LEAST_ONE] = 2000
     gripper: GripperConfig = GripperConfig()
 
     def __post_init__(self) -> None:

@@ -25,11 +25,11 @@ from __future__ import annotations
 import math
 import os
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..workers import process_pool
 from . import measures as M
 from .closure import antipodal_closure
 from .contacts import ContactModel, grasp_matrix, primitive_wrenches
@@ -46,6 +46,14 @@ TASK_KEYS = {
 }
 UNIT_TOL = 1e-6
 PARALLEL_MIN = 4000
+#: Limits that keep the mechanics in what double precision and qhull survive, and the cost
+#: bounded: coordinates and wrench components (and every other array entry) in metres or
+#: newtons, friction, cone faces, and the primitive wrenches of one grasp (contacts x faces,
+#: + 2 each for soft fingers), whose exact 6-D hull costs seconds at this size.
+MAX_ABS = 1e6
+MAX_MU = 100.0
+MAX_CONE_FACES = 64
+MAX_PRIMITIVES = 1024
 
 
 class GraspInputError(ValueError):
@@ -73,8 +81,20 @@ class Grasp:
     task: dict = field(default_factory=dict)
 
 
+def _has_bool(v) -> bool:
+    """Whether a nested list holds a JSON boolean (``true`` would read as 1.0)."""
+    if isinstance(v, bool):
+        return True
+    return isinstance(v, list) and any(_has_bool(x) for x in v)
+
+
 def _array(i: int, d: dict, key: str, shape: tuple, dtype=float) -> np.ndarray:
-    """``d[key]`` as a finite array of ``shape`` (None entries match any size)."""
+    """``d[key]`` as a finite array of ``shape`` (None entries match any size), its entries at
+    most ``MAX_ABS`` in magnitude."""
+    if key not in d:
+        raise GraspInputError(i, key, "missing")
+    if _has_bool(d[key]):
+        raise GraspInputError(i, key, "holds true/false where numbers are expected")
     try:
         a = np.asarray(d[key], dtype=dtype)
     except (TypeError, ValueError) as exc:
@@ -84,6 +104,9 @@ def _array(i: int, d: dict, key: str, shape: tuple, dtype=float) -> np.ndarray:
         raise GraspInputError(i, key, f"expected shape {want}, got {a.shape}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
         raise GraspInputError(i, key, "contains NaN or infinite values")
+    if a.size and float(np.abs(a).max()) > MAX_ABS:
+        raise GraspInputError(i, key, f"an entry of magnitude {float(np.abs(a).max()):.3g} is "
+                              f"beyond the limit {MAX_ABS:g} (use metres and newtons)")
     return a
 
 
@@ -125,6 +148,9 @@ def parse_grasp(i: int, d) -> Grasp:
         w = _array(i, d, "wrenches", (None, None))
         if w.shape[1] not in (3, 6) or w.shape[0] < 1:
             raise GraspInputError(i, "wrenches", f"expected shape (k, 3) or (k, 6), got {w.shape}")
+        if w.shape[0] > MAX_PRIMITIVES:
+            raise GraspInputError(i, "wrenches", f"{w.shape[0]} wrenches, beyond the limit "
+                                  f"{MAX_PRIMITIVES}")
         g.wrenches = w
         if "groups" in d:
             grp = _array(i, d, "groups", (w.shape[0],), dtype=float)
@@ -147,12 +173,20 @@ def parse_grasp(i: int, d) -> Grasp:
             raise GraspInputError(i, "normals", f"normal {k} is not unit (norm {norms[k]:.6g})")
         dim = p.shape[1]
         mu = _number(i, d, "mu", minimum=0.0)
+        if mu > MAX_MU:
+            raise GraspInputError(i, "mu", f"must be <= {MAX_MU:g}, got {mu:g}")
         soft = _flag(i, d, "soft_fingers")
         if soft and dim == 2:
             raise GraspInputError(i, "soft_fingers", "soft fingers need spatial (3-D) contacts")
         faces = _number(i, d, "num_cone_faces", 8, minimum=2)
-        if faces != int(faces):
-            raise GraspInputError(i, "num_cone_faces", f"expected an integer, got {faces}")
+        if faces != int(faces) or faces > MAX_CONE_FACES:
+            raise GraspInputError(i, "num_cone_faces", f"expected an integer from 2 to "
+                                  f"{MAX_CONE_FACES}, got {faces:g}")
+        primitives = p.shape[0] * (int(faces) + (2 if soft else 0))
+        if primitives > MAX_PRIMITIVES:
+            raise GraspInputError(i, "points", f"{p.shape[0]} contacts x {int(faces)} cone "
+                                  f"faces{' (+2, soft)' if soft else ''} = {primitives} "
+                                  f"primitive wrenches, beyond the limit {MAX_PRIMITIVES}")
         radius = _number(i, d, "finger_radius", 0.01, minimum=0.0)
         torsion = _number(i, d, "torsion", 2.0 / 3.0 * mu * radius, minimum=0.0)
         kind = "frictionless" if mu == 0 and not soft else ("soft" if soft else "hard")
@@ -161,8 +195,9 @@ def parse_grasp(i: int, d) -> Grasp:
         g.torque_origin = (_array(i, d, "torque_origin", (dim,)) if "torque_origin" in d
                            else np.zeros(dim))
         g.torque_scaling = _number(i, d, "torque_scaling", 1.0)
-        if g.torque_scaling <= 0:
-            raise GraspInputError(i, "torque_scaling", "must be > 0")
+        if not 1.0 / MAX_ABS <= g.torque_scaling <= MAX_ABS:
+            raise GraspInputError(i, "torque_scaling", f"must be in [{1 / MAX_ABS:g}, "
+                                  f"{MAX_ABS:g}], got {g.torque_scaling:g}")
     dim_w = g.wrenches.shape[1] if by_wrench else (3 if g.points.shape[1] == 2 else 6)
     for key in ("w_ext", "palm_normal", "principal_axis", "center_of_mass"):
         if key in d:
@@ -173,7 +208,16 @@ def parse_grasp(i: int, d) -> Grasp:
         shape = (dim_w,) if ndim == 1 else (dim_w, dim_w)
         g.task["task_ellipsoid"] = _array(i, d, "task_ellipsoid", shape)
     if "hand_jacobian" in d:
-        g.task["hand_jacobian"] = _array(i, d, "hand_jacobian", (None, None))
+        jh = _array(i, d, "hand_jacobian", (None, None))
+        if by_wrench:
+            raise GraspInputError(i, "hand_jacobian", "needs a contact grasp (points), not "
+                                  "wrenches")
+        rows = g.points.shape[0] * _contact_dofs(g.model, g.points.shape[1])
+        if jh.shape[0] != rows or jh.shape[1] < 1:
+            raise GraspInputError(i, "hand_jacobian", f"expected {rows} rows (contacts x the "
+                                  f"contact's {rows // g.points.shape[0]} transmitted "
+                                  f"components) and >= 1 joint column, got shape {jh.shape}")
+        g.task["hand_jacobian"] = jh
     if "joint_angles" in d:
         th = _array(i, d, "joint_angles", (None,))
         g.task["joint_angles"] = th
@@ -182,6 +226,15 @@ def parse_grasp(i: int, d) -> Grasp:
             if key in d:
                 g.task[key] = _array(i, d, key, th.shape)
     return g
+
+
+def _contact_dofs(model: ContactModel, dim: int) -> int:
+    """The components one contact transmits (the rows of the hand Jacobian per contact)."""
+    if model.kind == "frictionless":
+        return 1
+    if dim == 2:
+        return 2
+    return 4 if model.kind == "soft" else 3
 
 
 def parse_grasps(data) -> list[Grasp]:
@@ -211,7 +264,7 @@ def _hulls(points_list: list[np.ndarray], workers: int) -> list[tuple[float, boo
         return _hull_job((points_list, full))
     step = 2000
     chunks = [(points_list[k:k + step], full[k:k + step]) for k in range(0, len(full), step)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         return [r for part in pool.map(_hull_job, chunks) for r in part]
 
 

@@ -11,6 +11,7 @@ origin lies at a distance greater than ``FC_TOL * max_i |w_i|`` from every facet
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -170,10 +171,9 @@ def ball_in_hull_batch(points: np.ndarray, max_candidates: int = 4096) -> np.nda
     if q == 1:
         r = np.minimum(-pts[:, :, 0].min(axis=1), pts[:, :, 0].max(axis=1))
         return np.where(r > tol, r, 0.0)
-    combos = list(itertools.combinations(range(k), q))
-    if not combos:
+    if k < q:
         return np.zeros(bsz)  # fewer points than dimensions: flat
-    if q > 3 or len(combos) > max_candidates:
+    if q > 3 or math.comb(k, q) > max_candidates:  # counted, not listed: C(k, q) grows as k^q
         out = np.zeros(bsz)
         for b in range(bsz):
             hull = convex_hull(pts[b])
@@ -181,7 +181,7 @@ def ball_in_hull_batch(points: np.ndarray, max_candidates: int = 4096) -> np.nda
                 d = float(facet_distances(hull).min())
                 out[b] = d if d > tol[b] else 0.0
         return out
-    idx = np.array(combos)
+    idx = np.array(list(itertools.combinations(range(k), q)))
     sub = pts[:, idx, :]  # (B, C, q, q)
     if q == 2:
         e = sub[:, :, 1] - sub[:, :, 0]
