@@ -9,7 +9,7 @@ from typing import Annotated
 
 import numpy as np
 
-from .config import POSITIVE, Range
+from .config import POSITIVE, Range, from_dict
 
 
 @dataclass(frozen=True)
@@ -61,10 +61,23 @@ class Intrinsics:
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"{path}: cannot read intrinsics: {exc}") from None
         keys = ("fx", "fy", "cx", "cy", "width", "height")
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: intrinsics must be a JSON object, got "
+                             f"{type(data).__name__}")
         if all("_" + k in data for k in keys):
             data = {k: data["_" + k] for k in keys}
         missing = [k for k in keys if k not in data]
         if missing:
             raise ValueError(f"{path}: intrinsics miss the fields {missing}")
-        return cls(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
-                   int(data["width"]), int(data["height"]))
+        values = {k: data[k] for k in keys}
+        for k in ("width", "height"):  # 640.0 is an image width; 640.5 is not
+            v = values[k]
+            if isinstance(v, float) and v.is_integer():
+                values[k] = int(v)
+        intr = from_dict(cls, values, str(path))  # finite, positive focal lengths, int sizes
+        for k, size in (("cx", intr.width), ("cy", intr.height)):
+            if not -0.5 <= getattr(intr, k) <= size - 0.5:
+                raise ValueError(f"{path}: '{k}' = {getattr(intr, k):g} lies outside the "
+                                 f"{intr.width} x {intr.height} image (a principal point is a "
+                                 "pixel of the image)")
+        return intr

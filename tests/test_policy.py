@@ -308,7 +308,24 @@ def test_cli_bad_inputs_exit_with_a_message(capsys, files, tmp_path):
         ([model, "--depth", tmp_path / "missing.npy", "--intrinsics", intr], "missing.npy"),
         ([tmp_path / "nomodel", "--depth", depth, "--intrinsics", intr], "nomodel"),
         ([model, "--depth", depth, "--intrinsics", tmp_path / "none.intr"], "none.intr"),
+        ([model, "--depth", tmp_path / "km.npy", "--intrinsics", intr], "kilometres"),
     ]
+    np.save(tmp_path / "km.npy", np.full((480, 640), 0.0007, np.float32))
+    good = Intrinsics().to_dict()
+    for name, change, message in (("inf", {"fx": "inf"}, "'fx' must be a finite number"),
+                                  ("nan", {"cx": "nan"}, "'cx' must be a finite number"),
+                                  ("null", {"fy": None}, "'fy' must be a number, got None"),
+                                  ("far", {"cx": 1e6}, "'cx' must be >= -100000"),
+                                  ("off", {"cy": 900.0}, "'cy' = 900 lies outside"),
+                                  ("half", {"width": 640.5}, "'width' must be an integer")):
+        text = json.dumps({**good, **change}).replace('"inf"', "Infinity").replace(
+            '"nan"', "NaN")
+        (tmp_path / f"{name}.json").write_text(text)
+        cases.append(([model, "--depth", depth, "--intrinsics", tmp_path / f"{name}.json"],
+                      message))
+    (tmp_path / "list.json").write_text("[1, 2]")
+    cases.append(([model, "--depth", depth, "--intrinsics", tmp_path / "list.json"],
+                  "must be a JSON object"))
     for args, message in cases:
         status = main(["plan", *map(str, args)])
         out, err = capsys.readouterr()

@@ -18,6 +18,8 @@ from dexgen.camera import Intrinsics
 
 #: Depths above this (metres) are taken for a unit mistake (millimetres) and rejected.
 MAX_PLAUSIBLE_DEPTH = 10.0
+#: ... and nearer than this (m): no depth camera measures a scene this close.
+MIN_PLAUSIBLE_DEPTH = 0.05
 
 
 def check_depth_image(depth: np.ndarray, intrinsics: Intrinsics,
@@ -58,6 +60,10 @@ def check_depth_image(depth: np.ndarray, intrinsics: Intrinsics,
     if median > MAX_PLAUSIBLE_DEPTH:
         raise ValueError(f"depth image median is {median:.4g}: depth must be in metres "
                          "(millimetres? divide by 1000)")
+    if median < MIN_PLAUSIBLE_DEPTH:
+        raise ValueError(f"depth image median is {median:.4g} m, nearer than "
+                         f"{MIN_PLAUSIBLE_DEPTH} m: depth must be in metres (kilometres? "
+                         "multiply by 1000)")
     d = np.where(valid, d, np.float32(0.0))
     m = None
     if mask is not None:
