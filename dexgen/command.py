@@ -23,7 +23,14 @@ def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("progress").setLevel(logging.INFO)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except OSError as exc:  # a file or folder the command could not read or write
+        where = f"{exc.filename}: " if exc.filename else ""
+        return fail(parser.prog, f"{where}{exc.strerror or exc}")
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{parser.prog}: interrupted\n")
+        return 130
 
 
 def fail(prog: str, message: str) -> int:

@@ -67,3 +67,22 @@ def sha256_file(path: str | Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def output_dir(path: str | Path, what: str = "output folder") -> Path:
+    """Create (or reuse) the folder ``path`` for writing; a ValueError names it when it is a
+    file, lies under a file, or cannot be created or written."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{p}: the {what} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ValueError(f"{p}: cannot create the {what}: a part of its path is a file") from None
+    except PermissionError:
+        raise ValueError(f"{p}: cannot create the {what}: permission denied") from None
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot create the {what}: {exc.strerror}") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ValueError(f"{p}: the {what} is not writable")
+    return p

@@ -21,7 +21,7 @@ import trimesh
 
 from . import __version__
 from .config import FRACTION, NON_NEGATIVE, POSITIVE, Range, to_dict
-from .files import atomic_path, read_json, sha256_file, write_json
+from .files import atomic_path, output_dir, read_json, sha256_file, write_json
 from .workers import process_pool
 
 log = logging.getLogger(__name__)
@@ -92,6 +92,13 @@ def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     path = Path(path)
     if path.stat().st_size == 0:
         raise MeshError("empty file")
+    if path.suffix.lower() == ".stl":
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+        text = all(32 <= b < 127 or b in (9, 10, 13) for b in head)
+        if text and not head.lstrip().lower().startswith(b"solid"):
+            raise MeshError("a text file that is not ASCII STL (it does not begin with "
+                            "'solid'): another format under the .stl name?")
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types on bad files
@@ -267,12 +274,32 @@ def _import_one(args: tuple[str, str, str, MeshConfig]) -> tuple[dict | None, di
         return None, {"source": src, "reason": f"unexpected {type(exc).__name__}: {exc}"}
 
 
-def find_mesh_files(src_dir: str | Path) -> list[Path]:
-    """All mesh files under ``src_dir`` (recursively), sorted."""
+def find_mesh_files(src_dir: str | Path) -> tuple[list[Path], list[dict]]:
+    """All mesh files under ``src_dir`` (recursively), sorted, and every other entry passed
+    over with the reason (``{"source", "reason"}``): links to nothing, folders named like mesh
+    files, files of other types."""
     src = Path(src_dir)
     if not src.is_dir():
         raise FileNotFoundError(f"{src}: not a directory")
-    return sorted(p for p in src.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    files, skipped = [], []
+    for p in sorted(src.rglob("*")):
+        suffix = p.suffix.lower()
+        if p.is_symlink() and not p.exists():
+            reason = "a link to nothing"
+        elif p.is_dir():
+            if suffix not in MESH_SUFFIXES:
+                continue
+            reason = f"a folder named like a {suffix} file"
+        elif suffix in MESH_SUFFIXES and p.is_file():
+            files.append(p)
+            continue
+        elif not p.is_file():
+            reason = "not a regular file"
+        else:
+            reason = (f"not a mesh file type ({suffix or 'no suffix'}; expected one of "
+                      f"{', '.join(MESH_SUFFIXES)})")
+        skipped.append({"source": str(p), "reason": reason})
+    return files, skipped
 
 
 def mesh_id_for(path: Path, root: Path) -> str:
@@ -298,7 +325,7 @@ def run_import(jobs: list[tuple[str, str, str, MeshConfig]], out_dir: Path, cfg:
         require_physics()
         job = partial(settle_checked, job, str(out_dir))
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    output_dir(out_dir, "mesh folder")
     entries, rejected = [], []
     t0 = time.perf_counter()
     with progress_bar(len(jobs), desc, "mesh") as bar:
@@ -329,9 +356,12 @@ def import_meshes(src_dir: str | Path, out_dir: str | Path, cfg: MeshConfig | No
     """Import every mesh file under ``src_dir`` into ``out_dir``; returns the manifest."""
     cfg = cfg or MeshConfig()
     src, out = Path(src_dir), Path(out_dir)
-    files = find_mesh_files(src)
+    files, skipped = find_mesh_files(src)
+    for s in skipped:
+        log.warning("skipped %s: %s", s["source"], s["reason"])
     jobs = [(str(f), mesh_id_for(f, src), str(out), cfg) for f in files]
-    return run_import(jobs, out, cfg, workers, {"source_dir": str(src)}, desc="import")
+    return run_import(jobs, out, cfg, workers, {"source_dir": str(src), "skipped": skipped},
+                      desc="import")
 
 
 def read_manifest(mesh_dir: str | Path) -> list[MeshEntry]:

@@ -9,18 +9,27 @@ from .command import fail
 
 
 def _mesh_config(args: argparse.Namespace):
+    """The MeshConfig of the flags, checked as a config file's values would be."""
+    from .config import from_dict
     from .meshes import MeshConfig
 
     extent = None if args.keep_scale else args.min_extent
-    return MeshConfig(target_min_extent=extent, min_stable_probability=args.min_probability,
-                      max_hole_edges=args.max_hole_edges, settle_check=args.settle_check)
+    return from_dict(MeshConfig, {"target_min_extent": extent,
+                                  "min_stable_probability": args.min_probability,
+                                  "max_hole_edges": args.max_hole_edges,
+                                  "settle_check": args.settle_check,
+                                  "max_faces": args.max_faces}, "command line")
 
 
 def _report_meshes(manifest: dict, out_dir: str) -> int:
     n_ok, bad = len(manifest["meshes"]), manifest["rejected"]
-    sys.stderr.write(f"{n_ok} meshes written to {out_dir}, {len(bad)} rejected\n")
+    skipped = manifest.get("skipped", [])
+    sys.stderr.write(f"{n_ok} meshes written to {out_dir}, {len(bad)} rejected"
+                     + (f", {len(skipped)} other entries skipped" if skipped else "") + "\n")
     for r in bad:
         sys.stderr.write(f"  rejected {r['source']}: {r['reason']}\n")
+    for r in skipped:
+        sys.stderr.write(f"  skipped {r['source']}: {r['reason']}\n")
     return 0 if n_ok else 1
 
 
@@ -29,7 +38,7 @@ def _cmd_meshes_import(args: argparse.Namespace) -> int:
 
     try:
         manifest = import_meshes(args.src_dir, args.out_dir, _mesh_config(args), args.workers)
-    except (FileNotFoundError, ImportError) as exc:
+    except (FileNotFoundError, ValueError, ImportError) as exc:
         return fail("dexgen", str(exc))
     return _report_meshes(manifest, args.out_dir)
 
@@ -50,7 +59,7 @@ def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
 
     try:
         manifests = import_pybullet(args.out_dir, _mesh_config(args), args.workers, args.limit)
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:
         return fail("dexgen", str(exc))
     codes = [_report_meshes(m, f"{args.out_dir}/{split}") for split, m in manifests.items()]
     return max(codes)
@@ -97,6 +106,8 @@ def register(sub) -> None:
                        help="drop stable poses less likely than this")
         p.add_argument("--max-hole-edges", type=int, default=64,
                        help="fill holes up to this many boundary edges")
+        p.add_argument("--max-faces", type=int, default=200_000,
+                       help="decimate meshes with more faces to this many first")
         p.add_argument("--settle-check", action="store_true",
                        help="drop stable poses that turn > 5 deg when released in MuJoCo "
                             "(extra [physics])")

@@ -33,7 +33,7 @@ import numpy as np
 
 from .collision import approach_clear, approach_frames
 from .config import AT_LEAST_ONE, NON_NEGATIVE, Range
-from .files import read_json
+from .files import output_dir, read_json
 from .labels import is_positive, label_object
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_meshes
@@ -283,7 +283,7 @@ def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | 
     chosen = np.sort(rng.choice(len(entries), min(audit.objects, len(entries)), replace=False))
     jobs = [(cfg.meshes_dir, entries[i], int(i), cfg, audit) for i in chosen]
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    output_dir(out, "report folder")
     t0 = time.perf_counter()
     results = []
     with progress_bar(len(jobs), "physics", "obj") as bar:

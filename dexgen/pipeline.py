@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import to_dict
-from .files import atomic_path, sha256_file, write_json
+from .files import atomic_path, output_dir, sha256_file, write_json
 from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
@@ -222,7 +222,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
 def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
                      backend: str = "process", ray_address: str | None = None) -> dict:
     """Generate (or finish) a dataset in ``out_dir``; returns its manifest."""
-    out = Path(out_dir)
+    out = output_dir(out_dir, "dataset folder")
     cfg_dict = to_dict(cfg)
     if (out / MANIFEST).exists():
         manifest = read_manifest(out)

@@ -35,7 +35,7 @@ import numpy as np
 
 from dexgen.antipodal import Grasps, sample_antipodal
 from dexgen.config import NON_NEGATIVE, Range, from_dict
-from dexgen.files import write_json, write_text
+from dexgen.files import output_dir, write_json, write_text
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
 from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, graspable
@@ -143,6 +143,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
     ``gallery.png`` into ``out_dir``; returns the report."""
     cfg = cfg or EvalConfig()
+    out = output_dir(out_dir, "evaluation folder")  # before the work, not after it
     tune_cpu()
     entries = read_meshes(meshes_dir)
     check_held_out(model_dir, entries)
@@ -263,8 +264,6 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report = summarize(trials, cfg, labels.threshold)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
     write_json(out / "report.json", {**report, "trials": trials})
     write_text(out / "report.md", markdown(report))

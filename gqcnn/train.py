@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range, dump_config, to_dict
-from dexgen.files import atomic_path
+from dexgen.files import atomic_path, output_dir
 from dexgen.labels import dataset_labels
 from dexgen.progress import progress_bar
 from dexgen.shards import dataset_meshes
@@ -141,8 +141,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
           resume: bool = False, stop_after_epoch: int | None = None) -> TrainResult:
     """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``
     ends the run early after that epoch (for tests of resuming)."""
-    out = Path(model_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(model_dir, "model folder")
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     tune_cpu()  # subnormals flushed to zero; freed activations kept in the heap

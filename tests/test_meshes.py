@@ -209,3 +209,44 @@ def test_a_1_3_m_face_mesh_is_imported_within_a_minute_and_2_gb(tmp_path):
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert len(manifest["meshes"]) == 1 and not manifest["rejected"]
     assert seconds <= 60 and peak_gb <= 2.0, (seconds, peak_gb)
+
+
+def test_every_skipped_entry_is_named(tmp_path, capsys):
+    """Links to nothing, folders named like meshes and other file types are reported, and OBJ
+    text saved as .stl is called what it is."""
+    from dexgen.cli import main
+
+    src = tmp_path / "src"
+    src.mkdir()
+    trimesh.creation.box((0.05, 0.03, 0.02)).export(src / "box.stl")
+    (src / "gone.obj").symlink_to(src / "nowhere.obj")
+    (src / "folder.obj").mkdir()
+    (src / "readme.txt").write_text("not a mesh")
+    (src / "obj_as.stl").write_text(trimesh.creation.box((0.02, 0.02, 0.02)).export(
+        file_type="obj"))
+    assert main(["meshes", "import", str(src), str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    skipped = {r["source"].split("/")[-1]: r["reason"] for r in manifest["skipped"]}
+    assert skipped == {"gone.obj": "a link to nothing",
+                       "folder.obj": "a folder named like a .obj file",
+                       "readme.txt": skipped["readme.txt"]}
+    assert "not a mesh file type (.txt" in skipped["readme.txt"]
+    rejected = {r["source"].split("/")[-1]: r["reason"] for r in manifest["rejected"]}
+    assert "not ASCII STL" in rejected["obj_as.stl"]
+    for name in ("gone.obj", "folder.obj", "readme.txt", "obj_as.stl"):
+        assert name in err
+
+
+@pytest.mark.parametrize("where", ["a file", "under a file"])
+def test_an_output_folder_that_cannot_be_one_exits_2(tmp_path, capsys, where):
+    from dexgen.cli import main
+
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = blocker if where == "a file" else blocker / "meshes"
+    assert main(["meshes", "generate", str(out), "-n", "1", "-s", "0"]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "Traceback" not in err
+    assert main(["generate", "configs/smoke.yaml", "--out", str(out)]) == 2
+    assert str(out) in capsys.readouterr().err
