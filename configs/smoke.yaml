@@ -1,5 +1,5 @@
 # A small, fast dataset (tests and smoke runs): what differs from configs/default.yaml.
-meshes_dir: data/meshes/train  # made by `make dataset` (or `dexgen meshes generate data/meshes/train -n 600 -s 0`)
+# Its meshes are the default data/meshes/train, which `make dataset` makes.
 views_per_pose: 2
 max_stable_poses: 3
 shard_size: 500
