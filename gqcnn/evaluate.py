@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import logging
 import math
 import time
@@ -34,26 +33,24 @@ from typing import Annotated
 import numpy as np
 
 from dexgen.antipodal import Grasps, sample_antipodal
-from dexgen.config import NON_NEGATIVE, Range, from_dict
+from dexgen.config import NON_NEGATIVE, Range
 from dexgen.files import output_dir, write_json, write_text
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
-from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, graspable
-from dexgen.meshes import MeshEntry
+from dexgen.labels import LabelConfig, grasp_outcomes, graspable
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import ImageNoiseConfig
 from dexgen.objects import ObjectCache
 from dexgen.physics import PhysicsConfig
 from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
-from dexgen.shards import dataset_meshes
-from dexgen.shards import read_manifest as read_dataset
 from dexgen.state import StateConfig, sample_state
 from dexgen.transforms import invert
 
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
 from .eval_report import POLICIES, markdown
+from .held_out import HeldOutError, check_held_out, model_labels, training_meshes  # noqa: F401
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig
 from .ranking import ranking_metrics, wilson_interval
@@ -93,51 +90,6 @@ class EvalConfig:
                              f"{self.ground_truth!r}")
 
 
-class HeldOutError(ValueError):
-    """A held-out mesh is part of the model's training data."""
-
-
-def _model_record(model_dir: str | Path) -> dict:
-    path = Path(model_dir) / GraspQualityModel.META
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the model record ({exc})") from None
-
-
-def model_labels(model_dir: str | Path) -> LabelConfig:
-    """The label config of the model's training dataset (recorded with the model, or read from
-    the dataset's manifest for models that predate that record)."""
-    meta = _model_record(model_dir)
-    if "labels" in meta:
-        return from_dict(LabelConfig, meta["labels"], f"{model_dir}/model.json: labels")
-    if "dataset" not in meta:
-        raise ValueError(f"{model_dir}: the model does not record its training data")
-    return dataset_labels(read_dataset(meta["dataset"]), f"{meta['dataset']}/manifest.json")
-
-
-def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
-    """Ids and mesh sha256s of the objects of the model's training dataset."""
-    meta = _model_record(model_dir)
-    if "training_meshes" in meta:
-        rows = meta["training_meshes"]
-    elif "dataset" in meta:
-        rows = dataset_meshes(read_dataset(meta["dataset"]))
-    else:
-        raise ValueError(f"{model_dir}: the model does not record its training data")
-    return {r["id"] for r in rows}, {r["sha256"] for r in rows if r["sha256"]}
-
-
-def check_held_out(model_dir: str | Path, entries: list[MeshEntry]) -> None:
-    """Raise :class:`HeldOutError` naming the meshes that the model was trained on."""
-    ids, shas = training_meshes(model_dir)
-    seen = sorted(e.id for e in entries if e.id in ids or e.sha256 in shas)
-    if seen:
-        more = f" (and {len(seen) - 10} more)" if len(seen) > 10 else ""
-        raise HeldOutError(f"{len(seen)} of the {len(entries)} meshes are in the model's "
-                           f"training data: {', '.join(seen[:10])}{more}")
-
-
 def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
              cfg: EvalConfig | None = None) -> dict:
     """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
@@ -146,7 +98,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     out = output_dir(out_dir, "evaluation folder")  # before the work, not after it
     tune_cpu()
     entries = read_meshes(meshes_dir)
-    check_held_out(model_dir, entries)
+    near_duplicates = check_held_out(model_dir, entries, meshes_dir)
     labels = cfg.labels or model_labels(model_dir)
     model = GraspQualityModel.load(model_dir)
     baseline = LogisticBaseline.load(model_dir)
@@ -265,6 +217,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
+    report["near_duplicates"] = near_duplicates
     write_json(out / "report.json", {**report, "trials": trials})
     write_text(out / "report.md", markdown(report))
     _plots(out, report, gallery)

@@ -43,6 +43,33 @@ def test_refuses_meshes_of_the_training_data(tiny_model, smoke_dataset, tmp_path
         evaluate(tiny_model, meshes, tmp_path / "ev", EvalConfig(trials=1))
 
 
+def test_refuses_a_training_mesh_renamed_turned_and_rescaled(tiny_model, smoke_dataset,
+                                                             tmp_path):
+    """A copy of a training mesh under a new name, turned and 3x larger, re-imported (new id,
+    new sha256) is refused by its shape; a distinct object is not."""
+    import numpy as np
+    import trimesh
+
+    from dexgen.meshes import import_meshes, load_entry_mesh
+    from dexgen.meshes import read_manifest as read_meshes
+    from dexgen.procedural import generate_object
+
+    _, meshes = smoke_dataset
+    train_ids = {o["id"] for o in read_manifest(smoke_dataset[0])["objects"]
+                 if o["split"] == "train"}
+    entry = next(e for e in read_meshes(meshes) if e.id in train_ids)
+    copy = load_entry_mesh(meshes, entry)
+    copy.apply_transform(trimesh.transformations.rotation_matrix(1.1, [0.3, 0.5, 0.8]))
+    copy.apply_scale(3.0)
+    src = tmp_path / "src"
+    src.mkdir()
+    copy.export(src / "innocent_name.obj")
+    generate_object(12345, 1)[1].export(src / "other.obj")
+    import_meshes(src, tmp_path / "copies")
+    with pytest.raises(HeldOutError, match=f"innocent_name \\(the shape of {entry.id}\\)"):
+        evaluate(tiny_model, tmp_path / "copies", tmp_path / "ev", EvalConfig(trials=1))
+
+
 def test_same_seed_same_report(tiny_model, tmp_path):
     from dexgen.procedural import generate_meshes
 

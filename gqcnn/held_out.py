@@ -1,0 +1,118 @@
+"""Is an evaluation's mesh set held out from the model's training data?
+
+By name and bytes: a mesh whose id or sha256 is among the training meshes (recorded in the
+model, or read from its training dataset) is refused. By geometry
+(:mod:`dexgen.shape_signature`): the training meshes are found again in their folders (the
+training dataset's mesh folder, and those of the model a fine-tuned model started from), and a
+held-out mesh whose shape signature lies within ``SAME_SHAPE`` of a training mesh's (a copy under
+another name, re-exported, rescaled or turned) is refused too; those within ``NEAR_DUPLICATE``
+are reported as near-duplicates (warned and returned) but allowed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from dexgen.config import from_dict
+from dexgen.labels import LabelConfig, dataset_labels
+from dexgen.meshes import MeshEntry
+from dexgen.meshes import read_manifest as read_meshes
+from dexgen.shape_signature import NEAR_DUPLICATE, folder_signatures, signature_distance
+from dexgen.shards import dataset_meshes
+from dexgen.shards import read_manifest as read_dataset
+
+from .model import GraspQualityModel
+
+log = logging.getLogger(__name__)
+
+#: Signatures this close are the same shape (a copy): refused like a matching id.
+SAME_SHAPE = 1e-3
+
+
+class HeldOutError(ValueError):
+    """A held-out mesh is part of the model's training data."""
+
+
+def _model_record(model_dir: str | Path) -> dict:
+    path = Path(model_dir) / GraspQualityModel.META
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the model record ({exc})") from None
+
+
+def model_labels(model_dir: str | Path) -> LabelConfig:
+    """The label config of the model's training dataset (recorded with the model, or read from
+    the dataset's manifest for models that predate that record)."""
+    meta = _model_record(model_dir)
+    if "labels" in meta:
+        return from_dict(LabelConfig, meta["labels"], f"{model_dir}/model.json: labels")
+    if "dataset" not in meta:
+        raise ValueError(f"{model_dir}: the model does not record its training data")
+    return dataset_labels(read_dataset(meta["dataset"]), f"{meta['dataset']}/manifest.json")
+
+
+def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
+    """Ids and mesh sha256s of the objects of the model's training dataset."""
+    meta = _model_record(model_dir)
+    if "training_meshes" in meta:
+        rows = meta["training_meshes"]
+    elif "dataset" in meta:
+        rows = dataset_meshes(read_dataset(meta["dataset"]))
+    else:
+        raise ValueError(f"{model_dir}: the model does not record its training data")
+    return {r["id"] for r in rows}, {r["sha256"] for r in rows if r["sha256"]}
+
+
+def training_folders(model_dir: str | Path, depth: int = 0) -> list[tuple[str, list[MeshEntry]]]:
+    """(mesh folder, its training entries) of the model's training dataset and, for a
+    fine-tuned model, of its starting model's (recursively); folders gone are left out."""
+    meta = _model_record(model_dir)
+    out = []
+    try:
+        manifest = read_dataset(meta["dataset"])
+        train = {o["id"] for o in manifest["objects"] if o.get("split") == "train"}
+        entries = [e for e in read_meshes(manifest["meshes_dir"]) if e.id in train]
+        out.append((manifest["meshes_dir"], entries))
+    except (KeyError, ValueError, FileNotFoundError) as exc:
+        log.warning("%s: the training meshes cannot be found for the geometric held-out "
+                    "check (%s)", model_dir, exc)
+    start = (meta.get("config") or {}).get("init_from")
+    if start and depth < 8:
+        out += training_folders(start, depth + 1)
+    return out
+
+
+def check_held_out(model_dir: str | Path, entries: list[MeshEntry],
+                   meshes_dir: str | Path | None = None) -> list[dict]:
+    """Raise :class:`HeldOutError` naming the meshes that the model was trained on (by id,
+    sha256 or, with ``meshes_dir`` (the entries' folder), the same shape); returns the
+    near-duplicates ``[{"mesh", "training_mesh", "distance"}]``."""
+    ids, shas = training_meshes(model_dir)
+    seen = sorted(e.id for e in entries if e.id in ids or e.sha256 in shas)
+    near: list[dict] = []
+    if meshes_dir is not None and not seen and entries:
+        sig = folder_signatures(meshes_dir, entries)
+        for folder, train in training_folders(model_dir):
+            if not train:
+                continue
+            d = signature_distance(sig, folder_signatures(folder, train))
+            j = d.argmin(axis=1)
+            best = d[np.arange(len(entries)), j]
+            for i in np.flatnonzero(best <= NEAR_DUPLICATE):
+                row = {"mesh": entries[i].id, "training_mesh": train[j[i]].id,
+                       "training_folder": str(folder), "distance": float(best[i])}
+                (seen.append(f"{entries[i].id} (the shape of {train[j[i]].id})")
+                 if best[i] <= SAME_SHAPE else near.append(row))
+    if seen:
+        more = f" (and {len(seen) - 10} more)" if len(seen) > 10 else ""
+        raise HeldOutError(f"{len(seen)} of the {len(entries)} meshes are in the model's "
+                           f"training data: {', '.join(seen[:10])}{more}")
+    for r in near:
+        log.warning("near-duplicate of a training mesh: %s ~ %s (shape distance %.4f)",
+                    r["mesh"], r["training_mesh"], r["distance"])
+    return near
