@@ -69,12 +69,20 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def output_dir(path: str | Path, what: str = "output folder") -> Path:
+def output_dir(path: str | Path, what: str = "output folder", create: bool = True) -> Path:
     """Create (or reuse) the folder ``path`` for writing; a ValueError names it when it is a
-    file, lies under a file, or cannot be created or written."""
+    file, lies under a file, or cannot be created or written. ``create=False`` only checks that
+    it could be (nothing is written: the caller creates it once its other inputs passed)."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ValueError(f"{p}: the {what} is a file, not a folder")
+    if not create and not p.exists():
+        parent = next(a for a in p.absolute().parents if a.exists())
+        if not parent.is_dir():
+            raise ValueError(f"{p}: cannot create the {what}: {parent} is a file")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ValueError(f"{p}: cannot create the {what}: {parent} is not writable")
+        return p
     try:
         p.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):

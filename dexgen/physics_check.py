@@ -283,7 +283,7 @@ def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | 
     chosen = np.sort(rng.choice(len(entries), min(audit.objects, len(entries)), replace=False))
     jobs = [(cfg.meshes_dir, entries[i], int(i), cfg, audit) for i in chosen]
     out = Path(out_dir)
-    output_dir(out, "report folder")
+    output_dir(out, "report folder", create=False)  # checked now, made when the report is
     t0 = time.perf_counter()
     results = []
     with progress_bar(len(jobs), "physics", "obj") as bar:
@@ -305,6 +305,7 @@ def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | 
                    else float("nan"), "config": to_dict(audit)})
     from .files import write_json
 
+    out.mkdir(parents=True, exist_ok=True)
     write_json(out / "trials.json", {"objects": results})
     write_json(out / "report.json", report)
     (out / "report.md").write_text("\n".join(report_markdown(report)) + "\n")

@@ -222,7 +222,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
 def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
                      backend: str = "process", ray_address: str | None = None) -> dict:
     """Generate (or finish) a dataset in ``out_dir``; returns its manifest."""
-    out = output_dir(out_dir, "dataset folder")
+    out = output_dir(out_dir, "dataset folder", create=False)
     cfg_dict = to_dict(cfg)
     if (out / MANIFEST).exists():
         manifest = read_manifest(out)
@@ -232,6 +232,10 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
             log.info("%s is complete (%d datapoints)", out, manifest["datapoints"])
             return manifest
         raise ValueError(f"{out}: the dataset is complete but damaged: run `dexgen inspect`")
+    # the meshes before anything is written: a bad mesh folder leaves no partial output
+    entries = read_mesh_manifest(cfg.meshes_dir)[: cfg.max_objects]
+    if not entries:
+        raise ValueError(f"{cfg.meshes_dir}: no meshes")
     units = out / UNITS
     units.mkdir(parents=True, exist_ok=True)
     stamp = units / "config.json"
@@ -243,9 +247,6 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
         write_json(stamp, cfg_dict)
     for tmp in units.glob(".*.tmp*"):
         tmp.unlink()
-    entries = read_mesh_manifest(cfg.meshes_dir)[: cfg.max_objects]
-    if not entries:
-        raise ValueError(f"{cfg.meshes_dir}: no meshes")
     todo = [(cfg.meshes_dir, e, i) for i, e in enumerate(entries)
             if load_unit(_unit_path(out, i, e.id)) is None]
     if len(todo) < len(entries):

@@ -95,7 +95,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
     ``gallery.png`` into ``out_dir``; returns the report."""
     cfg = cfg or EvalConfig()
-    out = output_dir(out_dir, "evaluation folder")  # before the work, not after it
+    out = output_dir(out_dir, "evaluation folder", create=False)  # checked before the work
     tune_cpu()
     entries = read_meshes(meshes_dir)
     near_duplicates = check_held_out(model_dir, entries, meshes_dir)
@@ -216,6 +216,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report = summarize(trials, cfg, labels.threshold)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
+    out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
     report["near_duplicates"] = near_duplicates
     write_json(out / "report.json", {**report, "trials": trials})

@@ -141,7 +141,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
           resume: bool = False, stop_after_epoch: int | None = None) -> TrainResult:
     """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``
     ends the run early after that epoch (for tests of resuming)."""
-    out = output_dir(model_dir, "model folder")
+    out = output_dir(model_dir, "model folder", create=False)  # made once the inputs passed
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     tune_cpu()  # subnormals flushed to zero; freed activations kept in the heap
@@ -150,6 +150,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     labels = dataset_labels(train_ds.manifest, str(Path(dataset_dir) / "manifest.json"))
     if len(train_ds) == 0:
         raise ValueError(f"{dataset_dir}: the training split is empty")
+    out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(cfg.seed)
     model = build_model(cfg.variant).to(memory_format=torch.channels_last)

@@ -47,7 +47,6 @@ def test_refuses_a_training_mesh_renamed_turned_and_rescaled(tiny_model, smoke_d
                                                              tmp_path):
     """A copy of a training mesh under a new name, turned and 3x larger, re-imported (new id,
     new sha256) is refused by its shape; a distinct object is not."""
-    import numpy as np
     import trimesh
 
     from dexgen.meshes import import_meshes, load_entry_mesh
