@@ -13,7 +13,7 @@ mesh copied under a new name (or re-exported, rescaled, turned) passed as held o
 
 :func:`signature_distance` is the largest absolute difference of two signatures' entries (the
 histogram's bins counted as fractions); two meshes closer than :data:`NEAR_DUPLICATE` are the
-same shape for the held-out check. :func:`folder_signatures` computes them for a mesh folder
+near-duplicates for the held-out check. :func:`folder_signatures` computes them for a mesh folder
 and caches them in ``MESH_DIR/.shape_signatures.json`` by mesh sha256.
 """
 
@@ -27,9 +27,10 @@ import trimesh
 
 D2_BINS = 12
 D2_PAIRS = 20000
-#: Signatures at most this far apart (max-norm) are the same shape. Distinct procedural and
-#: pybullet_data objects lie further apart (README "Bad input"); a re-meshed copy lies within.
-NEAR_DUPLICATE = 0.02
+#: Signatures at most this far apart (max-norm) are near-duplicates (README "Bad input":
+#: distinct procedural objects lie >= 0.005 apart, a copy of the same mesh ~0, a re-meshed
+#: copy 0.002-0.009); ``gqcnn.held_out.SAME_SHAPE`` (0.001) is a copy.
+NEAR_DUPLICATE = 0.003
 CACHE = ".shape_signatures.json"
 
 
