@@ -12,7 +12,7 @@ mesh copied under a new name (or re-exported, rescaled, turned) passed as held o
   ``D2_BINS`` bins over [0, 3].
 
 :func:`signature_distance` is the largest absolute difference of two signatures' entries (the
-histogram's bins counted as fractions); two meshes closer than :data:`NEAR_DUPLICATE` are the
+histogram's bins counted as fractions); two meshes closer than :data:`NEAR_DUPLICATE` are
 near-duplicates for the held-out check. :func:`folder_signatures` computes them for a mesh folder
 and caches them in ``MESH_DIR/.shape_signatures.json`` by mesh sha256.
 """
