@@ -13,6 +13,7 @@ lowest point along the approach) up to ``CLEARANCE_HEIGHT`` above it.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -85,23 +86,38 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
                          (p2[:, 0] - p1[:, 0]) / intrinsics.fy])
     u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     v = np.column_stack([-u[:, 1], u[:, 0]])
-    h = np.arange(0.0, CLEARANCE_HEIGHT + 1e-9, CLEARANCE_STEP)  # (L,) above the lowest point
     z_ref = (lo + np.minimum(hi, lo + 1.0)) / 2.0  # (n,)
-    deepest = np.full(n, np.inf)
-    for part in box_layout(gripper, opening):
-        # offsets (P, 2) in (u, v) from the grasp centre; bottom: the part's lowest z_G
-        offsets, bottom = part_footprint(part), part.bottom
-        xy = z_ref[:, None, None] * ray[:, None] + offsets[None, :, :1] * u[:, None] + \
-            offsets[None, :, 1:] * v[:, None]  # (n, P, 2) camera x, y
-        zq = (z_ref + bottom)[:, None, None] - h[None, :, None]  # (n, L, 1)
-        front = zq > 1e-3  # levels behind the camera's plane are outside its view: free
-        zq = np.where(front, zq, 1.0)
-        c = np.round(intrinsics.fx * xy[:, None, :, 0] / zq + intrinsics.cx)
-        r = np.round(intrinsics.fy * xy[:, None, :, 1] / zq + intrinsics.cy)
-        r = np.clip(r, 0, H - 1).astype(np.int64)
-        c = np.clip(c, 0, W - 1).astype(np.int64)
-        s = np.where(front, surface[r, c] + h[None, :, None], np.inf)  # (n, L, P)
-        deepest = np.minimum(deepest, s.min(axis=(1, 2)) - bottom - margin)
+    # every part's footprint points at once: offsets (P, 2) in (u, v) from the grasp centre and
+    # each point's part bottom (P,) (min over parts = min over all their points)
+    offsets, bottom = gripper_footprint(gripper, float(opening))
+    h = LEVELS
+    xy = z_ref[:, None, None] * ray[:, None] + offsets[None, :, :1] * u[:, None] + \
+        offsets[None, :, 1:] * v[:, None]  # (n, P, 2) camera x, y
+    zq = (z_ref[:, None, None] + bottom[None, None, :]) - h[None, :, None]  # (n, L, P)
+    front = zq > 1e-3  # levels behind the camera's plane are outside its view: free
+    zq = np.where(front, zq, 1.0)
+    c = np.round(intrinsics.fx * xy[:, None, :, 0] / zq + intrinsics.cx)
+    r = np.round(intrinsics.fy * xy[:, None, :, 1] / zq + intrinsics.cy)
+    r = np.clip(r, 0, H - 1).astype(np.int64)
+    c = np.clip(c, 0, W - 1).astype(np.int64)
+    s = np.where(front, surface[r, c] + h[None, :, None], np.inf)  # (n, L, P)
+    deepest = (s - bottom[None, None, :]).min(axis=(1, 2)) - margin
     out = np.minimum(deepest, hi)
     out[out < lo] = np.nan
     return out
+
+
+#: The levels (m) of the swept column above each part's lowest point.
+LEVELS = np.arange(0.0, CLEARANCE_HEIGHT + 1e-9, CLEARANCE_STEP)
+
+
+@functools.lru_cache(maxsize=64)
+def gripper_footprint(gripper: GripperConfig, opening: float) -> tuple[np.ndarray, np.ndarray]:
+    """The footprint points of all the box gripper's parts (:func:`part_footprint` each),
+    (P, 2) offsets along (x_G, y_G), and each point's part bottom (P,); cached (read-only)."""
+    parts = box_layout(gripper, opening)
+    offsets = np.concatenate([part_footprint(p) for p in parts])
+    bottom = np.concatenate([np.full(len(part_footprint(p)), p.bottom) for p in parts])
+    offsets.setflags(write=False)
+    bottom.setflags(write=False)
+    return offsets, bottom
