@@ -127,9 +127,12 @@ def main() -> None:
         ax.set_xlabel("training datapoints")
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
-    fig.suptitle("GQ-CNN against training-set size (lines: small network; squares: paper, "
-                 "triangles: gqcnn, stars: small fine-tuned on the planner's candidates)",
-                 fontsize=10)
+    marks = {"paper": "squares: paper network", "gqcnn": "triangles: gqcnn network"}
+    shown = ["lines: small network"] + [marks[v] for v in sorted(
+        {r["variant"] for r in others if not r["fine_tuned"]}) if v in marks]
+    if any(r["fine_tuned"] for r in others):
+        shown.append("stars: fine-tuned on the planner's candidates")
+    fig.suptitle(f"GQ-CNN against training-set size ({'; '.join(shown)})", fontsize=10)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)
 
