@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import with_overrides
 from .files import read_json
-from .labels import LabelConfig, is_positive, label_object
+from .labels import LabelConfig, is_positive
 from .meshes import read_manifest as read_meshes
-from .objects import GraspObject
 from .physics_check import agreement_table, audit_source
-from .unit import DatasetConfig, unit_seed
+from .unit import DatasetConfig, unit_labels
 
 
 def read_audit(audit_dir: str | Path) -> tuple[list[dict], dict]:
@@ -45,11 +45,8 @@ def relabel(objects: list[dict], cfg: DatasetConfig, labels: LabelConfig
     for o in objects:
         if not o["trials"]:
             continue
-        entry = entries[o["id"]]
-        obj = GraspObject.load(cfg.meshes_dir, entry, verify=True)
-        n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
-        lab = label_object(obj, entry.stable_poses[:n_poses],
-                           np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), labels)
+        _, lab = unit_labels(cfg.meshes_dir, entries[o["id"]],
+                             dataclasses.replace(cfg, labels=labels))
         k = np.array([t["pose"] for t in o["trials"]], int)
         g = np.array([t["grasp"] for t in o["trials"]], int)
         X_OG = np.array([t["X_OG"] for t in o["trials"]], np.float64)
@@ -67,37 +64,25 @@ def strict_outcomes(objects: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     strict outcome (n,) bool (held, no contact on the way in)."""
     trials = [t for o in objects for t in o["trials"]]
     stable = np.array([not t["unstable"] for t in trials], bool)
-    strict = np.array([t["held"] and not (t["approach_contact"] or t["approach_table"])
-                       for t in trials], bool)
-    return stable, strict
+    return stable, np.array([t["strict"] for t in trials], bool)
 
 
 def judge(audit_dir: str | Path, variants: dict[str, dict]) -> dict[str, dict]:
     """Agreement tables (strict counting, stable poses) of the audit's own labels and of each
     label variant, given as overrides of the audited dataset's label config, e.g.
     ``{"clearance 1 mm": {"collision": {"clearance": 0.001}}}``."""
-    from .config import from_dict, to_dict
-
     objects, report = read_audit(audit_dir)
     cfg, natural = audit_source(report["source"])
     natural = report["strict"]["natural_positive_rate"] if natural is None else natural
     stable, strict = strict_outcomes(objects)
     stored = np.array([t["label"] for o in objects for t in o["trials"]], bool)
     table = {"audit": agreement_table(stored[stable], strict[stable], natural)}
-    base = to_dict(cfg.labels)
     for name, override in variants.items():
-        merged = _merge(base, override)
-        labels = from_dict(LabelConfig, merged, f"label variant {name!r}")
-        eps, free = relabel(objects, dataclasses.replace(cfg, labels=labels), labels)
+        labels = with_overrides(cfg.labels, override, f"label variant {name!r}")
+        eps, free = relabel(objects, cfg, labels)
         lab = is_positive(eps, free, labels.threshold)
         table[name] = agreement_table(lab[stable], strict[stable], natural)
         table[name]["robust_epsilon"] = eps.tolist()
         table[name]["collision_free"] = free.tolist()
     return table
 
-
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(base.get(key, {}), value) if isinstance(value, dict) else value
-    return out

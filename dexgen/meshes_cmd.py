@@ -14,11 +14,11 @@ def _mesh_config(args: argparse.Namespace):
     from .meshes import MeshConfig
 
     extent = None if args.keep_scale else args.min_extent
+    given = {"max_faces": args.max_faces} if args.max_faces is not None else {}
     return from_dict(MeshConfig, {"target_min_extent": extent,
                                   "min_stable_probability": args.min_probability,
                                   "max_hole_edges": args.max_hole_edges,
-                                  "settle_check": args.settle_check,
-                                  "max_faces": args.max_faces}, "command line")
+                                  "settle_check": args.settle_check, **given}, "command line")
 
 
 def _report_meshes(manifest: dict, out_dir: str) -> int:
@@ -106,8 +106,9 @@ def register(sub) -> None:
                        help="drop stable poses less likely than this")
         p.add_argument("--max-hole-edges", type=int, default=64,
                        help="fill holes up to this many boundary edges")
-        p.add_argument("--max-faces", type=int, default=200_000,
-                       help="decimate meshes with more faces to this many first")
+        p.add_argument("--max-faces", type=int, default=None,
+                       help="decimate meshes with more faces to this many first (default: "
+                            "MeshConfig's, 200,000)")
         p.add_argument("--settle-check", action="store_true",
                        help="drop stable poses that turn > 5 deg when released in MuJoCo "
                             "(extra [physics])")

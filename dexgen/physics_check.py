@@ -34,14 +34,14 @@ import numpy as np
 from .collision import approach_clear, approach_frames
 from .config import AT_LEAST_ONE, NON_NEGATIVE, Range
 from .files import output_dir, read_json
-from .labels import is_positive, label_object
+from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_meshes
 from .physics import PhysicsConfig, PhysicsScene, require_physics
 from .robust import perturb_poses
 from .stats import wilson_interval
 from .transforms import invert, rotate_vectors, transform_points
-from .unit import DatasetConfig, dataset_config, unit_seed
+from .unit import DatasetConfig, dataset_config, unit_labels, unit_seed
 from .workers import process_pool
 
 log = logging.getLogger(__name__)
@@ -90,16 +90,12 @@ def _choose(labels: np.ndarray, count: int, rng: np.random.Generator) -> np.ndar
 def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -> dict:
     """The trials of one object: a dict with its id, family, trials (list of dicts), poses'
     settling rotations and seconds."""
-    from .objects import GraspObject
     from .state import sample_view
 
     mesh_dir, entry, index, cfg, audit = args
     t0 = time.perf_counter()
     lc = cfg.labels
-    obj = GraspObject.load(mesh_dir, entry, verify=True)
-    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
-    labels = label_object(obj, entry.stable_poses[:n_poses],
-                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc)
+    obj, labels = unit_labels(mesh_dir, entry, cfg)
     kk, gg = np.nonzero(labels.table_parallel)
     positive = is_positive(labels.robust.robust_epsilon[gg], labels.collision_free[kk, gg],
                            lc.threshold)
@@ -203,7 +199,7 @@ def summarize(objects: list[dict], threshold: float, unstable_deg: float = 5.0,
     label = np.array([t["label"] for t in stable], bool)
     held = np.array([t["held"] for t in stable], bool)
     touched = np.array([t["approach_contact"] or t["approach_table"] for t in stable], bool)
-    strict = held & ~touched
+    strict = np.array([t["strict"] for t in stable], bool)  # TrialResult.strict
     r = {"objects": len(objects), "trials": len(trials), "stable_trials": len(stable),
          "unstable_trials": len(trials) - len(stable), "threshold": threshold,
          "poses_checked": len(poses),

@@ -86,20 +86,33 @@ def unit_seed(seed: int, object_id: str, *more: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, zlib.crc32(object_id.encode("utf-8")), *more])
 
 
+def unit_labels(mesh_dir: str, entry: MeshEntry, cfg: DatasetConfig,
+                timings: dict[str, float] | None = None):
+    """(the :class:`GraspObject`, its :class:`ObjectLabels`) of one object exactly as its work
+    unit makes them: grasps and labels from the unit's own stream ``unit_seed(seed, id, 0)``
+    on its first ``max_stable_poses`` stable poses (the dataset, its physics audit and any
+    relabelling of that audit share this)."""
+    from .labels import label_object
+    from .objects import GraspObject
+
+    obj = GraspObject.load(mesh_dir, entry, verify=True)
+    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
+    labels = label_object(obj, entry.stable_poses[:n_poses],
+                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), cfg.labels,
+                          timings)
+    return obj, labels
+
+
 def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                   cfg: DatasetConfig) -> Unit:
     """All datapoints of one object (Dex-Net field names), from its own random streams."""
     from .image_sampler.depth_image import inpaint_depth
-    from .labels import label_object
-    from .objects import GraspObject
     from .state import sample_view
 
     timings = dict.fromkeys(STAGES, 0.0)
     lc = cfg.labels
-    obj = GraspObject.load(mesh_dir, entry, verify=True)
-    n_poses = min(len(entry.stable_poses), cfg.max_stable_poses)
-    labels = label_object(obj, entry.stable_poses[:n_poses],
-                          np.random.default_rng(unit_seed(cfg.seed, entry.id, 0)), lc, timings)
+    obj, labels = unit_labels(mesh_dir, entry, cfg, timings)
+    n_poses = labels.table_parallel.shape[0]
     grasps, robust = labels.grasps, labels.robust
     fields = cfg.fields()
     records: dict[str, list] = {k: [] for k in fields}

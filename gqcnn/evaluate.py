@@ -50,7 +50,7 @@ from dexgen.transforms import invert
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
 from .eval_report import POLICIES, markdown
-from .held_out import HeldOutError, check_held_out, model_labels, training_meshes  # noqa: F401
+from .held_out import check_held_out, model_labels
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig
 from .ranking import ranking_metrics, wilson_interval

@@ -58,7 +58,8 @@ def _analyze(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from dexgen.config import ConfigError, load_config, with_overrides
 
-    from .evaluate import EvalConfig, HeldOutError, evaluate
+    from .evaluate import EvalConfig, evaluate
+    from .held_out import HeldOutError
 
     try:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()

@@ -8,7 +8,8 @@ import pytest
 from dexgen.labels import dataset_labels
 from dexgen.shards import read_manifest
 from gqcnn.baseline import BASELINE_FILE, LogisticBaseline
-from gqcnn.evaluate import EvalConfig, HeldOutError, evaluate, model_labels, wilson_interval
+from gqcnn.evaluate import EvalConfig, evaluate, wilson_interval
+from gqcnn.held_out import HeldOutError, model_labels
 from gqcnn.policy import PolicyConfig
 from gqcnn.train import TrainConfig, train
 

@@ -116,8 +116,9 @@ def gripper_footprint(gripper: GripperConfig, opening: float) -> tuple[np.ndarra
     """The footprint points of all the box gripper's parts (:func:`part_footprint` each),
     (P, 2) offsets along (x_G, y_G), and each point's part bottom (P,); cached (read-only)."""
     parts = box_layout(gripper, opening)
-    offsets = np.concatenate([part_footprint(p) for p in parts])
-    bottom = np.concatenate([np.full(len(part_footprint(p)), p.bottom) for p in parts])
+    prints = [part_footprint(p) for p in parts]
+    offsets = np.concatenate(prints)
+    bottom = np.concatenate([np.full(len(f), p.bottom) for f, p in zip(prints, parts)])
     offsets.setflags(write=False)
     bottom.setflags(write=False)
     return offsets, bottom
