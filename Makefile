@@ -9,7 +9,8 @@ install:
 	$(BIN)/pip install --upgrade pip
 	# The CPU build of torch first: a looser requirement would pull a multi-GB CUDA build.
 	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -e ".[dev]"
+	# The tested versions of everything else (constraints.txt), then this project with its extras.
+	$(BIN)/pip install -c constraints.txt -e ".[dev]"
 
 test:
 	$(BIN)/python -m pytest

@@ -21,7 +21,7 @@ import sys
 import time
 
 from . import __version__, meshes_cmd, physics_cmd
-from .command import command_parser, fail, run_command
+from .command import SEED, WORKERS, command_parser, fail, int_in, run_command
 from .workers import process_pool
 
 log = logging.getLogger("dexgen")
@@ -232,16 +232,24 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from .pictures import save_dataset_picture
     from .pipeline import dataset_config
     from .render import DepthRenderer
-    from .shards import ShardError, read_manifest, read_shard, read_view_image, read_views
+    from .shards import (
+        ShardError,
+        read_manifest,
+        read_shard,
+        read_view_image,
+        read_views,
+        verify_shard,
+    )
 
     try:
         manifest = read_manifest(args.dir)
         cfg = dataset_config(manifest, f"{args.dir}/manifest.json")
-        shard = manifest["shards"][0]
-        data = read_shard(f"{args.dir}/{shard['file']}")
+        if not manifest["shards"]:
+            return _fail(f"{args.dir}/manifest.json: the dataset has no shards")
+        data = read_shard(verify_shard(args.dir, manifest["shards"][0]))
         views = read_views(args.dir)
-    except (ShardError, IndexError, ValueError) as exc:
-        return _fail(f"{args.dir}: {exc}")
+    except (ShardError, ValueError) as exc:
+        return _fail(str(exc))
     delta = cfg.labels.threshold
     rng = np.random.default_rng(args.seed)
     n = len(data["hand_poses"])
@@ -277,15 +285,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser, sub = command_parser("dexgen", __doc__, __version__)
     q = sub.add_parser("quality", help="grasp quality measures of grasps given as JSON")
     q.add_argument("file", help="JSON file with one grasp or a list of grasps, or - for stdin")
-    q.add_argument("--workers", type=int, default=None, help="processes for hulls (default: all)")
-    q.add_argument("--indent", type=int, default=None, help="indent the JSON output")
+    q.add_argument("--workers", type=WORKERS, default=None,
+                   help="processes for hulls (default: all)")
+    q.add_argument("--indent", type=int_in(0, 16), default=None, help="indent the JSON output")
     q.set_defaults(func=_cmd_quality)
 
     meshes_cmd.register(sub)
     physics_cmd.register(sub)
     show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
-    show.add_argument("--seed", type=int, default=0)
+    show.add_argument("--seed", type=SEED, default=0)
     show.add_argument("--out", required=True, help="PNG file to write")
     show.add_argument("--noise", nargs="?", const="dexnet", default="none",
                       choices=("none", "sensor", "dexnet"),
@@ -295,21 +304,21 @@ def build_parser() -> argparse.ArgumentParser:
     sg = sub.add_parser("show-grasps", help="draw a mesh's grasps coloured by robust epsilon")
     sg.add_argument("mesh", help="a mesh file (scaled as an import unless --keep-scale)")
     sg.add_argument("--out", required=True)
-    sg.add_argument("--seed", type=int, default=0)
+    sg.add_argument("--seed", type=SEED, default=0)
     sg.add_argument("--min-extent", type=float, default=0.04)
     sg.add_argument("--keep-scale", action="store_true")
     sg.set_defaults(func=_cmd_show_grasps)
     ls = sub.add_parser("label-stats", help="per-object and overall positive rates of a mesh "
                                             "folder's grasp labels (JSON on stdout)")
     ls.add_argument("mesh_dir")
-    ls.add_argument("--limit", type=int, default=None)
-    ls.add_argument("--seed", type=int, default=0)
-    ls.add_argument("--workers", type=int, default=2)
+    ls.add_argument("--limit", type=int_in(1), default=None)
+    ls.add_argument("--seed", type=SEED, default=0)
+    ls.add_argument("--workers", type=WORKERS, default=2)
     ls.set_defaults(func=_cmd_label_stats)
     g = sub.add_parser("generate", help="generate a sharded HDF5 grasp dataset")
     g.add_argument("config", help="YAML dataset config (configs/default.yaml, configs/smoke.yaml)")
     g.add_argument("--out", required=True, help="dataset folder")
-    g.add_argument("--workers", type=int, default=1)
+    g.add_argument("--workers", type=WORKERS, default=1)
     g.add_argument("--backend", choices=("process", "ray"), default="process")
     g.add_argument("--ray-address", default=None,
                    help="an existing Ray cluster (e.g. ray://head:10001 or auto); default: a "
@@ -322,8 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     sh = sub.add_parser("show", help="a grid of random datapoints and one view with its grasps")
     sh.add_argument("dir")
     sh.add_argument("--out", required=True)
-    sh.add_argument("--count", type=int, default=48)
-    sh.add_argument("--seed", type=int, default=0)
+    sh.add_argument("--count", type=int_in(1), default=48)
+    sh.add_argument("--seed", type=SEED, default=0)
     sh.set_defaults(func=_cmd_show)
     return parser
 

@@ -19,7 +19,10 @@ def command_parser(prog: str, doc: str, version: str
 def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
     """Parse ``argv``, set up logging (INFO with ``-v``; progress lines always, see
     :mod:`dexgen.progress`) and run the chosen subcommand."""
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (2, its message already written), or --help (0)
+        return exc.code if isinstance(exc.code, int) else 2
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("progress").setLevel(logging.INFO)
@@ -31,6 +34,29 @@ def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) 
     except KeyboardInterrupt:
         sys.stderr.write(f"{parser.prog}: interrupted\n")
         return 130
+
+
+def int_in(low: int, high: int | None = None):
+    """An argparse ``type`` for an integer flag in [low, high]: a value outside is a usage
+    error naming the flag and the range (``argument --workers: must be >= 1, got 0``)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bound = f">= {low}" if high is None else f">= {low} and <= {high}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+#: Worker processes: at least one, at most what a machine could hold.
+WORKERS = int_in(1, 4096)
+#: Random seeds (numpy's SeedSequence takes non-negative integers).
+SEED = int_in(0)
 
 
 def fail(prog: str, message: str) -> int:

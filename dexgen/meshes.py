@@ -22,17 +22,13 @@ import trimesh
 from . import __version__
 from .config import FRACTION, NON_NEGATIVE, POSITIVE, Range, to_dict
 from .files import atomic_path, output_dir, read_json, sha256_file, write_json
+from .mesh_repair import MeshError, clean_mesh
 from .workers import process_pool
 
 log = logging.getLogger(__name__)
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 MANIFEST = "manifest.json"
-MIN_EXTENT = 1e-6
-
-
-class MeshError(ValueError):
-    """A mesh cannot be used; the message says why."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +41,10 @@ class MeshConfig:
     min_stable_probability: Annotated[float, FRACTION] = 0.01
     #: Holes with at most this many boundary edges are filled.
     max_hole_edges: Annotated[int, NON_NEGATIVE] = 64
+    #: A filled mesh is refused when the ways of filling its holes could change its volume by
+    #: more than this fraction (bounded by the convex hulls of the holes' boundaries): a flat
+    #: hole is exact, a warped one a guess.
+    max_fill_volume: Annotated[float, FRACTION] = 0.02
     #: Release every stable pose in MuJoCo (extra [physics]) and drop those that turn more
     #: than ``dexgen.physics.PhysicsConfig.unstable_deg`` while settling.
     settle_check: bool = False
@@ -106,70 +106,6 @@ def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError("no triangles in the file (not a mesh)")
     return loaded
-
-
-def _union_bodies(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Union of the watertight bodies of a multi-body mesh (manifold3d), or the mesh as it is."""
-    bodies = mesh.split(only_watertight=False)
-    if len(bodies) <= 1 or not all(b.is_watertight for b in bodies):
-        return mesh
-    try:
-        merged = trimesh.boolean.union(bodies, engine="manifold")
-    except Exception as exc:  # noqa: BLE001 - a failed Boolean keeps the concatenation
-        log.debug("union of %d bodies failed: %s", len(bodies), exc)
-        return mesh
-    return merged if merged.is_watertight and merged.volume > 0 else mesh
-
-
-def clean_mesh(mesh: trimesh.Trimesh, max_hole_edges: int = 64) -> trimesh.Trimesh:
-    """Repair a mesh into one closed, outward-wound solid, or raise :class:`MeshError`.
-
-    Merges duplicate vertices, drops degenerate and duplicate faces, fills holes of at most
-    ``max_hole_edges`` boundary edges, fixes the winding and the normals, unions overlapping bodies.
-    """
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    if len(v) == 0:
-        raise MeshError("no vertices")
-    if not np.all(np.isfinite(v)):
-        raise MeshError(f"{int((~np.isfinite(v)).any(axis=1).sum())} vertices are NaN or infinite")
-    m = trimesh.Trimesh(vertices=v, faces=np.asarray(mesh.faces), process=True, validate=True)
-    m.update_faces(m.unique_faces())
-    m.update_faces(m.nondegenerate_faces())
-    m.remove_unreferenced_vertices()
-    if len(m.faces) < 4:
-        raise MeshError(f"degenerate: {len(m.faces)} non-degenerate faces")
-    if float(m.extents.min()) < MIN_EXTENT * max(float(m.extents.max()), 1e-300):
-        raise MeshError(f"degenerate: flat, extents {np.round(m.extents, 9).tolist()}")
-    if not m.is_watertight:
-        _fill_small_holes(m, max_hole_edges)
-    trimesh.repair.fix_winding(m)
-    trimesh.repair.fix_inversion(m)
-    if not m.is_watertight:
-        raise MeshError("open surface: holes larger than max_hole_edges or non-manifold edges, "
-                        "cannot be closed for ray casting and stable poses")
-    m = _union_bodies(m)
-    if m.volume <= 0:
-        raise MeshError(f"degenerate: non-positive volume {m.volume:.3g}")
-    return m
-
-
-def _fill_small_holes(m: trimesh.Trimesh, max_hole_edges: int) -> None:
-    """Fill boundary loops of at most ``max_hole_edges`` edges (in place), else raise."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    unique, counts = np.unique(m.edges_sorted, axis=0, return_counts=True)
-    boundary = unique[counts == 1]
-    if len(boundary) == 0:
-        return
-    n = len(m.vertices)
-    adj = coo_matrix((np.ones(len(boundary)), (boundary[:, 0], boundary[:, 1])), shape=(n, n))
-    _, labels = connected_components(adj, directed=False)
-    sizes = np.bincount(labels[boundary[:, 0]])
-    if sizes.max() > max_hole_edges:
-        raise MeshError(f"open surface: a hole with {int(sizes.max())} boundary edges "
-                        f"(limit {max_hole_edges}) cannot be closed")
-    trimesh.repair.fill_holes(m)
 
 
 def canonicalize(
@@ -238,7 +174,7 @@ def stable_poses(mesh: trimesh.Trimesh, min_probability: float,
 def process_mesh(mesh: trimesh.Trimesh, cfg: MeshConfig) -> tuple[trimesh.Trimesh, float,
                                                                  np.ndarray, np.ndarray]:
     """Bound its size, clean, canonicalise and scale a mesh and compute its stable poses."""
-    clean = clean_mesh(decimate(mesh, cfg.max_faces), cfg.max_hole_edges)
+    clean = clean_mesh(decimate(mesh, cfg.max_faces), cfg.max_hole_edges, cfg.max_fill_volume)
     canon, scale = canonicalize(clean, cfg.target_min_extent)
     # Meshes are stored as float32 PLY: compute everything from exactly what will be stored.
     canon = trimesh.Trimesh(canon.vertices.astype(np.float32).astype(np.float64), canon.faces,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .command import fail
+from .command import SEED, WORKERS, fail, int_in
 
 
 def _mesh_config(args: argparse.Namespace):
@@ -83,16 +83,17 @@ def register(sub) -> None:
     imp.add_argument("out_dir")
     gen = meshes.add_parser("generate", help="make procedural objects")
     gen.add_argument("out_dir")
-    gen.add_argument("-n", "--count", type=int, required=True)
-    gen.add_argument("-s", "--seed", type=int, required=True)
-    gen.add_argument("--complexity", type=int, default=2, help="1 (simple) to 5 (detailed)")
+    gen.add_argument("-n", "--count", type=int_in(1), required=True)
+    gen.add_argument("-s", "--seed", type=SEED, required=True)
+    gen.add_argument("--complexity", type=int_in(1, 5), default=2,
+                     help="1 (simple) to 5 (detailed)")
     gen.add_argument("--family", default=None,
                      help="convex, superquadric, union or extrusion (default: all, in turn)")
     pyb = meshes.add_parser("import-pybullet",
                             help="pybullet_data's random objects and single objects "
                                  "(extra [pybullet]) into OUT_DIR/train and OUT_DIR/heldout")
     pyb.add_argument("out_dir")
-    pyb.add_argument("--limit", type=int, default=None, help="only the first N objects")
+    pyb.add_argument("--limit", type=int_in(1), default=None, help="only the first N objects")
     pyb.set_defaults(func=_cmd_meshes_import_pybullet)
     mrg = meshes.add_parser("merge", help="one mesh folder from several (ids must be unique)")
     mrg.add_argument("out_dir")
@@ -112,6 +113,6 @@ def register(sub) -> None:
         p.add_argument("--settle-check", action="store_true",
                        help="drop stable poses that turn > 5 deg when released in MuJoCo "
                             "(extra [physics])")
-        p.add_argument("--workers", type=int, default=1)
+        p.add_argument("--workers", type=WORKERS, default=1)
     imp.set_defaults(func=_cmd_meshes_import)
     gen.set_defaults(func=_cmd_meshes_generate)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .command import fail
+from .command import SEED, WORKERS, fail
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,10 +40,10 @@ def register(sub) -> None:
                     "AuditConfig: objects, grasps, seed, physics)")
     pc.add_argument("--objects", type=int, default=None, help="objects to audit (default 20)")
     pc.add_argument("--grasps", type=int, default=None, help="grasps per object (default 25)")
-    pc.add_argument("--seed", type=int, default=None)
+    pc.add_argument("--seed", type=SEED, default=None)
     pc.add_argument("--perturbed", type=int, default=None, help="per grasp, this many more "
                     "executions under the labels' pose and friction perturbations (default 0)")
     pc.add_argument("--grip-force", type=float, default=None, help="N (default 20)")
     pc.add_argument("--protocol", choices=("default", "fast"), default=None)
-    pc.add_argument("--workers", type=int, default=2)
+    pc.add_argument("--workers", type=WORKERS, default=2)
     pc.set_defaults(func=run)

@@ -106,7 +106,7 @@ def _pybullet_job(args) -> tuple[dict | None, dict | None]:
     try:
         raw = load_mesh_file(src)
         try:
-            solid = clean_mesh(raw, cfg.max_hole_edges)
+            solid = clean_mesh(raw, cfg.max_hole_edges, cfg.max_fill_volume)
             if len(solid.split(only_watertight=False)) != 1:
                 raise MeshError("several bodies")
         except MeshError:

@@ -112,6 +112,26 @@ def write_shard(path: str | Path, data: dict[str, np.ndarray]) -> str:
     return digest
 
 
+_VERIFIED: set[tuple[str, int, int, str]] = set()
+
+
+def verify_shard(out_dir: str | Path, shard: dict) -> Path:
+    """The path of a manifest's shard entry after checking it against its sha256 (once per
+    process for an unchanged file), or raise :class:`ShardError` naming the file."""
+    path = Path(out_dir) / shard["file"]
+    try:
+        st = path.stat()
+    except OSError:
+        raise ShardError(f"{path}: missing (listed in the manifest)") from None
+    key = (str(path), st.st_size, st.st_mtime_ns, shard["sha256"])
+    if key not in _VERIFIED:
+        if sha256_file(path) != shard["sha256"]:
+            raise ShardError(f"{path}: checksum mismatch (corrupted or truncated); "
+                             f"'dexgen inspect {out_dir}' lists every damaged file")
+        _VERIFIED.add(key)
+    return path
+
+
 def read_shard(path: str | Path, fields: list[str] | None = None) -> dict[str, np.ndarray]:
     """Read a shard's fields (all by default)."""
     path = Path(path)

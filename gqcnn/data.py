@@ -29,7 +29,7 @@ from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
 from dexgen.on_policy import SOURCE_FIELD
-from dexgen.shards import HAND_POSE, read_manifest
+from dexgen.shards import HAND_POSE, read_manifest, verify_shard
 
 from .model import Normalization
 
@@ -80,7 +80,7 @@ class ShardDataset:
         self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
         self.max_shards = max(1, max_shards)
-        self.files = [self.dir / s["file"] for s in self.manifest["shards"]]
+        self.files = [verify_shard(self.dir, s) for s in self.manifest["shards"]]
         val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
         subset = None
         if train_objects is not None and split == "train":

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from dexgen.camera import Intrinsics
+from dexgen.command import SEED, int_in
 from dexgen.config import ConfigError, load_config, with_overrides
 
 from .cpu import tune_cpu
@@ -46,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera intrinsics: our JSON or a gqcnn .intr file")
     parser.add_argument("--segmask", metavar="MASK.png", help="object mask (nonzero = object)")
     parser.add_argument("--out", metavar="PLAN.png", help="write the grasp drawn on the depth")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     parser.add_argument("--config", metavar="POLICY.yaml",
                         help="policy config (YAML, a PolicyConfig; missing keys take the "
                              "defaults); the flags below, when given, override it")
@@ -62,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default on)")
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                         help="bfloat16 inference (default: as the model was saved)")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads")
+    parser.add_argument("--threads", type=int_in(1, 1024), default=None, help="torch threads")
 
 
 def load_depth(path: str | Path) -> np.ndarray:

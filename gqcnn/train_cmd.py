@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from dexgen.command import fail
+from dexgen.command import SEED, fail
 
 
 def _fail(message: str) -> int:
@@ -108,7 +108,7 @@ def register(sub) -> None:
     e.add_argument("--config", metavar="YAML", help="an evaluation config (EvalConfig: trials, "
                    "seed, noise, state, labels, policy); what it omits takes the defaults")
     e.add_argument("--trials", type=int, default=None, help="trials (default: the config's, 100)")
-    e.add_argument("--seed", type=int, default=None, help="seed (default: the config's, 0)")
+    e.add_argument("--seed", type=SEED, default=None, help="seed (default: the config's, 0)")
     e.add_argument("--noise", choices=("none", "sensor", "dexnet"), default=None,
                    help="planning-image noise: none, the structured-light sensor model, or "
                         "Dex-Net's training noise (default: the config's, sensor)")

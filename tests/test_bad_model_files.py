@@ -51,7 +51,7 @@ def test_a_saved_model_records_and_passes_its_checksum(model_dir):
     ("other variant's weights", r"model.pt: not the weights of a 'small' network"),
     ("NaN weights", r"model.pt: the weights hold NaN"),
 ])
-def test_bad_model_files_name_the_file(model_dir, case, match):
+def test_bad_model_files_name_the_file(model_dir, tmp_path, capsys, case, match):
     weights = model_dir / "model.pt"
     if case == "no model.json":
         (model_dir / "model.json").unlink()
@@ -92,6 +92,21 @@ def test_bad_model_files_name_the_file(model_dir, case, match):
             torch.save(state, weights)
     with pytest.raises((ValueError, FileNotFoundError), match=match):
         GraspQualityModel.load(model_dir)
+    # The same through the command: exit 2, the file named, nothing planned.
+    import re
+
+    import numpy as np
+
+    from gqcnn.cli import main
+
+    np.save(tmp_path / "depth.npy", np.full((48, 64), 0.7, np.float32))
+    (tmp_path / "cam.json").write_text(json.dumps(
+        {"fx": 50.0, "fy": 50.0, "cx": 31.5, "cy": 23.5, "width": 64, "height": 48}))
+    status = main(["plan", str(model_dir), "--depth", str(tmp_path / "depth.npy"),
+                   "--intrinsics", str(tmp_path / "cam.json")])
+    out, err = capsys.readouterr()
+    assert status == 2 and out == "" and re.search(match, err), err
+    assert err.count("error:") == 1 and "Traceback" not in err
 
 
 def test_gqcnn_plan_with_a_corrupted_model_exits_2_without_a_traceback(model_dir, tmp_path):

@@ -1,8 +1,27 @@
 """Bad inputs by class, through the commands a user types (issue 15): each exits 2 with one
 ``PROG: error:`` line naming the file and the field, raises nothing (a traceback would fail the
-test), and leaves no output behind. More cases per class: test_config_ranges.py (every config
-field), test_bad_model_files.py, test_quality_cli.py, test_dataset.py (dataset files),
-test_meshes.py (mesh files), test_policy.py (depth, intrinsics, mask)."""
+test), and leaves no output behind.
+
+Here: configs and flags of every command (:data:`CASES`), and damaged datasets given to every
+command that reads one (:func:`test_a_damaged_dataset_is_named_by_every_command`). The other
+classes have their tables beside the code they test:
+
+* every numeric field of every config (NaN, inf, just outside its range):
+  test_config_ranges.py;
+* model folders (missing, malformed or corrupted model.json and model.pt, through
+  ``GraspQualityModel.load`` and ``gqcnn plan``): test_bad_model_files.py;
+* grasp JSON for ``dexgen quality`` (huge numbers, friction, cone faces, contact counts,
+  booleans, missing or misshapen fields, deep nesting, binary files, strict JSON out):
+  test_quality_cli.py;
+* depth, intrinsics and mask files for ``gqcnn plan`` (shape, NaN, units, inf/NaN/null/off-image
+  intrinsics, wrong mask size, empty or pickled .npy): test_policy.py;
+* dataset files for ``dexgen inspect`` and a resumed ``generate`` (corrupted, truncated,
+  missing, stray, duplicated or twice-listed shards, views.h5, malformed manifests):
+  test_dataset.py;
+* mesh files (empty, text, NaN, open, warped holes, text as .stl, links to nothing, folders
+  named like meshes, other file types, faces beyond the limit, unwritable output folders):
+  test_meshes.py.
+"""
 
 import json
 
@@ -43,6 +62,35 @@ CASES = {
     "not YAML": (dexgen, ["generate", "{cfg:views_per_pose: [1}"], "not valid YAML"),
     "a list": (dexgen, ["generate", "{cfg:- 1}"], "must be a mapping"),
     "no mesh folder": (dexgen, ["generate", "{cfg:meshes_dir: {w}/none}"], "none"),
+    "crop_size 0": (dexgen, ["generate", "{cfg:meshes_dir: {w}/meshes\nprojection: "
+                                         "{crop_size: 0}}"], "'projection.crop_size' must be >= 2"),
+    "max_objects -1": (dexgen, ["generate", "{cfg:meshes_dir: {w}/meshes\nmax_objects: -1}"],
+                       "'max_objects' must be >= 1"),
+    "views_per_pose 0": (dexgen, ["generate", "{cfg:meshes_dir: {w}/meshes\n"
+                                              "views_per_pose: 0}"], "'views_per_pose' must be"),
+    # flags: workers and seeds of every command that takes them
+    "generate workers 0": (dexgen, ["generate", "configs/smoke.yaml", "--workers", "0"],
+                           "argument --workers: must be >= 1"),
+    "meshes generate workers 0": (dexgen, ["meshes", "generate", "-n", "1", "-s", "0",
+                                           "--workers", "0"], "argument --workers"),
+    "meshes import workers -2": (dexgen, ["meshes", "import", "{w}/meshes", "--workers", "-2"],
+                                 "argument --workers: must be >= 1"),
+    "meshes generate seed -1": (dexgen, ["meshes", "generate", "-n", "1", "-s", "-1"],
+                                "argument -s/--seed: must be >= 0, got -1"),
+    "meshes generate count 0": (dexgen, ["meshes", "generate", "-n", "0", "-s", "0"],
+                                "argument -n/--count: must be >= 1, got 0"),
+    "physics-check workers 0": (dexgen, ["physics-check", "{w}/meshes", "--workers", "0"],
+                                "argument --workers"),
+    "quality workers 0": (dexgen, ["quality", "{w}/none.json", "--workers", "0"],
+                          "argument --workers"),
+    "workers not a number": (dexgen, ["generate", "configs/smoke.yaml", "--workers", "two"],
+                             "argument --workers: must be an integer, got 'two'"),
+    "show count 0": (dexgen, ["show", "{w}/broken", "--out", "{w}/out/o.png", "--count", "0"],
+                     "argument --count: must be >= 1"),
+    "plan threads 0": (gqcnn, ["plan", "{w}/nomodel", "--depth", "d.npy", "--intrinsics",
+                               "c.json", "--threads", "0"], "argument --threads"),
+    "evaluate seed -3": (gqcnn, ["evaluate", "{w}/nomodel", "--meshes", "{w}/meshes", "--seed",
+                                 "-3"], "argument --seed: must be >= 0"),
     # training configs and datasets (gqcnn train)
     "epochs 0": (gqcnn, ["train", "{cfg:epochs: 0}", "--dataset", "{w}/broken"],
                  "'epochs' must be >= 1"),
@@ -61,8 +109,14 @@ CASES = {
                           "'min_stable_probability' must be >= 0 and <= 1"),
     "max-faces 5": (dexgen, ["meshes", "generate", "-n", "1", "-s", "0", "--max-faces", "5"],
                     "'max_faces' must be >= 100"),
-    # datasets (inspect)
+    # datasets (inspect, show, analyze, baseline)
     "inspect manifest {}": (dexgen, ["inspect", "{w}/broken"], "not a dexgen dataset manifest"),
+    "show manifest {}": (dexgen, ["show", "{w}/broken", "--out", "{w}/out/o.png"],
+                         "not a dexgen dataset manifest"),
+    "show no dataset": (dexgen, ["show", "{w}/none", "--out", "{w}/out/o.png"],
+                        "cannot read the dataset manifest"),
+    "analyze no model": (gqcnn, ["analyze", "{w}/nomodel", "{w}/broken"], "no such model"),
+    "baseline no model": (gqcnn, ["baseline", "{w}/nomodel", "{w}/broken"], "nomodel"),
 }
 
 
@@ -85,6 +139,54 @@ def test_bad_input_exits_2_naming_it_and_leaves_nothing(world, capsys, case):
     assert status == 2, (case, stderr)
     assert stderr.count("error:") == 1 and message in stderr, (case, stderr)
     assert not out.exists() or not any(out.iterdir()), (case, sorted(out.rglob("*")))
+
+
+@pytest.fixture(scope="module")
+def smoke_model(smoke_dataset, tmp_path_factory):
+    """A model trained briefly on the smoke dataset (with its baseline), as `gqcnn train` saves."""
+    from gqcnn.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("fuzz_model") / "model"
+    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=300,
+                      precision="fp32", threads=1), smoke_dataset[0], out)
+    return out
+
+
+@pytest.mark.parametrize("damage", ["flipped byte", "truncated", "missing"])
+@pytest.mark.parametrize("command", ["show", "analyze", "baseline", "train", "inspect"])
+def test_a_damaged_dataset_is_named_by_every_command(smoke_dataset, smoke_model, tmp_path,
+                                                     capsys, damage, command):
+    """Every command that reads a dataset checks each shard's sha256 first: exit 2 naming the
+    shard (``dexgen inspect``: 1, its answer), the model folder untouched, nothing written."""
+    import shutil
+
+    folder = tmp_path / "ds"
+    shutil.copytree(smoke_dataset[0], folder)
+    shard = folder / "shard_00000.h5"
+    if damage == "flipped byte":
+        raw = bytearray(shard.read_bytes())
+        raw[len(raw) // 2] ^= 0x10
+        shard.write_bytes(bytes(raw))
+    elif damage == "truncated":
+        shard.write_bytes(shard.read_bytes()[:200])
+    else:
+        shard.unlink()
+    before = {p.name: p.read_bytes() for p in smoke_model.iterdir()}
+    out = tmp_path / "out"
+    argv = {"show": (dexgen, ["show", str(folder), "--out", str(out / "o.png")]),
+            "analyze": (gqcnn, ["analyze", str(smoke_model), str(folder)]),
+            "baseline": (gqcnn, ["baseline", str(smoke_model), str(folder)]),
+            "train": (gqcnn, ["train", "configs/train_smoke.yaml", "--dataset", str(folder),
+                              "--out", str(out)]),
+            "inspect": (dexgen, ["inspect", str(folder)])}
+    main, args = argv[command]
+    status = main(args)
+    _, stderr = capsys.readouterr()
+    assert status == (1 if command == "inspect" else 2), stderr
+    assert "shard_00000.h5" in stderr and ("checksum mismatch" in stderr or "missing" in stderr)
+    assert "Traceback" not in stderr
+    assert not out.exists()
+    assert {p.name: p.read_bytes() for p in smoke_model.iterdir()} == before
 
 
 def test_a_good_run_after_the_bad_ones_works(world, capsys):

@@ -69,6 +69,36 @@ def test_import_good_and_bad_files(tmp_path):
             assert rest.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)  # on the table
 
 
+def test_a_warped_hole_is_refused_a_flat_one_filled_exactly():
+    """A hole whose fills differ in volume is refused with the size of the doubt; a flat one
+    is filled, and the volume comes back exactly (issue 15)."""
+    from dexgen.mesh_repair import MeshError, clean_mesh, hole_volume_bound
+
+    octa = trimesh.convex.convex_hull(np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
+                                                 [0, 0, 1], [0, 0, -1.0]]))
+    assert len(octa.faces) == 8 and octa.volume == pytest.approx(4 / 3)
+    # Two faces that share an edge: their quad of boundary vertices is warped; its two fills
+    # differ by the tetrahedron of its corners, 1/3: trimesh fills it across the other
+    # diagonal, volume 1, and the doubt is 1/3 of that.
+    top = int(np.argmax(octa.vertices[:, 2]))
+    at_top = np.flatnonzero((octa.faces == top).any(axis=1))
+    shared = [f for f in at_top[1:] if len(set(octa.faces[f]) & set(octa.faces[at_top[0]])) == 2]
+    open_octa = octa.copy()
+    open_octa.update_faces(np.setdiff1d(np.arange(8), [at_top[0], shared[0]]))
+    loop = np.unique(octa.faces[[at_top[0], shared[0]]])
+    assert hole_volume_bound(octa.vertices[loop]) == pytest.approx(1 / 3)
+    with pytest.raises(MeshError, match=r"differ by up to 33.3 % of the volume "
+                                        r"\(max_fill_volume 2 %\)"):
+        clean_mesh(open_octa)
+    allowed = clean_mesh(open_octa, max_fill_volume=0.5)  # when the user allows it
+    assert allowed.is_watertight and allowed.volume == pytest.approx(1.0)
+    box = trimesh.creation.box((0.03, 0.02, 0.01))
+    flat = box.copy()
+    flat.update_faces(box.face_normals[:, 2] < 0.5)  # no top: a flat rectangular hole
+    filled = clean_mesh(flat)
+    assert filled.volume == pytest.approx(box.volume, rel=1e-12)
+
+
 def test_corrupted_mesh_detected(tmp_path):
     src = tmp_path / "src"
     src.mkdir()

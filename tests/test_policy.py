@@ -311,6 +311,19 @@ def test_cli_bad_inputs_exit_with_a_message(capsys, files, tmp_path):
         ([model, "--depth", tmp_path / "km.npy", "--intrinsics", intr], "kilometres"),
     ]
     np.save(tmp_path / "km.npy", np.full((480, 640), 0.0007, np.float32))
+    np.save(tmp_path / "empty.npy", np.zeros((0, 0), np.float32))
+    np.save(tmp_path / "pickled.npy", np.array([{"depth": 1}], dtype=object), allow_pickle=True)
+    (tmp_path / "text.npy").write_text("0.7 0.7 0.7\n")
+    (tmp_path / "text.png").write_text("not an image\n")
+    cases += [
+        ([model, "--depth", tmp_path / "empty.npy", "--intrinsics", intr], "empty.npy"),
+        ([model, "--depth", tmp_path / "pickled.npy", "--intrinsics", intr],
+         "pickled.npy: cannot read the depth image"),
+        ([model, "--depth", tmp_path / "text.npy", "--intrinsics", intr],
+         "text.npy: cannot read the depth image"),
+        ([model, "--depth", depth, "--intrinsics", intr, "--segmask", tmp_path / "text.png"],
+         "text.png: cannot read the mask image"),
+    ]
     good = Intrinsics().to_dict()
     for name, change, message in (("inf", {"fx": "inf"}, "'fx' must be a finite number"),
                                   ("nan", {"cx": "nan"}, "'cx' must be a finite number"),
