@@ -141,6 +141,26 @@ def test_bad_input_exits_2_naming_it_and_leaves_nothing(world, capsys, case):
     assert not out.exists() or not any(out.iterdir()), (case, sorted(out.rglob("*")))
 
 
+@pytest.mark.parametrize("command", ["generate", "meshes generate", "train", "physics-check",
+                                     "evaluate"])
+def test_an_output_folder_that_cannot_be_written_exits_2(world, smoke_dataset, smoke_model,
+                                                        capsys, command):
+    """/sys refuses new folders even to root: the error names the folder, nothing is run."""
+    out = "/sys/dexgen_fuzz/out"
+    argv = {"generate": (dexgen, ["generate", "configs/smoke.yaml", "--out", out]),
+            "meshes generate": (dexgen, ["meshes", "generate", out, "-n", "1", "-s", "0"]),
+            "train": (gqcnn, ["train", "configs/train_smoke.yaml", "--dataset",
+                              str(smoke_dataset[0]), "--out", out]),
+            "physics-check": (dexgen, ["physics-check", str(world / "meshes"), "--out", out]),
+            "evaluate": (gqcnn, ["evaluate", str(smoke_model), "--meshes",
+                                 str(world / "meshes"), "--out", out])}
+    main, args = argv[command]
+    status = main(args)
+    _, stderr = capsys.readouterr()
+    assert status == 2 and stderr.count("error:") == 1, stderr
+    assert "/sys/dexgen_fuzz" in stderr and "Traceback" not in stderr
+
+
 @pytest.fixture(scope="module")
 def smoke_model(smoke_dataset, tmp_path_factory):
     """A model trained briefly on the smoke dataset (with its baseline), as `gqcnn train` saves."""

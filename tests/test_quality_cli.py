@@ -128,3 +128,17 @@ def test_output_is_strict_json(tmp_path, capsys):
     def refuse(name):
         raise AssertionError(f"{name} in the output")
     json.loads(out, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3, 4e5])
+def test_a_force_closure_grasp_stays_closed_at_every_scale(tmp_path, capsys, scale):
+    """The grasp scaled by s with torques scaled by 1/s has the same measures (issue 15: large
+    scales once gave 'not closed'), up to the input limit of 1e6."""
+    g = bad(LRW_GRASP, points=[[scale * a for a in p] for p in LRW_GRASP["points"]],
+            torque_scaling=1.0 / scale)
+    code, out, err = run(tmp_path, g, capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["force_closure"] is True and res["form_closure"] is True
+    assert res["epsilon"] == pytest.approx(0.4472136, abs=1e-6)
+    assert res["volume"] == pytest.approx(4 / 3, rel=1e-9)
