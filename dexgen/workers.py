@@ -31,7 +31,14 @@ def end_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def process_pool(workers: int) -> ProcessPoolExecutor:
-    """A ``ProcessPoolExecutor`` of ``workers`` processes that end with this one."""
-    return ProcessPoolExecutor(max_workers=workers, initializer=end_with_parent,
-                               initargs=(os.getpid(),))
+def _start(parent: int, initializer, initargs: tuple) -> None:
+    end_with_parent(parent)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def process_pool(workers: int, initializer=None, initargs: tuple = ()) -> ProcessPoolExecutor:
+    """A ``ProcessPoolExecutor`` of ``workers`` processes that end with this one, each running
+    ``initializer(*initargs)`` first when given."""
+    return ProcessPoolExecutor(max_workers=workers, initializer=_start,
+                               initargs=(os.getpid(), initializer, initargs))

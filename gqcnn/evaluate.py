@@ -46,6 +46,7 @@ from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
 from dexgen.state import StateConfig, sample_state
 from dexgen.transforms import invert
+from dexgen.workers import process_pool
 
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
@@ -90,51 +91,51 @@ class EvalConfig:
                              f"{self.ground_truth!r}")
 
 
-def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
-             cfg: EvalConfig | None = None) -> dict:
-    """Run the trials and write ``report.json``, ``report.md``, ``success.png`` and
-    ``gallery.png`` into ``out_dir``; returns the report."""
-    cfg = cfg or EvalConfig()
-    out = output_dir(out_dir, "evaluation folder", create=False)  # checked before the work
-    tune_cpu()
-    entries = read_meshes(meshes_dir)
-    near_duplicates = check_held_out(model_dir, entries, meshes_dir)
-    labels = cfg.labels or model_labels(model_dir)
-    model = GraspQualityModel.load(model_dir)
-    baseline = LogisticBaseline.load(model_dir)
-    policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
-        cfg.policy.sampler, gripper=labels.gripper))
-    policy = CEMPolicy(model, policy_cfg)
-    objects = ObjectCache(meshes_dir, entries)
-    physical = cfg.ground_truth != "analytic"
-    if physical:
-        from dexgen.physics import PhysicsScene, require_physics
+class TrialBench:
+    """What every trial reads (the model, its baseline and policy, the meshes, the ground
+    truth), built once per process; :meth:`run` is one trial."""
 
-        require_physics()
+    def __init__(self, model_dir: str | Path, meshes_dir: str | Path, cfg: EvalConfig) -> None:
+        self.cfg, self.meshes_dir = cfg, Path(meshes_dir)
+        self.entries = read_meshes(meshes_dir)
+        self.labels = labels = cfg.labels or model_labels(model_dir)
+        self.baseline = LogisticBaseline.load(model_dir)
+        self.policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
+            cfg.policy.sampler, gripper=labels.gripper))
+        self.policy = CEMPolicy(GraspQualityModel.load(model_dir), self.policy_cfg)
+        self.objects = ObjectCache(meshes_dir, self.entries)
+        self.physical = cfg.ground_truth != "analytic"
+        if self.physical:
+            from dexgen.physics import require_physics
 
-    @functools.cache
-    def scene(index: int):
+            require_physics()
+
+    @functools.cache  # noqa: B019 - one bench per process, alive for the whole run
+    def scene(self, index: int):
         """The MuJoCo scene of object ``index`` (its decomposition cached next to the meshes)."""
-        return PhysicsScene(objects[index].mesh, labels.gripper, cfg.physics,
-                            Path(meshes_dir) / ".physics", entries[index].sha256)
+        from dexgen.physics import PhysicsScene
 
-    @functools.cache
-    def mesh_grasps(index: int) -> Grasps:
+        return PhysicsScene(self.objects[index].mesh, self.labels.gripper, self.cfg.physics,
+                            self.meshes_dir / ".physics", self.entries[index].sha256)
+
+    @functools.cache  # noqa: B019
+    def mesh_grasps(self, index: int) -> Grasps:
         """The antipodal grasps of object ``index`` (its own stream: the same in every trial)."""
-        rng = np.random.default_rng([cfg.seed, REFERENCE_STREAM, index])
-        obj = objects[index]
-        return sample_antipodal(obj.mesh, rng, labels.gripper.max_width, labels.antipodal,
-                                obj.caster)
+        rng = np.random.default_rng([self.cfg.seed, REFERENCE_STREAM, index])
+        obj = self.objects[index]
+        return sample_antipodal(obj.mesh, rng, self.labels.gripper.max_width,
+                                self.labels.antipodal, obj.caster)
 
-    trials, gallery = [], []
-    ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
-    bar = progress_bar(cfg.trials, "trials", "trial")
-    for t in range(cfg.trials):
+    def run(self, t: int) -> tuple[dict, dict[str, np.ndarray], tuple | None]:
+        """Trial ``t`` from its own random streams: (its report row, the first round's
+        candidates' ground truth and scores for the ranking, (image, plan) for the gallery
+        or None)."""
+        cfg, labels, policy, policy_cfg = self.cfg, self.labels, self.policy, self.policy_cfg
         ss = np.random.SeedSequence([cfg.seed, t])
         r_state, r_noise, r_plan, r_cand, r_pick, r_gt, r_ref = (np.random.default_rng(s)
                                                                  for s in ss.spawn(7))
-        state = sample_state(r_state, entries, cfg.state)
-        obj = objects[state.object_index]
+        state = sample_state(r_state, self.entries, cfg.state)
+        obj = self.objects[state.object_index]
         intr = state.intrinsics
         depth, mask = obj.render(state.X_WO, state.X_WC, intr)
         image = cfg.noise.apply(depth, intr, r_noise)
@@ -152,6 +153,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         t_cand = t_fill + time.perf_counter() - t0
         n = len(cands)
         row["candidates"] = n
+        ranked = {"success": np.zeros(0), "gqcnn": np.zeros(0), "logistic": np.zeros(0)}
         if n:
             X_C = cands.poses(intr)
             truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_C, r_gt,
@@ -161,7 +163,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
             crops = grasp_crops(filled, cands.image_grasps(intr, labels.gripper.max_width),
                                 policy_cfg.projection)
             t0 = time.perf_counter()
-            q_lr = baseline.predict(crops[..., 0], cands.depth)
+            q_lr = self.baseline.predict(crops[..., 0], cands.depth)
             k_lr = int(np.argmax(q_lr))
             row["logistic"] = {"found": True, "q": float(q_lr[k_lr]),
                                "seconds": t_cand + time.perf_counter() - t0, "index": k_lr}
@@ -176,13 +178,11 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                     free_all[k]), success=bool(succ_all[k]))
             row["candidate_success_rate"] = float(succ_all.mean())
             q_gq = policy.score(filled, cands, intr)[0]  # the GQ-CNN on the same candidates
-            for key, value in (("success", succ_all), ("gqcnn", q_gq), ("logistic", q_lr)):
-                ranked[key].append(np.asarray(value))
+            ranked = {"success": np.asarray(succ_all), "gqcnn": np.asarray(q_gq),
+                      "logistic": np.asarray(q_lr)}
         else:
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
-            for key in ranked:
-                ranked[key].append(np.zeros(0))
         if plan.found:
             g = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ plan.X_CG[None],
                                r_gt, labels)
@@ -191,7 +191,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                                 success=bool(g.success[0]))
         else:
             row["gqcnn"].update(success=False, reason=plan.reason)
-        if physical:
+        if self.physical:
             X_OW = invert(state.X_WO)
             for name in POLICIES:
                 X_G = (plan.X_CG if name == "gqcnn" else X_C[row[name]["index"]]) if row[
@@ -199,19 +199,74 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                 if X_G is None:
                     row[name]["physics_success"] = False
                     continue
-                res = scene(state.object_index).trial(state.X_WO, X_OW @ state.X_WC @ X_G,
-                                                      state.mu)
+                res = self.scene(state.object_index).trial(state.X_WO,
+                                                           X_OW @ state.X_WC @ X_G, state.mu)
                 row[name]["physics"] = res.to_json()
                 row[name]["physics_success"] = res.strict
         # Graspable: a sampled candidate succeeds, or else one of the mesh's own grasps would.
         row["graspable"] = bool(row["oracle"]["success"]) or graspable(
-            obj, mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
+            obj, self.mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
             labels)
-        trials.append(row)
-        bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn']['success'] for r in trials]):.0%}")
-        bar.update()
-        if len(gallery) < 12:
-            gallery.append((image, plan, row))
+        return row, ranked, ((image, plan) if t < GALLERY else None)
+
+
+#: Trials drawn in the report's gallery (the first ones).
+GALLERY = 12
+_BENCH: TrialBench | None = None
+
+
+def _start_worker(model_dir: str, meshes_dir: str, cfg: EvalConfig) -> None:
+    """Pool initializer: one torch thread and this process's own bench."""
+    import torch
+
+    global _BENCH
+    torch.set_num_threads(1)
+    tune_cpu()
+    _BENCH = TrialBench(model_dir, meshes_dir, cfg)
+
+
+def _worker_trial(t: int):
+    return _BENCH.run(t)
+
+
+def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
+             cfg: EvalConfig | None = None, workers: int = 1) -> dict:
+    """Run the trials (in ``workers`` processes; the same report whatever their number) and
+    write ``report.json``, ``report.md``, ``success.png`` and ``gallery.png`` into
+    ``out_dir``; returns the report."""
+    import torch
+
+    cfg = cfg or EvalConfig()
+    out = output_dir(out_dir, "evaluation folder", create=False)  # checked before the work
+    tune_cpu()
+    entries = read_meshes(meshes_dir)
+    near_duplicates = check_held_out(model_dir, entries, meshes_dir)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
+    bench = TrialBench(model_dir, meshes_dir, cfg)  # loads and checks everything up front
+    labels = bench.labels
+    trials, gallery = [], []
+    ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
+    bar = progress_bar(cfg.trials, "trials", "trial")
+    pool = None
+    if workers > 1:
+        pool = process_pool(workers, _start_worker, (str(model_dir), str(meshes_dir), cfg))
+        results = pool.map(_worker_trial, range(cfg.trials))
+    else:
+        results = map(bench.run, range(cfg.trials))
+    try:
+        for row, cands, picture in results:
+            trials.append(row)
+            for key in ranked:
+                ranked[key].append(cands[key])
+            if picture is not None:
+                gallery.append((picture[0], picture[1], row))
+            bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn']['success'] for r in trials]):.0%}")
+            bar.update()
+    finally:
+        torch.set_num_threads(threads)
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     bar.close()
     report = summarize(trials, cfg, labels.threshold)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],

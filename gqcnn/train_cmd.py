@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from dexgen.command import SEED, fail
+from dexgen.command import SEED, WORKERS, fail
 
 
 def _fail(message: str) -> int:
@@ -71,7 +71,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError) as exc:
         return _fail(str(exc))
     try:
-        report = evaluate(args.model, args.meshes, args.out, cfg)
+        report = evaluate(args.model, args.meshes, args.out, cfg, args.workers)
     except HeldOutError as exc:
         return _fail(f"refusing to evaluate on {args.meshes}: {exc}")
     except (ValueError, FileNotFoundError, ImportError) as exc:
@@ -115,5 +115,7 @@ def register(sub) -> None:
     e.add_argument("--ground-truth", choices=("analytic", "physics", "both"), default=None,
                    help="also execute every planned grasp in MuJoCo (physics, both; extra "
                         "[physics]) and report both outcomes (default: the config's, analytic)")
+    e.add_argument("--workers", type=WORKERS, default=1,
+                   help="trial processes (the same report whatever their number; default 1)")
     e.add_argument("--out", default="data/evaluations/default")
     e.set_defaults(func=_evaluate)

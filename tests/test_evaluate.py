@@ -70,14 +70,14 @@ def test_refuses_a_training_mesh_renamed_turned_and_rescaled(tiny_model, smoke_d
         evaluate(tiny_model, tmp_path / "copies", tmp_path / "ev", EvalConfig(trials=1))
 
 
-def test_same_seed_same_report(tiny_model, tmp_path):
+def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
     from dexgen.procedural import generate_meshes
 
     generate_meshes(tmp_path / "heldout", 2, seed=9)
-    cfg = dataclasses.replace(EvalConfig(trials=2, seed=3),
+    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3),
                               policy=PolicyConfig(num_gmm_samples=20, num_iters=1))
     a = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "a", cfg)
-    evaluate(tiny_model, tmp_path / "heldout", tmp_path / "b", cfg)
+    evaluate(tiny_model, tmp_path / "heldout", tmp_path / "b", cfg, workers=2)
 
     def strip(report_path):
         r = json.loads(report_path.read_text())
@@ -89,11 +89,11 @@ def test_same_seed_same_report(tiny_model, tmp_path):
         return r
 
     assert strip(tmp_path / "a" / "report.json") == strip(tmp_path / "b" / "report.json")
-    assert a["trials_run"] == 2 and set(a["policies"]) == {"gqcnn", "logistic", "random",
+    assert a["trials_run"] == 3 and set(a["policies"]) == {"gqcnn", "logistic", "random",
                                                            "oracle"}
     assert (tmp_path / "a" / "report.md").read_text().startswith("# Policy evaluation")
     rank = a["ranking"]  # the ranking gauge of the sampler's candidates, per score
-    assert rank["images"] == 2 and set(rank["scores"]) == {"gqcnn", "logistic"}
+    assert rank["images"] == 3 and set(rank["scores"]) == {"gqcnn", "logistic"}
     assert 0 <= rank["oracle_top1_success"] <= 1
     assert "mean within-image AUC" in (tmp_path / "a" / "report.md").read_text()
     assert (tmp_path / "a" / "success.png").exists() and (tmp_path / "a" / "gallery.png").exists()
