@@ -23,6 +23,7 @@ bench:
 	$(BIN)/python -m benchmarks.bench_labels
 	$(BIN)/python -m benchmarks.bench_render
 	$(BIN)/python -m benchmarks.bench_dataset
+	$(BIN)/python -m benchmarks.bench_on_policy
 	$(BIN)/python -m benchmarks.bench_train --dataset data/datasets/default
 	$(BIN)/python -m benchmarks.bench_plan
 	$(BIN)/python -m benchmarks.bench_physics
@@ -44,17 +45,19 @@ dataset: data/meshes/train/manifest.json data/meshes/heldout/manifest.json
 	$(BIN)/dexgen show data/datasets/default --out data/datasets/default/datapoints.png
 	tail -n 1 data/datasets/default/inspect.txt
 
-# The default GQ-CNN on the default dataset, then its analysis (resumes an interrupted run).
+# The default GQ-CNN: pretrained on every row of the default dataset, then fine-tuned on the
+# planner's own candidates (its image-sampled rows); then its analysis. Resumes an interrupted run.
 train:
 	test -f data/datasets/default/manifest.json || $(MAKE) dataset
-	$(BIN)/gqcnn train configs/train.yaml --dataset data/datasets/default --out data/models/default --resume
+	$(BIN)/gqcnn train configs/train.yaml --dataset data/datasets/default --out data/models/default_pretrained --resume
+	$(BIN)/gqcnn train configs/finetune.yaml --dataset data/datasets/default --out data/models/default --resume
 	$(BIN)/gqcnn analyze data/models/default data/datasets/default > data/models/default/analysis_stdout.json
 	python3 -c "import json; s=json.load(open('data/models/default/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
 # The policy and its baselines on the built-in held-out procedural objects.
 evaluate:
 	test -f data/models/default/baseline_logistic.json || $(MAKE) train
-	$(BIN)/gqcnn evaluate data/models/default --meshes data/meshes/heldout --trials 200 --seed 0 --out data/evaluations/default
+	$(BIN)/gqcnn evaluate data/models/default --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --out data/evaluations/default
 	cat data/evaluations/default/report.md | head -12
 
 clean:

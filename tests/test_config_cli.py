@@ -58,11 +58,14 @@ def test_shipped_configs_hold_only_overrides():
     from gqcnn.train import TrainConfig
 
     default = load_config(DatasetConfig, "configs/default.yaml")
-    assert default == DatasetConfig()
+    # Dex-Net 2.0's settings, plus the planner's own candidates (on_policy) and nothing else.
+    assert dataclasses.replace(default, on_policy=DatasetConfig().on_policy) == DatasetConfig()
+    assert default.on_policy.per_view > 0
     smoke = load_config(DatasetConfig, "configs/smoke.yaml")
     assert smoke.labels.robust.num_samples == 10 and smoke.labels.gripper == default.labels.gripper
     shipped = (("configs/default.yaml", DatasetConfig), ("configs/smoke.yaml", DatasetConfig),
-               ("configs/train.yaml", TrainConfig), ("configs/scene.yaml", SceneConfig))
+               ("configs/train.yaml", TrainConfig), ("configs/finetune.yaml", TrainConfig),
+               ("configs/scene.yaml", SceneConfig))
     for path, cls in shipped:
         written = yaml.safe_load(open(path)) or {}
         assert not _repeated_defaults(written, to_dict(cls())), path
