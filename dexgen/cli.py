@@ -20,7 +20,7 @@ import math
 import sys
 import time
 
-from . import __version__, meshes_cmd, physics_cmd
+from . import __version__, meshes_cmd, physics_cmd, setup_cmd
 from .command import SEED, WORKERS, command_parser, fail, int_in, run_command
 from .workers import process_pool
 
@@ -181,8 +181,15 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             import dataclasses
 
             cfg = dataclasses.replace(cfg, meshes_dir=args.meshes)
+        setup = None
+        if args.setup:
+            from .setups import apply_setup, load_setup, setup_path
+
+            setup = load_setup(args.setup)
+            cfg = apply_setup(cfg, setup, args.config, str(setup_path(args.setup)))
         t0 = time.perf_counter()
-        manifest = generate_dataset(cfg, args.out, args.workers, args.backend, args.ray_address)
+        manifest = generate_dataset(cfg, args.out, args.workers, args.backend, args.ray_address,
+                                    setup.to_json() if setup else None)
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         return _fail(str(exc))
     dt = time.perf_counter() - t0
@@ -292,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     meshes_cmd.register(sub)
     physics_cmd.register(sub)
+    setup_cmd.register(sub)
     show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
     show.add_argument("--seed", type=SEED, default=0)
@@ -324,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an existing Ray cluster (e.g. ray://head:10001 or auto); default: a "
                         "local Ray instance with --workers CPUs")
     g.add_argument("--meshes", default=None, help="override the config's meshes_dir")
+    g.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
+                   help="the gripper and camera: a shipped setup (dexnet2, robotiq_d435) or a "
+                        "setup YAML file (configs/setups/); default: the config's own values")
     g.set_defaults(func=_cmd_generate)
     ins = sub.add_parser("inspect", help="counts, positive rates, and checksum verification")
     ins.add_argument("dir")

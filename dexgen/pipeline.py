@@ -139,7 +139,8 @@ def object_split(ids: list[str], seed: int, validation_fraction: float) -> dict[
     return {"train": sorted(set(ordered) - set(val)), "validation": val}
 
 
-def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict) -> dict:
+def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict,
+              setup: dict | None = None) -> dict:
     """Concatenate the units in object order into shards, views.h5 and the manifest."""
     t0 = time.perf_counter()
     for stale in out.glob("shard_*.h5"):
@@ -215,13 +216,17 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
                      "views_file": VIEWS, "views_sha256": views_sha, "objects": objects,
                      "split": split,
                      "stage_seconds": timings})
+    if setup is not None:
+        manifest["setup"] = setup
     write_manifest(out, manifest)
     return manifest
 
 
 def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
-                     backend: str = "process", ray_address: str | None = None) -> dict:
-    """Generate (or finish) a dataset in ``out_dir``; returns its manifest."""
+                     backend: str = "process", ray_address: str | None = None,
+                     setup: dict | None = None) -> dict:
+    """Generate (or finish) a dataset in ``out_dir``; returns its manifest. ``setup`` (a
+    :class:`dexgen.setups.SetupConfig` as JSON, already applied to ``cfg``) is recorded in it."""
     out = output_dir(out_dir, "dataset folder", create=False)
     cfg_dict = to_dict(cfg)
     if (out / MANIFEST).exists():
@@ -253,6 +258,6 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
         log.info("resuming: %d of %d objects already done", len(entries) - len(todo),
                  len(entries))
     _run_units(todo, cfg, out, workers, backend, ray_address)
-    manifest = _assemble(out, entries, cfg, cfg_dict)
+    manifest = _assemble(out, entries, cfg, cfg_dict, setup)
     shutil.rmtree(units)
     return manifest

@@ -44,6 +44,7 @@ from dexgen.objects import ObjectCache
 from dexgen.physics import PhysicsConfig
 from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
+from dexgen.setups import load_setup, setup_labels, setup_noise, setup_state
 from dexgen.state import StateConfig, sample_state
 from dexgen.transforms import invert
 from dexgen.workers import process_pool
@@ -51,7 +52,7 @@ from dexgen.workers import process_pool
 from .baseline import LogisticBaseline
 from .cpu import tune_cpu
 from .eval_report import POLICIES, markdown
-from .held_out import check_held_out, model_labels
+from .held_out import check_held_out, model_labels, model_setup
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PolicyConfig
 from .ranking import ranking_metrics, wilson_interval
@@ -82,6 +83,10 @@ class EvalConfig:
     #: physical one first with "physics".
     ground_truth: str = "analytic"
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    #: The setup (a shipped name or a file, :mod:`dexgen.setups`) whose camera takes the trial
+    #: images and whose gripper the ground truth and the sampler use; None: the model's own.
+    #: Its values replace the state's camera, the sensor constants and the labels' gripper.
+    setup: str | None = None
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -241,6 +246,12 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     tune_cpu()
     entries = read_meshes(meshes_dir)
     near_duplicates = check_held_out(model_dir, entries, meshes_dir)
+    setup = load_setup(cfg.setup) if cfg.setup else model_setup(model_dir)
+    if setup is not None:
+        cfg = dataclasses.replace(cfg, state=setup_state(cfg.state, setup),
+                                  noise=setup_noise(cfg.noise, setup),
+                                  labels=setup_labels(cfg.labels or model_labels(model_dir),
+                                                      setup))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
     bench = TrialBench(model_dir, meshes_dir, cfg)  # loads and checks everything up front
@@ -274,6 +285,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
     report["near_duplicates"] = near_duplicates
+    report["setup"] = setup.name if setup is not None else None
     write_json(out / "report.json", {**report, "trials": trials})
     write_text(out / "report.md", markdown(report))
     _plots(out, report, gallery)

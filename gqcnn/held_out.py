@@ -56,6 +56,23 @@ def model_labels(model_dir: str | Path) -> LabelConfig:
     return dataset_labels(read_dataset(meta["dataset"]), f"{meta['dataset']}/manifest.json")
 
 
+def model_setup(model_dir: str | Path):
+    """The setup (:class:`dexgen.setups.SetupConfig`) the model was trained for: recorded with
+    the model, or the one its training dataset holds; None for a model that records neither
+    (its dataset gone)."""
+    from dexgen.setups import dataset_setup, setup_from_json
+
+    meta = _model_record(model_dir)
+    source = f"{model_dir}/model.json"
+    if "setup" in meta:
+        return setup_from_json(meta["setup"], f"{source}: setup")
+    try:
+        manifest = read_dataset(meta["dataset"])
+    except (KeyError, OSError, ValueError):
+        return None
+    return setup_from_json(dataset_setup(manifest, f"{meta['dataset']}/manifest.json"), source)
+
+
 def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:
     """Ids and mesh sha256s of the objects of the model's training dataset."""
     meta = _model_record(model_dir)

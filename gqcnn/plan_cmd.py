@@ -16,6 +16,7 @@ Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import sys
@@ -29,8 +30,10 @@ import torch
 from dexgen.camera import Intrinsics
 from dexgen.command import SEED, int_in
 from dexgen.config import ConfigError, load_config, with_overrides
+from dexgen.setups import misfits
 
 from .cpu import tune_cpu
+from .held_out import model_setup
 from .model import GraspQualityModel
 from .policy import CEMPolicy, PlanResult, PolicyConfig
 
@@ -64,6 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                         help="bfloat16 inference (default: as the model was saved)")
     parser.add_argument("--threads", type=int_in(1, 1024), default=None, help="torch threads")
+    parser.add_argument("--any-setup", action="store_true",
+                        help="plan on an image that does not fit the model's setup (its "
+                             "intrinsics, size or depth range) instead of refusing it")
 
 
 def load_depth(path: str | Path) -> np.ndarray:
@@ -140,8 +146,11 @@ def write_png(path: str | Path, image: np.ndarray) -> None:
 def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: str | Path,
                mask_path: str | Path | None = None, out_path: str | Path | None = None,
                seed: int = 0, cfg: PolicyConfig = DEFAULT_POLICY,
-               bf16: bool | None = None) -> PlanResult:
-    """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem."""
+               bf16: bool | None = None, any_setup: bool = False) -> PlanResult:
+    """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem.
+    The model's setup (:func:`gqcnn.held_out.model_setup`) gives the gripper unless ``cfg``
+    names another, and an image that does not fit it (intrinsics, size, depth range) is refused
+    unless ``any_setup`` (then a warning)."""
     intrinsics = Intrinsics.from_file(intrinsics_path)
     depth = load_depth(depth_path)
     mask = load_mask(mask_path) if mask_path is not None else None
@@ -154,6 +163,20 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
         raise ValueError(f"{mask_path}: the mask is {mask.shape[1]} x {mask.shape[0]} but "
                          f"{depth_path} is {d_shape[1]} x {d_shape[0]} (width x height)")
     model = GraspQualityModel.load(model_dir)
+    setup = model_setup(model_dir)
+    if setup is not None:
+        if cfg.sampler.gripper == DEFAULT_POLICY.sampler.gripper:
+            cfg = dataclasses.replace(cfg, sampler=dataclasses.replace(cfg.sampler,
+                                                                      gripper=setup.gripper))
+        valid = np.isfinite(depth) & (depth > 0)
+        median = float(np.median(depth[valid])) if valid.any() else 0.0
+        why = misfits(setup, intrinsics, median)
+        if why:
+            text = (f"{depth_path}: the image does not fit the model's setup "
+                    f"'{setup.name}': {'; '.join(why)}")
+            if not any_setup:
+                raise ValueError(text + " (--any-setup plans anyway)")
+            log.warning("%s; planning anyway (--any-setup)", text)
     t0 = time.perf_counter()
     try:
         result = CEMPolicy(model, cfg, bf16=bf16).plan(depth, intrinsics, seed, mask)
@@ -187,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
         tune_cpu()
         cfg = policy_config(args)
         result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
-                            args.seed, cfg, args.bf16)
+                            args.seed, cfg, args.bf16, args.any_setup)
     except ConfigError as exc:  # names the file (or the command line) and the key
         print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2

@@ -31,6 +31,7 @@ from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range, dump_conf
 from dexgen.files import atomic_path, output_dir
 from dexgen.labels import dataset_labels
 from dexgen.progress import progress_bar
+from dexgen.setups import dataset_setup
 from dexgen.shards import dataset_meshes
 
 from .baseline import BASELINE_FILE, fit_baseline
@@ -194,6 +195,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
     dump_config(cfg, out / "config.yaml")
     seen_meshes = dataset_meshes(train_ds.manifest)
+    setup = dataset_setup(train_ds.manifest, f"{dataset_dir}/manifest.json")
     if cfg.init_from:  # a fine-tuned model has also seen its starting model's meshes
         start_meta = json.loads((Path(cfg.init_from) / GraspQualityModel.META).read_text())
         known = {m["id"] for m in seen_meshes}
@@ -253,7 +255,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                 writer.add_scalar(k, v, epoch + 1)
         _write_history(out / "history.csv", history)
         current.save(out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
-                           "labels": to_dict(labels), "train_positive_rate": positive,
+                           "labels": to_dict(labels), "setup": setup,
+                           "train_positive_rate": positive,
                            "epochs_done": epoch + 1, "training_meshes": seen_meshes})
         _save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
                                      "scheduler": sched.state_dict(), "history": history,

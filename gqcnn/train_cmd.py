@@ -14,12 +14,14 @@ def _fail(message: str) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from dexgen.config import ConfigError, load_config
+    from dexgen.config import ConfigError, load_config, with_overrides
 
     from .train import TrainConfig, train
 
     try:
         cfg = load_config(TrainConfig, args.config)
+        if args.init_from is not None:
+            cfg = with_overrides(cfg, {"init_from": args.init_from})
         result = train(cfg, args.dataset, args.out, resume=args.resume)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
@@ -64,7 +66,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
         overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
-                                       ("ground_truth", args.ground_truth)) if v is not None}
+                                       ("ground_truth", args.ground_truth),
+                                       ("setup", args.setup)) if v is not None}
         if args.noise is not None:
             overrides["noise"] = {"kind": args.noise}
         cfg = with_overrides(cfg, overrides)
@@ -92,6 +95,8 @@ def register(sub) -> None:
     t.add_argument("--dataset", required=True)
     t.add_argument("--out", required=True, help="model directory")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    t.add_argument("--init-from", default=None, metavar="MODEL",
+                   help="fine-tune this model (overrides the config's init_from)")
     t.set_defaults(func=_train)
     b = sub.add_parser("baseline", help="(re)fit the logistic-regression baseline of a model "
                        "(training does this when it ends)")
@@ -115,6 +120,9 @@ def register(sub) -> None:
     e.add_argument("--ground-truth", choices=("analytic", "physics", "both"), default=None,
                    help="also execute every planned grasp in MuJoCo (physics, both; extra "
                         "[physics]) and report both outcomes (default: the config's, analytic)")
+    e.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
+                   help="take the trial images with this setup's camera and judge them with "
+                        "its gripper (a shipped name or a file; default: the model's setup)")
     e.add_argument("--workers", type=WORKERS, default=1,
                    help="trial processes (the same report whatever their number; default 1)")
     e.add_argument("--out", default="data/evaluations/default")

@@ -1,0 +1,161 @@
+"""Setups (issue 16): one file for the gripper and the camera, loaded strictly, written into the
+homes the pipeline reads, recorded in the dataset."""
+
+import dataclasses
+import json
+
+import pytest
+
+from dexgen.cli import main as dexgen
+from dexgen.config import ConfigError, load_config
+from dexgen.setups import SETUPS_DIR, apply_setup, load_setup, setup_from_json
+from dexgen.unit import DatasetConfig
+
+GOOD = """name: mine
+gripper: {max_width: 0.07}
+camera:
+  intrinsics: {fx: 400.0, fy: 400.0, cx: 159.5, cy: 119.5, width: 320, height: 240}
+  radius: [0.5, 0.6]
+"""
+
+
+def write(tmp_path, text, name="setup.yaml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_shipped_setups_load_and_dexnet2_is_the_defaults():
+    names = sorted(p.stem for p in SETUPS_DIR.glob("*.yaml"))
+    assert {"dexnet2", "robotiq_d435"} <= set(names)
+    assert apply_setup(DatasetConfig(), load_setup("dexnet2")) == DatasetConfig()
+    other = load_setup("robotiq_d435")
+    cfg = apply_setup(DatasetConfig(), other)
+    assert cfg.labels.gripper.max_width == 0.085 and cfg.state.intrinsics.width == 848
+    assert cfg.state.camera_radius == (0.4, 0.6) and cfg.labels.robust.finger_radius == 0.011
+    assert cfg.on_policy.noise.sensor.baseline == 0.05 == cfg.view_noise.sensor.baseline
+    assert setup_from_json(json.loads(json.dumps(other.to_json())), "x") == other
+
+
+@pytest.mark.parametrize("text, message", [
+    (GOOD + "lens: wide\n", r"setup.yaml: unknown key 'lens'"),
+    (GOOD.replace("gripper: {max_width: 0.07}", "gripper: {max_width: 0.07, jaws: 2}"),
+     r"unknown key 'gripper.jaws'"),
+    (GOOD.replace("name: mine\n", ""), r"setup.yaml: missing required key 'name'"),
+    (GOOD.replace("gripper: {max_width: 0.07}\n", ""), r"missing required key 'gripper'"),
+    ("name: mine\ngripper: {}\ncamera: {radius: [0.5, 0.6]}\n",
+     r"missing required key 'camera.intrinsics'"),
+    (GOOD.replace("0.07", "-0.07"), r"'gripper.max_width' must be > 0"),
+    (GOOD.replace("[0.5, 0.6]", "[0.6, 0.5]"), r"radius: the low end 0.6 is above"),
+    (GOOD.replace("name: mine", "name: my setup!"), r"name must be letters"),
+])
+def test_a_bad_setup_file_names_the_key(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_setup(write(tmp_path, text))
+
+
+def test_an_unknown_setup_name_lists_the_shipped_ones():
+    with pytest.raises(ConfigError, match=r"no such setup file \(shipped setups: .*dexnet2"):
+        load_setup("yumi_kinect")
+
+
+def test_a_config_that_sets_what_the_setup_owns_is_refused(tmp_path):
+    cfg_path = write(tmp_path, "labels: {gripper: {max_width: 0.04}}\n", "d.yaml")
+    cfg = load_config(DatasetConfig, cfg_path)
+    with pytest.raises(ConfigError, match=r"d.yaml: 'labels.gripper' is set by the setup "
+                                          r"\(s.yaml, 'mine'\)"):
+        apply_setup(cfg, load_setup(write(tmp_path, GOOD)), str(cfg_path), "s.yaml")
+    # what the config sets to the setup's own value, or leaves alone, is fine
+    same = dataclasses.replace(cfg, labels=dataclasses.replace(
+        cfg.labels, gripper=dataclasses.replace(cfg.labels.gripper, max_width=0.07)))
+    assert apply_setup(same, load_setup(write(tmp_path, GOOD))).labels.gripper.max_width == 0.07
+
+
+def test_the_dexnet2_setup_gives_byte_for_byte_the_defaults_smoke_dataset(smoke_dataset,
+                                                                          tmp_path, capsys):
+    data, meshes = smoke_dataset
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                              meshes_dir=str(meshes), shard_size=30)
+    from dexgen.config import dump_config
+
+    dump_config(cfg, tmp_path / "smoke.yaml")
+    assert dexgen(["generate", str(tmp_path / "smoke.yaml"), "--out", str(tmp_path / "ds"),
+                   "--setup", "dexnet2"]) == 0
+    ref = json.loads((data / "manifest.json").read_text())
+    got = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert got["config"] == ref["config"] and got["setup"]["name"] == "dexnet2"
+    assert "setup" not in ref
+    assert [s["sha256"] for s in got["shards"]] == [s["sha256"] for s in ref["shards"]]
+    assert got["views_sha256"] == ref["views_sha256"]
+    for shard in ref["shards"]:
+        assert (tmp_path / "ds" / shard["file"]).read_bytes() == \
+            (data / shard["file"]).read_bytes()
+
+
+def test_generate_with_a_bad_setup_exits_2_and_writes_nothing(tmp_path, capsys):
+    bad = write(tmp_path, GOOD + "lens: wide\n")
+    status = dexgen(["generate", "configs/smoke.yaml", "--setup", str(bad), "--out",
+                     str(tmp_path / "out")])
+    assert status == 2 and "unknown key 'lens'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def setup_model(smoke_dataset, tmp_path_factory):
+    """A model briefly trained on the smoke dataset: its record holds the dexnet2 setup."""
+    from gqcnn.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("setup_model") / "model"
+    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=200,
+                      precision="fp32", threads=1), smoke_dataset[0], out)
+    return out
+
+
+def test_a_model_records_its_setup(setup_model):
+    from gqcnn.held_out import model_setup
+
+    meta = json.loads((setup_model / "model.json").read_text())
+    assert meta["setup"]["name"] == "dexnet2"
+    assert model_setup(setup_model) == load_setup("dexnet2")
+
+
+@pytest.mark.parametrize("change, reason", [
+    ({"fx": 600.0}, "fx = 600 px, the setup's 525"),
+    ({"width": 320, "height": 240, "cx": 159.5, "cy": 119.5},
+     "the image is 320 x 240 px, the setup's camera 640 x 480"),
+    ({"depth": 2.0}, "the median depth 2.000 m is outside the setup's camera distances 0.65-0.75"),
+])
+def test_a_plan_on_an_image_that_does_not_fit_the_setup_exits_2_unless_told(
+        setup_model, tmp_path, capsys, change, reason):
+    import numpy as np
+
+    from dexgen.camera import Intrinsics
+    from gqcnn.cli import main as gqcnn
+
+    change = dict(change)
+    depth_m = change.pop("depth", 0.7)
+    intr = dataclasses.replace(Intrinsics(), **change)
+    depth = np.full((intr.height, intr.width), depth_m, np.float32)
+    depth[intr.height // 3: intr.height // 2, intr.width // 3: intr.width // 2] = depth_m - 0.03
+    np.save(tmp_path / "depth.npy", depth)
+    (tmp_path / "cam.json").write_text(json.dumps(intr.to_dict()))
+    args = ["plan", str(setup_model), "--depth", str(tmp_path / "depth.npy"), "--intrinsics",
+            str(tmp_path / "cam.json"), "--num-seeds", "20", "--iters", "1"]
+    assert gqcnn(args) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "does not fit the model's setup 'dexnet2'" in err and reason in err
+    assert "--any-setup plans anyway" in err
+    assert gqcnn(args + ["--any-setup"]) in (0, 1)  # planned: a grasp or "no grasp"
+    assert json.loads(capsys.readouterr().out)["found"] in (True, False)
+
+
+def test_show_setup_draws_each_shipped_setup(tmp_path, capsys):
+    import matplotlib.image as mpimg
+
+    for name in ("dexnet2", "robotiq_d435"):
+        out = tmp_path / f"{name}.png"
+        assert dexgen(["show-setup", name, "--out", str(out)]) == 0
+        assert mpimg.imread(out).shape[1] > 1000
+        assert f"setup '{name}'" in capsys.readouterr().err
+    assert dexgen(["show-setup", "nothing", "--out", str(tmp_path / "x.png")]) == 2
+    assert "no such setup file" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
