@@ -76,7 +76,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     X_CG = cands.poses(intr)
     truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
-    rows = datapoint_rows(grasp_crops(filled, ig, projection), ig, intr, state.X_WC,
+    rows = datapoint_rows(grasp_crops(filled, ig, projection, intr.fx), ig, intr, state.X_WC,
                           state.object_index, pose_label, image_label,
                           robust_ferrari_canny=truth.robust_epsilon,
                           robust_ferrari_canny_std=truth.robust.robust_epsilon_std,

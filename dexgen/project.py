@@ -10,6 +10,10 @@ of the object) and the crop fits inside the image.
 
 The crop (Dex-Net's ``depth_ims_tf_table``): move the centre pixel to the middle, rotate so that
 the axis is horizontal, cut ``crop_size`` x ``crop_size`` pixels, and resize to ``out_size``.
+With ``crop_window`` (metres) the cut covers that window at the grasp's depth instead
+(``crop_window * fx / depth`` pixels, resampled to ``crop_size`` and then to ``out_size``): the
+same grasp seen from another distance or through another lens gives the same crop, so one model
+serves a range of cameras. Without it the crops are Dex-Net 2.0's, bit for bit.
 """
 
 from __future__ import annotations
@@ -32,6 +36,18 @@ class ProjectionConfig:
     crop_size: Annotated[int, Range(ge=2, le=4096)] = 96
     out_size: Annotated[int, Range(ge=2, le=1024)] = 32
     max_axis_tilt_deg: Annotated[float, Range(ge=0.0, le=90.0)] = 30.0
+    #: Metric crops: the window (m) the crop covers at the grasp's depth; None: ``crop_size``
+    #: pixels whatever the depth (Dex-Net 2.0). Set by a setup (:mod:`dexgen.setups`).
+    crop_window: Annotated[float | None, Range(gt=0.0, le=10.0)] = None
+
+    def crop_px(self, fx: float | None, depth: np.ndarray) -> np.ndarray:
+        """The side (n,) in image pixels of the crops of grasps at ``depth`` (n,) metres."""
+        depth = np.asarray(depth, dtype=np.float64)
+        if self.crop_window is None:
+            return np.full(depth.shape, float(self.crop_size))
+        if fx is None:
+            raise ValueError("metric crops (crop_window) need the camera's fx")
+        return self.crop_window * fx / np.maximum(depth, 1e-6)
 
 
 @dataclass(frozen=True)
@@ -52,10 +68,13 @@ def wrap_axis_angle(angle: np.ndarray) -> np.ndarray:
     return np.where(a <= -np.pi / 2 + 1e-15, a + np.pi, a)
 
 
-def crop_margin_px(cfg: ProjectionConfig) -> float:
+def crop_margin_px(cfg: ProjectionConfig, fx: float | None = None,
+                   depth: float | np.ndarray = 1.0) -> float | np.ndarray:
     """The border margin (pixels) of a grasp centre whose crop fits inside the image: the half
-    diagonal of the ``crop_size`` square, since a rotated crop needs its diagonal."""
-    return float(cfg.crop_size / 2.0 * np.sqrt(2.0))
+    diagonal of the crop's square (``crop_size``, or the metric window at ``depth`` through
+    ``fx``), since a rotated crop needs its diagonal."""
+    side = cfg.crop_px(fx, depth) if cfg.crop_window is not None else float(cfg.crop_size)
+    return side / 2.0 * np.sqrt(2.0)
 
 
 def project_grasps(centers_O: np.ndarray, axes_O: np.ndarray, X_WO: np.ndarray,
@@ -71,7 +90,8 @@ def project_grasps(centers_O: np.ndarray, axes_O: np.ndarray, X_WO: np.ndarray,
     col = intr.fx * p_C[:, 0] / z_safe + intr.cx
     row = intr.fy * p_C[:, 1] / z_safe + intr.cy
     tilt_ok = np.abs(a_C[:, 2]) <= np.sin(np.radians(cfg.max_axis_tilt_deg))
-    half = crop_margin_px(cfg)
+    half = crop_margin_px(cfg, intr.fx, z_safe) if cfg.crop_window is not None else \
+        crop_margin_px(cfg)
     inside = (row >= half) & (row < intr.height - half) & (col >= half) & (col < intr.width - half)
     ok = front & tilt_ok & inside
     r_px = np.clip(np.round(row).astype(np.int64), 0, intr.height - 1)
@@ -95,8 +115,10 @@ def crop_transform(row: float, col: float, angle: float, crop_size: int,
     return np.c_[R, t]
 
 
-def grasp_crops(depth: np.ndarray, grasps: ImageGrasps, cfg: ProjectionConfig) -> np.ndarray:
-    """Grasp-aligned crops (n, out, out, 1) float32 of a depth image (H, W).
+def grasp_crops(depth: np.ndarray, grasps: ImageGrasps, cfg: ProjectionConfig,
+                fx: float | None = None) -> np.ndarray:
+    """Grasp-aligned crops (n, out, out, 1) float32 of a depth image (H, W); ``fx`` (px) is
+    needed for metric crops (``cfg.crop_window``).
 
     Each crop is cut at full resolution (``crop_size``, bilinear) and then area-resized to
     ``out_size``, so the downsampling averages rather than aliases.
@@ -104,9 +126,10 @@ def grasp_crops(depth: np.ndarray, grasps: ImageGrasps, cfg: ProjectionConfig) -
     n = len(grasps.index)
     out = np.zeros((n, cfg.out_size, cfg.out_size, 1), dtype=np.float32)
     img = np.asarray(depth, dtype=np.float32)
+    side = cfg.crop_px(fx, grasps.depth)
     for k in range(n):
-        M = crop_transform(grasps.row[k], grasps.col[k], grasps.angle[k], cfg.crop_size,
-                           cfg.crop_size)
+        M = crop_transform(grasps.row[k], grasps.col[k], grasps.angle[k],
+                           cfg.crop_size if cfg.crop_window is None else side[k], cfg.crop_size)
         big = cv2.warpAffine(img, M, (cfg.crop_size, cfg.crop_size), flags=cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_REPLICATE)
         out[k, :, :, 0] = cv2.resize(big, (cfg.out_size, cfg.out_size),

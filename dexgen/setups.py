@@ -65,6 +65,9 @@ class SetupConfig:
     #: Radius of the soft contact patch of each pad, m (the torsion the pads resist,
     #: gamma = 2/3 mu r; :mod:`dexgen.robust`).
     finger_radius: Annotated[float, NON_NEGATIVE] = 0.01
+    #: Metric crops: the window (m) each crop covers at the grasp's depth (e.g. 2.56 x the
+    #: opening, the window of Dex-Net's 96 px at 0.7 m); None: Dex-Net's 96 px crops.
+    crop_window: Annotated[float | None, Range(gt=0.0, le=10.0)] = None
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
@@ -108,7 +111,8 @@ def _owned(cfg) -> dict[str, object]:
             "state.camera_polar": cfg.state.camera_polar,
             "state.camera_azimuth": cfg.state.camera_azimuth,
             "on_policy.noise.sensor": cfg.on_policy.noise.sensor,
-            "view_noise.sensor": cfg.view_noise.sensor}
+            "view_noise.sensor": cfg.view_noise.sensor,
+            "projection.crop_window": cfg.projection.crop_window}
 
 
 def apply_setup(cfg, setup: SetupConfig, config_source: str = "the config",
@@ -120,7 +124,8 @@ def apply_setup(cfg, setup: SetupConfig, config_source: str = "the config",
     rep = dataclasses.replace
     new = rep(cfg, labels=setup_labels(cfg.labels, setup), state=setup_state(cfg.state, setup),
               on_policy=rep(cfg.on_policy, noise=setup_noise(cfg.on_policy.noise, setup)),
-              view_noise=setup_noise(cfg.view_noise, setup))
+              view_noise=setup_noise(cfg.view_noise, setup),
+              projection=setup_projection(cfg.projection, setup))
     for key, value in _owned(cfg).items():
         if value != default[key] and value != _owned(new)[key]:
             raise ConfigError(f"{config_source}: '{key}' is set by the setup "
@@ -147,6 +152,20 @@ def setup_noise(noise, setup: SetupConfig):
     return dataclasses.replace(noise, sensor=setup.camera.sensor)
 
 
+def setup_projection(projection, setup: SetupConfig):
+    """A :class:`dexgen.project.ProjectionConfig` with the setup's crop window."""
+    return dataclasses.replace(projection, crop_window=setup.crop_window)
+
+
+def setup_policy(policy, setup: SetupConfig, keep_gripper: bool = False):
+    """A policy config (``gqcnn.policy.PolicyConfig``: its image sampler and its crops) for the
+    setup: its gripper (unless ``keep_gripper``) and crop window."""
+    sampler = policy.sampler if keep_gripper else dataclasses.replace(
+        policy.sampler, gripper=setup.gripper)
+    return dataclasses.replace(policy, sampler=sampler,
+                               projection=setup_projection(policy.projection, setup))
+
+
 def setup_of(cfg, name: str = "custom") -> SetupConfig:
     """The setup a dataset config (:class:`dexgen.unit.DatasetConfig`) holds in its homes:
     named ``dexnet2`` when it is that one, else ``name``."""
@@ -154,7 +173,7 @@ def setup_of(cfg, name: str = "custom") -> SetupConfig:
     setup = SetupConfig(name, cfg.labels.gripper,
                         CameraSetup(s.intrinsics, s.camera_radius, s.camera_polar,
                                     s.camera_azimuth, cfg.on_policy.noise.sensor),
-                        cfg.labels.robust.finger_radius)
+                        cfg.labels.robust.finger_radius, cfg.projection.crop_window)
     dexnet2 = load_setup("dexnet2")
     return dexnet2 if dataclasses.replace(setup, name="dexnet2") == dexnet2 else setup
 

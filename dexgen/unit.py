@@ -150,8 +150,8 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             n = len(gi)
             if n:
                 rows = datapoint_rows(
-                    grasp_crops(depth, ig, cfg.projection), ig, intr, state.X_WC, object_index,
-                    k, image, robust_ferrari_canny=robust.robust_epsilon[gi],
+                    grasp_crops(depth, ig, cfg.projection, intr.fx), ig, intr, state.X_WC,
+                    object_index, k, image, robust_ferrari_canny=robust.robust_epsilon[gi],
                     robust_ferrari_canny_std=robust.robust_epsilon_std[gi],
                     ferrari_canny=robust.epsilon[gi], force_closure=robust.force_closure[gi],
                     collision_free=free[gi])

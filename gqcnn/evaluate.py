@@ -44,7 +44,7 @@ from dexgen.objects import ObjectCache
 from dexgen.physics import PhysicsConfig
 from dexgen.progress import progress_bar
 from dexgen.project import grasp_crops
-from dexgen.setups import load_setup, setup_labels, setup_noise, setup_state
+from dexgen.setups import load_setup, setup_labels, setup_noise, setup_policy, setup_state
 from dexgen.state import StateConfig, sample_state
 from dexgen.transforms import invert
 from dexgen.workers import process_pool
@@ -166,7 +166,7 @@ class TrialBench:
             eps_all, free_all, succ_all = truth.robust_epsilon, truth.collision_free, \
                 truth.success
             crops = grasp_crops(filled, cands.image_grasps(intr, labels.gripper.max_width),
-                                policy_cfg.projection)
+                                policy_cfg.projection, intr.fx)
             t0 = time.perf_counter()
             q_lr = self.baseline.predict(crops[..., 0], cands.depth)
             k_lr = int(np.argmax(q_lr))
@@ -250,6 +250,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     if setup is not None:
         cfg = dataclasses.replace(cfg, state=setup_state(cfg.state, setup),
                                   noise=setup_noise(cfg.noise, setup),
+                                  policy=setup_policy(cfg.policy, setup),
                                   labels=setup_labels(cfg.labels or model_labels(model_dir),
                                                       setup))
     threads = torch.get_num_threads()

@@ -16,7 +16,6 @@ Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import math
 import sys
@@ -30,7 +29,7 @@ import torch
 from dexgen.camera import Intrinsics
 from dexgen.command import SEED, int_in
 from dexgen.config import ConfigError, load_config, with_overrides
-from dexgen.setups import misfits
+from dexgen.setups import misfits, setup_policy
 
 from .cpu import tune_cpu
 from .held_out import model_setup
@@ -165,9 +164,8 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
     model = GraspQualityModel.load(model_dir)
     setup = model_setup(model_dir)
     if setup is not None:
-        if cfg.sampler.gripper == DEFAULT_POLICY.sampler.gripper:
-            cfg = dataclasses.replace(cfg, sampler=dataclasses.replace(cfg.sampler,
-                                                                      gripper=setup.gripper))
+        own_gripper = cfg.sampler.gripper != DEFAULT_POLICY.sampler.gripper  # --opening, config
+        cfg = setup_policy(cfg, setup, keep_gripper=own_gripper)
         valid = np.isfinite(depth) & (depth > 0)
         median = float(np.median(depth[valid])) if valid.any() else 0.0
         why = misfits(setup, intrinsics, median)

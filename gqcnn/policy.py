@@ -249,7 +249,7 @@ class CEMPolicy:
               intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
         """(q (n,) float32, crops (n, 32, 32, 1) float32) of candidates in a filled image."""
         ig = cands.image_grasps(intrinsics, self.cfg.sampler.gripper.max_width)
-        crops = grasp_crops(filled, ig, self.cfg.projection)
+        crops = grasp_crops(filled, ig, self.cfg.projection, intrinsics.fx)
         with torch.inference_mode():
             q = self.model.predict(crops, ig.depth.astype(np.float32), batch=self.cfg.batch)
         return q, crops

@@ -159,3 +159,38 @@ def test_show_setup_draws_each_shipped_setup(tmp_path, capsys):
         assert f"setup '{name}'" in capsys.readouterr().err
     assert dexgen(["show-setup", "nothing", "--out", str(tmp_path / "x.png")]) == 2
     assert "no such setup file" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("window", [None, 0.128])
+def test_metric_crops_of_a_grasp_agree_across_camera_distances(window):
+    """A box's grasp seen from 0.5 m and 0.75 m (and through two focal lengths): with a metric
+    window the crops, less their centre depth, agree within 0.5 mm (mean absolute difference
+    over the 32 x 32 crop; measured 0.09 mm, the resampling of a 1.9x smaller image at the
+    box's edges); Dex-Net's pixel crops show the box at two sizes: 4.6 mm."""
+    import numpy as np
+    import trimesh
+
+    from dexgen.camera import Intrinsics
+    from dexgen.project import ProjectionConfig, grasp_crops, project_grasps
+    from dexgen.render import DepthRenderer
+    from dexgen.transforms import look_at, make_pose, rot_z
+
+    box = np.array([0.03, 0.05, 0.03])
+    X_WO = make_pose(rot_z(0.4), [0.0, 0.0, box[2] / 2])
+    renderer = DepthRenderer(trimesh.creation.box(extents=box))
+    cfg = ProjectionConfig(crop_window=window)
+    crops = []
+    for height, fx in ((0.5, 525.0), (0.75, 400.0)):
+        intr = Intrinsics(fx=fx, fy=fx)
+        X_WC = look_at([0.0, 0.0, height], [0.0, 0.0, 0.0])
+        depth, mask = renderer.render(X_WO, X_WC, intr)
+        ig = project_grasps(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), X_WO, X_WC, intr,
+                            0.05, np.ones_like(mask), cfg)
+        assert len(ig.index) == 1
+        crop = grasp_crops(depth, ig, cfg, intr.fx)[0, :, :, 0]
+        crops.append(crop - crop[15:17, 15:17].mean())
+    diff = float(np.abs(crops[0] - crops[1]).mean())
+    if window is None:
+        assert diff > 0.002, diff
+    else:
+        assert diff < 0.0005, diff

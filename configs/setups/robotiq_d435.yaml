@@ -21,3 +21,6 @@ camera:
   azimuth: [0.0, 6.283185307179586]
   sensor:
     baseline: 0.05
+# Metric crops: each crop covers 2.56 x the opening at the grasp's depth (Dex-Net's 96 px at
+# 0.7 m through fx = 525 is 0.128 m for its 5 cm opening), whatever the camera distance.
+crop_window: 0.2176

@@ -135,10 +135,14 @@ class SamplerConfig:
         if self.max_clearance_tests < 1:
             raise ValueError(f"max_clearance_tests must be >= 1, got {self.max_clearance_tests}")
 
-    def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION) -> float:
-        """The border margin of grasp centres in pixels."""
+    def margin_px(self, projection: ProjectionConfig = DEFAULT_PROJECTION,
+                  fx: float | None = None, depth: float = 1.0) -> float:
+        """The border margin of grasp centres in pixels (metric crops: their window at
+        ``depth`` through ``fx``)."""
         if self.border_margin_px is not None:
             return float(self.border_margin_px)
+        if projection.crop_window is not None:
+            return float(crop_margin_px(projection, fx, depth))
         return crop_margin_px(projection)
 
 
@@ -262,7 +266,12 @@ def _sample(filled: np.ndarray, intrinsics: Intrinsics, rng: np.random.Generator
 
     centre = (p1 + p2) / 2.0
     row, col = centre[:, 0], centre[:, 1]
-    inside = valid_centres(row, col, (H, W), cfg.margin_px(projection), mask)
+    near = 1.0  # metric crops: the margin of the nearest (largest) crop in the image
+    if projection.crop_window is not None:
+        seen = filled[mask] if mask is not None and mask.any() else filled[filled > 0]
+        near = float(seen.min()) if seen.size else 1.0
+    inside = valid_centres(row, col, (H, W), cfg.margin_px(projection, intrinsics.fx, near),
+                           mask)
     lo, hi = depth_range(filled, None, p1, p2, intrinsics,
                          dataclasses.replace(cfg, clearance=False))
     # The narrowest jaw distance is at the shallowest depth: pairs wider there never fit.
