@@ -38,27 +38,36 @@ data/meshes/train/manifest.json:
 data/meshes/heldout/manifest.json:
 	$(BIN)/dexgen meshes generate data/meshes/heldout -n $(HELDOUT_OBJECTS) -s 1 --workers $(WORKERS)
 
+# The gripper and camera (configs/setups/SETUP.yaml): dexnet2 (Dex-Net 2.0's, the default) or
+# robotiq_d435. Each setup has its own folders: dexnet2's are data/*/default, another's
+# data/*/SETUP.
+SETUP ?= dexnet2
+RUN := $(if $(filter dexnet2,$(SETUP)),default,$(SETUP))
+DATASET := data/datasets/$(RUN)
+MODEL := data/models/$(RUN)
+
 # The default dataset from the built-in procedural objects (no download); resumable.
 dataset: data/meshes/train/manifest.json data/meshes/heldout/manifest.json
-	$(BIN)/dexgen generate configs/default.yaml --out data/datasets/default --workers $(WORKERS)
-	$(BIN)/dexgen inspect data/datasets/default > data/datasets/default/inspect.txt
-	$(BIN)/dexgen show data/datasets/default --out data/datasets/default/datapoints.png
-	tail -n 1 data/datasets/default/inspect.txt
+	$(BIN)/dexgen generate configs/default.yaml --setup $(SETUP) --out $(DATASET) --workers $(WORKERS)
+	$(BIN)/dexgen inspect $(DATASET) > $(DATASET)/inspect.txt
+	$(BIN)/dexgen show $(DATASET) --out $(DATASET)/datapoints.png
+	tail -n 1 $(DATASET)/inspect.txt
 
 # The default GQ-CNN: pretrained on every row of the default dataset, then fine-tuned on the
 # planner's own candidates (its image-sampled rows); then its analysis. Resumes an interrupted run.
 train:
-	test -f data/datasets/default/manifest.json || $(MAKE) dataset
-	$(BIN)/gqcnn train configs/train.yaml --dataset data/datasets/default --out data/models/default_pretrained --resume
-	$(BIN)/gqcnn train configs/finetune.yaml --dataset data/datasets/default --out data/models/default --resume
-	$(BIN)/gqcnn analyze data/models/default data/datasets/default > data/models/default/analysis_stdout.json
-	python3 -c "import json; s=json.load(open('data/models/default/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
+	test -f $(DATASET)/manifest.json || $(MAKE) dataset
+	$(BIN)/gqcnn train configs/train.yaml --dataset $(DATASET) --out $(MODEL)_pretrained --resume
+	$(BIN)/gqcnn train configs/finetune.yaml --init-from $(MODEL)_pretrained --dataset $(DATASET) --out $(MODEL) --resume
+	$(BIN)/gqcnn analyze $(MODEL) $(DATASET) > $(MODEL)/analysis_stdout.json
+	python3 -c "import json; s=json.load(open('$(MODEL)/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
-# The policy and its baselines on the built-in held-out procedural objects.
+# The policy and its baselines on the built-in held-out procedural objects, with the model's
+# setup (its camera takes the trial images, its gripper is judged).
 evaluate:
-	test -f data/models/default/baseline_logistic.json || $(MAKE) train
-	$(BIN)/gqcnn evaluate data/models/default --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --out data/evaluations/default
-	cat data/evaluations/default/report.md | head -12
+	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
+	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --out data/evaluations/$(RUN)
+	cat data/evaluations/$(RUN)/report.md | head -12
 
 clean:
 	rm -rf $(VENV) build *.egg-info

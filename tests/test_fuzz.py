@@ -147,7 +147,8 @@ def test_an_output_folder_that_cannot_be_written_exits_2(world, smoke_dataset, s
                                                         capsys, command):
     """/sys refuses new folders even to root: the error names the folder, nothing is run."""
     out = "/sys/dexgen_fuzz/out"
-    argv = {"generate": (dexgen, ["generate", "configs/smoke.yaml", "--out", out]),
+    argv = {"generate": (dexgen, ["generate", "configs/smoke.yaml", "--meshes",
+                                  str(world / "meshes"), "--out", out]),
             "meshes generate": (dexgen, ["meshes", "generate", out, "-n", "1", "-s", "0"]),
             "train": (gqcnn, ["train", "configs/train_smoke.yaml", "--dataset",
                               str(smoke_dataset[0]), "--out", out]),
