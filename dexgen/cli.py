@@ -240,6 +240,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from .pipeline import dataset_config
     from .render import DepthRenderer
     from .shards import (
+        HAND_POSE,
         ShardError,
         read_manifest,
         read_shard,
@@ -279,7 +280,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
              f"{manifest['positive_rate']:.1%} (robust epsilon > {delta} and collision-free)")
     save_dataset_picture(data["depth_ims_tf_table"][pick], data["hand_poses"][pick], q[pick],
                          pos[pick], stored, data["hand_poses"][rows], pos[rows],
-                         proj.out_size / proj.crop_size, title, args.out)
+                         proj.out_size / proj.crop_px(cfg.state.intrinsics.fx, data[
+                             "hand_poses"][pick, HAND_POSE["depth"]]), title, args.out)
     sys.stderr.write(f"wrote {args.out}\n")
     return 0
 

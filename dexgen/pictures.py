@@ -69,10 +69,11 @@ def save_grasps_picture(mesh, points: np.ndarray, quality: np.ndarray, title: st
 
 def save_dataset_picture(crops: np.ndarray, hand_poses: np.ndarray, quality: np.ndarray,
                          positive: np.ndarray, view_depth: np.ndarray,
-                         view_poses: np.ndarray, view_positive: np.ndarray, crop_scale: float,
-                         title: str, path: str | Path) -> None:
+                         view_poses: np.ndarray, view_positive: np.ndarray,
+                         crop_scale: float | np.ndarray, title: str, path: str | Path) -> None:
     """A grid of datapoints (crops (n, s, s, 1) with the grasp drawn, label and quality) and one
-    rendered view with all its projected grasps (hand_poses rows of that image)."""
+    rendered view with all its projected grasps (hand_poses rows of that image); crop_scale:
+    crop pixels per image pixel, one or (n,) (metric crops)."""
     n = len(crops)
     cols = 8
     rows = max(1, int(np.ceil(n / cols)))
@@ -82,7 +83,7 @@ def save_dataset_picture(crops: np.ndarray, hand_poses: np.ndarray, quality: np.
     for k in range(n):
         ax = fig.add_subplot(grid[k // cols, k % cols])
         ax.imshow(crops[k, :, :, 0], cmap="gray_r")
-        half = 0.5 * hand_poses[k, HAND_POSE["width_px"]] * crop_scale
+        half = 0.5 * hand_poses[k, HAND_POSE["width_px"]] * np.broadcast_to(crop_scale, (n,))[k]
         mid = (s - 1) / 2
         color = "lime" if positive[k] else "red"
         ax.plot([mid - half, mid + half], [mid, mid], color=color, lw=1.5)

@@ -8,9 +8,10 @@ import pytest
 from dexgen.labels import dataset_labels
 from dexgen.shards import read_manifest
 from gqcnn.baseline import BASELINE_FILE, LogisticBaseline
-from gqcnn.evaluate import EvalConfig, evaluate, wilson_interval
+from gqcnn.evaluate import EvalConfig, evaluate
 from gqcnn.held_out import HeldOutError, model_labels
 from gqcnn.policy import PolicyConfig
+from gqcnn.ranking import wilson_interval
 from gqcnn.train import TrainConfig, train
 
 

@@ -194,3 +194,22 @@ def test_metric_crops_of_a_grasp_agree_across_camera_distances(window):
         assert diff > 0.002, diff
     else:
         assert diff < 0.0005, diff
+
+
+def test_evaluate_takes_the_models_setup_or_another(setup_model, tmp_path):
+    """By default the trials use the model's setup; --setup takes another setup's camera and
+    gripper (the crops stay the model's)."""
+    from dexgen.procedural import generate_meshes
+    from gqcnn.evaluate import EvalConfig, evaluate
+    from gqcnn.policy import PolicyConfig
+
+    generate_meshes(tmp_path / "heldout", 1, seed=11)
+    policy = PolicyConfig(num_gmm_samples=20, num_iters=1)
+    own = evaluate(setup_model, tmp_path / "heldout", tmp_path / "a",
+                   EvalConfig(trials=1, policy=policy))
+    other = evaluate(setup_model, tmp_path / "heldout", tmp_path / "b",
+                     EvalConfig(trials=1, policy=policy, setup="robotiq_d435"))
+    assert own["setup"] == "dexnet2" and other["setup"] == "robotiq_d435"
+    assert (own["camera"]["width"], own["opening"]) == (640, 0.05)
+    assert (other["camera"]["width"], other["opening"]) == (848, 0.085)
+    assert own["trials_run"] == other["trials_run"] == 1
