@@ -222,5 +222,7 @@ def test_a_good_run_after_the_bad_ones_works(world, capsys):
     dump_config(cfg, world / "smoke.yaml")
     assert dexgen(["generate", str(world / "smoke.yaml"), "--out", str(world / "ds")]) == 0
     assert dexgen(["inspect", str(world / "ds")]) == 0
+    assert dexgen(["show", str(world / "ds"), "--out", str(world / "ds.png")]) == 0
+    assert (world / "ds.png").stat().st_size > 10_000
     m = json.loads((world / "ds" / "manifest.json").read_text())
     assert m["datapoints"] > 0 and np.isfinite(m["positive_rate"])
