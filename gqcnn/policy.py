@@ -181,7 +181,9 @@ def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsic
     width = jaw_width(p1, p2, depth, intrinsics)
     dist = np.linalg.norm(p2 - p1, axis=1)
     ok = (dist >= cfg.min_dist_px) & (width <= cfg.gripper.max_width) & clear
-    ok &= valid_centres(row, col, filled.shape, cfg.margin_px(projection), mask)
+    near = float(depth.min()) if len(depth) else 1.0  # metric crops: the largest crop's margin
+    ok &= valid_centres(row, col, filled.shape, cfg.margin_px(projection, intrinsics.fx, near),
+                        mask)
     d = p2[ok] - p1[ok]
     zeros = np.zeros_like(d)
     return ImageCandidates(p1[ok], p2[ok], zeros, zeros.copy(), row[ok], col[ok],

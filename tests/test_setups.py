@@ -213,3 +213,26 @@ def test_evaluate_takes_the_models_setup_or_another(setup_model, tmp_path):
     assert (own["camera"]["width"], own["opening"]) == (640, 0.05)
     assert (other["camera"]["width"], other["opening"]) == (848, 0.085)
     assert own["trials_run"] == other["trials_run"] == 1
+
+
+def test_the_policy_plans_with_metric_crops():
+    """The CEM policy with a metric crop window (its seeds, its resampled grasps and their
+    crops): a plan on the box scene, through the box."""
+    import torch
+
+    from box_scene import box_scene
+    from dexgen.project import ProjectionConfig
+    from gqcnn.model import GraspQualityModel, Normalization, build_model
+    from gqcnn.policy import CEMPolicy, PolicyConfig
+
+    torch.manual_seed(0)
+    model = GraspQualityModel(build_model("small"), "small",
+                              Normalization(0.6, 0.02, 0.6, 0.03), 0.002)
+    scene = box_scene()
+    cfg = dataclasses.replace(PolicyConfig(num_iters=2),
+                              projection=ProjectionConfig(crop_window=0.128))
+    from dexgen.camera import Intrinsics
+
+    plan = CEMPolicy(model, cfg).plan(scene["depth"], Intrinsics(), 0, scene["mask"])
+    assert plan.found and scene["mask"][round(plan.row), round(plan.col)]
+    assert plan.crop.shape == (32, 32, 1)
