@@ -57,8 +57,19 @@ class Intrinsics:
         (``_fx``, ``_fy``, ``_cx``, ``_cy``, ``_width``, ``_height``)."""
         path = Path(path)
         try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: cannot read intrinsics: {exc}") from None
+        return cls.from_text(text, str(path))
+
+    @classmethod
+    def from_text(cls, text: str, source: str) -> Intrinsics:
+        """The intrinsics of a JSON text (either form of :meth:`from_file`); errors name
+        ``source``."""
+        path = source
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
             raise ValueError(f"{path}: cannot read intrinsics: {exc}") from None
         keys = ("fx", "fy", "cx", "cy", "width", "height")
         if not isinstance(data, dict):

@@ -5,6 +5,7 @@
     gqcnn plan MODEL --depth D.npy --intrinsics F      plan a grasp on a depth image
     gqcnn baseline MODEL DATASET                       refit the logistic-regression baseline
     gqcnn evaluate MODEL --meshes DIR                  the policy and baselines on held-out meshes
+    gqcnn serve MODEL [--port 8000]                    the policy as a web service (FastAPI)
 """
 
 from __future__ import annotations
@@ -19,12 +20,13 @@ from . import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     parser, sub = command_parser("gqcnn", __doc__, __version__)
-    from . import plan_cmd, train_cmd
+    from . import plan_cmd, serve, train_cmd
 
     plan = sub.add_parser("plan", help="plan a parallel-jaw grasp on a depth image")
     plan_cmd.add_arguments(plan)
     plan.set_defaults(func=plan_cmd.run)
     train_cmd.register(sub)
+    serve.register(sub)
     return parser
 
 

@@ -9,13 +9,22 @@ gqcnn / perception ``.intr`` file; the mask is an image whose nonzero pixels are
 e.g. ``sampler: {num_samples: 100}``); ``--num-seeds``, ``--iters``, ``--opening`` (the gripper's
 ``max_width``) and ``--[no-]clearance``, when given, override it.
 
+Batch mode: ``--depth`` a folder or a glob of ``.npy`` files plans every image with the model
+loaded once (the same intrinsics, and a mask of the same stem from ``--segmask DIR`` when given)
+and writes one JSON line per image (``{"file": FILE, ...the plan...}``; a bad image is a line
+with its ``error``, the run goes on), and with ``--out DIR`` one PNG per image; a progress bar.
+``--server URL`` sends the one image to a ``gqcnn serve`` instead of loading the model here.
+
 Exit status: 0 with a grasp, 1 when no grasp was found (the JSON says why), 2 on bad inputs
-(``gqcnn: error: ...`` on standard error). :func:`plan_files` is the same as a function.
+(``gqcnn: error: ...`` on standard error); in batch mode 0 when every image was planned (grasp
+or not), 2 when any was bad. :func:`plan_files` is one plan as a function.
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
+import json
 import logging
 import math
 import sys
@@ -26,29 +35,39 @@ import cv2
 import numpy as np
 import torch
 
-from dexgen.camera import Intrinsics
 from dexgen.command import SEED, int_in
 from dexgen.config import ConfigError, load_config, with_overrides
-from dexgen.setups import misfits, setup_policy
+from dexgen.progress import progress_bar
 
 from .cpu import tune_cpu
-from .held_out import model_setup
-from .model import GraspQualityModel
-from .policy import CEMPolicy, PlanResult, PolicyConfig
+from .planner import (
+    DEFAULT_POLICY,
+    InputError,
+    Names,
+    Planner,
+    read_depth,
+    read_intrinsics,
+    read_mask,
+)
+from .policy import PlanResult, PolicyConfig
 
 log = logging.getLogger(__name__)
 
-DEFAULT_POLICY = PolicyConfig()
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", help="model directory (model.pt + model.json)")
+    parser.add_argument("model", nargs="?", default=None,
+                        help="model directory (model.pt + model.json); not with --server")
     parser.add_argument("--depth", required=True, metavar="DEPTH.npy",
-                        help="depth image in metres, (H, W) or (H, W, 1); 0 / NaN are holes")
+                        help="depth image in metres, (H, W) or (H, W, 1); 0 / NaN are holes; "
+                             "a folder or a glob of them plans each (batch mode)")
     parser.add_argument("--intrinsics", required=True, metavar="FILE",
                         help="camera intrinsics: our JSON or a gqcnn .intr file")
-    parser.add_argument("--segmask", metavar="MASK.png", help="object mask (nonzero = object)")
-    parser.add_argument("--out", metavar="PLAN.png", help="write the grasp drawn on the depth")
+    parser.add_argument("--segmask", metavar="MASK.png", help="object mask (nonzero = object); "
+                        "in batch mode a folder of masks named like the depth images")
+    parser.add_argument("--out", metavar="PLAN.png", help="write the grasp drawn on the depth "
+                        "(batch mode: a folder, one PNG per image)")
+    parser.add_argument("--server", metavar="URL", help="plan on a running `gqcnn serve` "
+                        "(e.g. http://127.0.0.1:8000) instead of loading the model here")
     parser.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     parser.add_argument("--config", metavar="POLICY.yaml",
                         help="policy config (YAML, a PolicyConfig; missing keys take the "
@@ -69,31 +88,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--any-setup", action="store_true",
                         help="plan on an image that does not fit the model's setup (its "
                              "intrinsics, size or depth range) instead of refusing it")
-
-
-def load_depth(path: str | Path) -> np.ndarray:
-    """A depth image from a ``.npy`` file (no pickles)."""
-    path = Path(path)
-    try:
-        depth = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: cannot read the depth image ({exc})") from None
-    if not isinstance(depth, np.ndarray):
-        raise ValueError(f"{path}: expected one array in a .npy file, got {type(depth).__name__}")
-    return depth
-
-
-def load_mask(path: str | Path) -> np.ndarray:
-    """(H, W) bool — the nonzero pixels of an image file (any channel of a colour image)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such mask file")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ValueError(f"{path}: cannot read the mask image")
-    if image.ndim == 3:
-        image = image[..., :3].max(axis=2)
-    return image != 0
 
 
 def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
@@ -147,43 +141,65 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
                seed: int = 0, cfg: PolicyConfig = DEFAULT_POLICY,
                bf16: bool | None = None, any_setup: bool = False) -> PlanResult:
     """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem.
-    The model's setup (:func:`gqcnn.held_out.model_setup`) gives the gripper unless ``cfg``
-    names another, and an image that does not fit it (intrinsics, size, depth range) is refused
-    unless ``any_setup`` (then a warning)."""
-    intrinsics = Intrinsics.from_file(intrinsics_path)
-    depth = load_depth(depth_path)
-    mask = load_mask(mask_path) if mask_path is not None else None
-    d_shape = np.shape(depth)[:2]
-    if depth.ndim in (2, 3) and (intrinsics.height, intrinsics.width) != d_shape:
-        raise ValueError(f"{intrinsics_path}: intrinsics are for {intrinsics.width} x "
-                         f"{intrinsics.height} images but {depth_path} is {d_shape[1]} x "
-                         f"{d_shape[0]} (width x height)")
-    if mask is not None and mask.shape != d_shape:
-        raise ValueError(f"{mask_path}: the mask is {mask.shape[1]} x {mask.shape[0]} but "
-                         f"{depth_path} is {d_shape[1]} x {d_shape[0]} (width x height)")
-    model = GraspQualityModel.load(model_dir)
-    setup = model_setup(model_dir)
-    if setup is not None:
-        own_gripper = cfg.sampler.gripper != DEFAULT_POLICY.sampler.gripper  # --opening, config
-        cfg = setup_policy(cfg, setup, keep_gripper=own_gripper)
-        valid = np.isfinite(depth) & (depth > 0)
-        median = float(np.median(depth[valid])) if valid.any() else 0.0
-        why = misfits(setup, intrinsics, median)
-        if why:
-            text = (f"{depth_path}: the image does not fit the model's setup "
-                    f"'{setup.name}': {'; '.join(why)}")
-            if not any_setup:
-                raise ValueError(text + " (--any-setup plans anyway)")
-            log.warning("%s; planning anyway (--any-setup)", text)
+    The model's setup gives the gripper and the crops (:class:`gqcnn.planner.Planner`), and an
+    image that does not fit it is refused unless ``any_setup``."""
+    intrinsics = read_intrinsics(intrinsics_path, str(intrinsics_path))
+    depth = read_depth(depth_path, str(depth_path))
+    mask = read_mask(mask_path, str(mask_path)) if mask_path is not None else None
+    planner = Planner(model_dir, cfg, bf16, any_setup)
     t0 = time.perf_counter()
-    try:
-        result = CEMPolicy(model, cfg, bf16=bf16).plan(depth, intrinsics, seed, mask)
-    except ValueError as exc:
-        raise ValueError(f"{depth_path}: {exc}") from None
+    result = planner.plan(depth, intrinsics, mask, seed,
+                          Names(str(depth_path), str(intrinsics_path), str(mask_path)))
     log.info("planned in %.3f s", time.perf_counter() - t0)
     if out_path is not None:
         write_png(out_path, draw_plan(depth, result))
     return result
+
+
+def depth_files(spec: str) -> list[Path] | None:
+    """The depth images of a batch (a folder's ``.npy`` files, or a glob), sorted; None for a
+    single file."""
+    p = Path(spec)
+    if p.is_dir():
+        return sorted(p.glob("*.npy"))
+    if any(c in spec for c in "*?[") and not p.exists():
+        return sorted(Path(f) for f in glob.glob(spec))
+    return None
+
+
+def plan_batch(args: argparse.Namespace, cfg: PolicyConfig, files: list[Path]) -> int:
+    """Batch mode (see the module docstring): one JSON line per image on standard output."""
+    if not files:
+        raise ValueError(f"{args.depth}: no .npy depth images")
+    intrinsics = read_intrinsics(args.intrinsics, args.intrinsics)
+    planner = Planner(args.model, cfg, args.bf16, args.any_setup)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    bad = 0
+    bar = progress_bar(len(files), "plan", "image")
+    for f in files:
+        line: dict = {"file": str(f)}
+        try:
+            depth = read_depth(f, str(f))
+            mask_path = Path(args.segmask) / f"{f.stem}.png" if args.segmask else None
+            mask = read_mask(mask_path, str(mask_path)) if mask_path else None
+            result = planner.plan(depth, intrinsics, mask, args.seed,
+                                  Names(str(f), args.intrinsics, str(mask_path)))
+            line.update(result.to_dict())
+            if out is not None:
+                write_png(out / f"{f.stem}.png", draw_plan(depth, result))
+        except ValueError as exc:
+            bad += 1
+            line["error"] = str(exc)
+        sys.stdout.write(json.dumps(line) + "\n")
+        sys.stdout.flush()
+        bar.update()
+    bar.close()
+    if bad:
+        sys.stderr.write(f"gqcnn: error: {bad} of {len(files)} images could not be planned "
+                         "(their lines say why)\n")
+    return 2 if bad else 0
 
 
 def policy_config(args: argparse.Namespace) -> PolicyConfig:
@@ -202,17 +218,33 @@ def policy_config(args: argparse.Namespace) -> PolicyConfig:
 def run(args: argparse.Namespace) -> int:
     try:
         if args.threads is not None:
-            if args.threads < 1:
-                raise ValueError(f"--threads must be >= 1, got {args.threads}")
             torch.set_num_threads(args.threads)
         tune_cpu()
         cfg = policy_config(args)
-        result = plan_files(args.model, args.depth, args.intrinsics, args.segmask, args.out,
-                            args.seed, cfg, args.bf16, args.any_setup)
-    except ConfigError as exc:  # names the file (or the command line) and the key
-        print(f"gqcnn: error: {exc}", file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError) as exc:
+        if (args.model is None) == (args.server is None):
+            raise ValueError("give a model directory or --server URL (one of them)")
+        if args.server:
+            from .client import plan_on_server
+
+            for flag in ("config", "num_seeds", "iters", "opening", "clearance", "bf16",
+                         "threads"):
+                if getattr(args, flag) is not None:
+                    raise ValueError(f"--{flag.replace('_', '-')} is the server's setting "
+                                     "(gqcnn serve), not the client's")
+            if args.any_setup:
+                raise ValueError("--any-setup is the server's setting (gqcnn serve)")
+
+            result = plan_on_server(args.server, args.depth, args.intrinsics, args.segmask,
+                                    args.seed)
+            if args.out is not None:
+                write_png(args.out, draw_plan(read_depth(args.depth, args.depth), result))
+        else:
+            files = depth_files(args.depth)
+            if files is not None:
+                return plan_batch(args, cfg, files)
+            result = plan_files(args.model, args.depth, args.intrinsics, args.segmask,
+                                args.out, args.seed, cfg, args.bf16, args.any_setup)
+    except (ConfigError, InputError, ValueError, FileNotFoundError) as exc:
         print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2
     print(result.to_json())

@@ -144,6 +144,22 @@ class PlanResult:
     def to_json(self, indent: int | None = 1) -> str:
         return json.dumps(self.to_dict(), indent=indent)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> PlanResult:
+        """The result of :meth:`to_dict` (as ``gqcnn serve`` answers it; no crop)."""
+        def num(x) -> float:
+            return math.nan if x is None else float(x)
+
+        def arr(x, shape) -> np.ndarray | None:
+            return None if x is None else np.asarray(x, dtype=np.float64).reshape(shape)
+
+        return cls(bool(d["found"]), str(d["reason"]),
+                   *(num(d.get(k)) for k in ("row", "col", "angle", "depth", "width",
+                                             "width_px", "q")),
+                   arr(d.get("p1"), (2,)), arr(d.get("p2"), (2,)), arr(d.get("X_CG"), (4, 4)),
+                   None, int(d.get("num_candidates", 0)), int(d.get("num_evaluations", 0)),
+                   int(d.get("iterations", 0)))
+
 
 def cem_features(cands: ImageCandidates) -> np.ndarray:
     """(n, 5) float64 — (p1 row, p1 col, p2 row, p2 col, depth) of candidates, Dex-Net's CEM

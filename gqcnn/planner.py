@@ -1,0 +1,142 @@
+"""A model loaded once, planning many images: what ``gqcnn plan`` (one image or a folder) and
+``gqcnn serve`` (every request) share.
+
+:class:`Planner` loads the model, resolves the policy for its setup (the setup's gripper and
+crops unless the policy config names its own gripper) and plans one image at a time with
+:meth:`Planner.plan`, after checking the inputs against each other and against the setup. It
+holds no per-image state: plans on several threads at once share the network, each with its own
+random stream (``seed``). Bad input raises :class:`InputError`, which names the input (a file,
+or a form field of the server) and says what is wrong.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dexgen.camera import Intrinsics
+from dexgen.setups import misfits, setup_policy
+
+from .held_out import model_setup
+from .model import GraspQualityModel
+from .policy import CEMPolicy, PlanResult, PolicyConfig
+
+log = logging.getLogger(__name__)
+
+DEFAULT_POLICY = PolicyConfig()
+
+
+class InputError(ValueError):
+    """A bad input; ``field`` names it (depth, intrinsics, segmask)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def read_depth(source: str | Path | bytes, name: str) -> np.ndarray:
+    """A depth image from a ``.npy`` file or its bytes (no pickles); ``name`` for errors."""
+    try:
+        data = source if isinstance(source, bytes) else Path(source).read_bytes()
+        if not data.startswith(b"\x93NUMPY"):
+            raise ValueError("not a .npy file: it does not begin with numpy's magic bytes")
+        depth = np.load(io.BytesIO(data), allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise InputError("depth", f"{name}: cannot read the depth image ({why})") from None
+    if not isinstance(depth, np.ndarray):
+        raise InputError("depth", f"{name}: expected one array in a .npy file, got "
+                                  f"{type(depth).__name__}")
+    return depth
+
+
+def read_mask(source: str | Path | bytes, name: str) -> np.ndarray:
+    """(H, W) bool — the nonzero pixels of an image file or its bytes (any channel of a colour
+    image)."""
+    if isinstance(source, bytes):
+        image = cv2.imdecode(np.frombuffer(source, np.uint8), cv2.IMREAD_UNCHANGED) \
+            if source else None
+    else:
+        if not Path(source).is_file():
+            raise InputError("segmask", f"{name}: no such mask file")
+        image = cv2.imread(str(source), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError("segmask", f"{name}: cannot read the mask image")
+    if image.ndim == 3:
+        image = image[..., :3].max(axis=2)
+    return image != 0
+
+
+def read_intrinsics(source: str | Path | bytes, name: str) -> Intrinsics:
+    """Intrinsics from our JSON or a gqcnn ``.intr`` file, or its bytes."""
+    try:
+        if isinstance(source, bytes):
+            return Intrinsics.from_text(source.decode("utf-8", errors="replace"), name)
+        return Intrinsics.from_file(source)
+    except ValueError as exc:
+        raise InputError("intrinsics", str(exc)) from None
+
+
+@dataclass(frozen=True)
+class Names:
+    """What the inputs are called in error messages (file paths, or form fields)."""
+
+    depth: str = "depth"
+    intrinsics: str = "intrinsics"
+    segmask: str = "segmask"
+
+
+class Planner:
+    """The model of ``model_dir`` and its policy (see the module docstring)."""
+
+    def __init__(self, model_dir: str | Path, cfg: PolicyConfig = DEFAULT_POLICY,
+                 bf16: bool | None = None, any_setup: bool = False) -> None:
+        self.model_dir = Path(model_dir)
+        self.model = GraspQualityModel.load(model_dir)
+        self.setup = model_setup(model_dir)
+        if self.setup is not None:
+            own_gripper = cfg.sampler.gripper != DEFAULT_POLICY.sampler.gripper
+            cfg = setup_policy(cfg, self.setup, keep_gripper=own_gripper)
+        self.cfg = cfg
+        self.any_setup = any_setup
+        self.policy = CEMPolicy(self.model, cfg, bf16=bf16)
+
+    def check(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None,
+              names: Names = Names()) -> None:
+        """Raise :class:`InputError` when the inputs do not fit each other or the setup."""
+        d_shape = np.shape(depth)[:2]
+        if depth.ndim in (2, 3) and (intrinsics.height, intrinsics.width) != d_shape:
+            raise InputError("intrinsics", f"{names.intrinsics}: intrinsics are for "
+                             f"{intrinsics.width} x {intrinsics.height} images but "
+                             f"{names.depth} is {d_shape[1]} x {d_shape[0]} (width x height)")
+        if mask is not None and mask.shape != d_shape:
+            raise InputError("segmask", f"{names.segmask}: the mask is {mask.shape[1]} x "
+                             f"{mask.shape[0]} but {names.depth} is {d_shape[1]} x "
+                             f"{d_shape[0]} (width x height)")
+        if self.setup is None:
+            return
+        d = np.asarray(depth, dtype=np.float64)
+        valid = np.isfinite(d) & (d > 0)
+        median = float(np.median(d[valid])) if valid.any() else 0.0
+        why = misfits(self.setup, intrinsics, median)
+        if why:
+            text = (f"{names.depth}: the image does not fit the model's setup "
+                    f"'{self.setup.name}': {'; '.join(why)}")
+            if not self.any_setup:
+                raise InputError("depth", text + " (--any-setup plans anyway)")
+            log.warning("%s; planning anyway (--any-setup)", text)
+
+    def plan(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None,
+             seed: int = 0, names: Names = Names()) -> PlanResult:
+        """The plan of one image (see :meth:`gqcnn.policy.CEMPolicy.plan`), after
+        :meth:`check`."""
+        self.check(depth, intrinsics, mask, names)
+        try:
+            return self.policy.plan(depth, intrinsics, seed, mask)
+        except ValueError as exc:
+            raise InputError("depth", f"{names.depth}: {exc}") from None

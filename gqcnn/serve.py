@@ -1,0 +1,243 @@
+"""``gqcnn serve MODEL [--host 127.0.0.1] [--port 8000]``: the grasp policy as a web service.
+
+FastAPI on uvicorn (the ``serve`` extra). The model is loaded once (:class:`gqcnn.planner.Planner`)
+and warmed up by one plan of a synthetic image in a background thread; until then ``/health``
+and ``/plan`` answer 503. Endpoints:
+
+* ``POST /plan`` — multipart form: ``depth`` (a ``.npy`` file, metres, as ``gqcnn plan`` takes
+  it), ``intrinsics`` (our JSON or gqcnn's ``.intr``), optional ``segmask`` (PNG), optional
+  ``seed`` (default 0). Answers the JSON ``gqcnn plan`` prints (200, also for "no grasp" with
+  ``found: false`` and the reason); 422 ``{"detail": ..., "field": ...}`` for bad input; 503
+  when ``queue_size`` requests are already in (planning or waiting): the queue does not grow
+  without bound.
+* ``GET /health`` — ``{"status": "ready"}`` (200) or ``{"status": "warming up"}`` (503).
+* ``GET /model`` — the model's variant, setup, training data and validation metrics.
+* ``/docs``, ``/openapi.json`` — FastAPI's.
+
+Plans run in the server's thread pool, at most ``concurrency`` at a time (the network is
+shared; each request has its own random stream from its seed, so a plan over HTTP equals the
+in-process plan). An unexpected failure answers 500 with the exception's type, never a
+traceback (the log has it). ``--workers N`` runs N uvicorn worker processes, ``--ray`` N Ray
+Serve replicas of the same app (:mod:`gqcnn.serve_ray`).
+"""
+
+
+import argparse
+import json
+import logging
+import os
+import threading
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+
+from dexgen.command import WORKERS, fail, int_in
+
+from .planner import (
+    DEFAULT_POLICY,
+    InputError,
+    Names,
+    Planner,
+    read_depth,
+    read_intrinsics,
+    read_mask,
+)
+
+log = logging.getLogger(__name__)
+
+#: The environment variable that carries ``gqcnn serve``'s settings to uvicorn's workers.
+ENV = "GQCNN_SERVE"
+
+
+def require_serve():
+    """Import FastAPI, or say how to install the ``serve`` extra."""
+    try:
+        import fastapi
+        import multipart  # noqa: F401 - python-multipart, FastAPI's form parser
+    except ImportError:
+        raise ImportError("gqcnn serve needs FastAPI, uvicorn and python-multipart: "
+                          "pip install 'dexgen[serve]' (make install installs it)") from None
+    return fastapi
+
+
+def warm_up_image(planner: Planner) -> tuple[np.ndarray, object]:
+    """A synthetic depth image of the model's camera: a 4 x 3 cm block on a table at the
+    middle of its distances."""
+    from dexgen.camera import Intrinsics
+
+    intr = planner.setup.camera.intrinsics if planner.setup is not None else Intrinsics()
+    z = float(np.mean(planner.setup.camera.radius)) if planner.setup is not None else 0.7
+    depth = np.full((intr.height, intr.width), z, np.float32)
+    half_w, half_h = int(0.02 * intr.fx / z), int(0.015 * intr.fy / z)
+    r, c = intr.height // 2, intr.width // 2
+    depth[r - half_h:r + half_h, c - half_w:c + half_w] = z - 0.03
+    return depth, intr
+
+
+class Service:
+    """The model, its readiness and the admission count of one server process."""
+
+    def __init__(self, model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
+                 policy=DEFAULT_POLICY) -> None:
+        self.model_dir = Path(model_dir)
+        self.planner = Planner(model_dir, policy)
+        self.queue_size = queue_size
+        self.ready = threading.Event()
+        self._lock = threading.Lock()
+        self._admitted = 0
+        self._slots = threading.Semaphore(concurrency)
+        self.failed: str | None = None
+
+    def warm_up(self) -> None:
+        """One plan of a synthetic image; ``failed`` says why when it could not plan."""
+        try:
+            depth, intr = warm_up_image(self.planner)
+            self.planner.plan(depth, intr, None, 0)
+        except Exception as exc:  # noqa: BLE001 - reported by /health
+            log.exception("gqcnn serve: the warm-up failed")
+            self.failed = f"{type(exc).__name__}: {exc}"
+            return
+        self.ready.set()
+        log.info("gqcnn serve: %s warmed up", self.model_dir)
+
+    def admit(self) -> bool:
+        with self._lock:
+            if self._admitted >= self.queue_size:
+                return False
+            self._admitted += 1
+            return True
+
+    def release(self) -> None:
+        with self._lock:
+            self._admitted -= 1
+
+    def plan(self, depth: bytes, intrinsics: bytes, segmask: bytes | None, seed: int,
+             names: Names) -> dict:
+        d = read_depth(depth, names.depth)
+        intr = read_intrinsics(intrinsics, names.intrinsics)
+        m = read_mask(segmask, names.segmask) if segmask is not None else None
+        with self._slots:
+            return self.planner.plan(d, intr, m, seed, names).to_dict()
+
+    def description(self) -> dict:
+        meta = json.loads((self.model_dir / "model.json").read_text())
+        out = {k: meta.get(k) for k in ("variant", "threshold", "dataset", "train_positive_rate",
+                                        "epochs_done", "bf16")}
+        out["model"] = str(self.model_dir)
+        out["setup"] = self.planner.setup.to_json() if self.planner.setup is not None else None
+        analysis = self.model_dir / "analysis.json"
+        if analysis.is_file():
+            out["metrics"] = json.loads(analysis.read_text()).get("gqcnn")
+        return out
+
+
+def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
+               warm_up: bool = True, policy=DEFAULT_POLICY):
+    """The FastAPI app serving ``model_dir`` (see the module docstring); ``warm_up=False``
+    leaves the warm-up to a call of ``app.state.service.warm_up()``."""
+    fastapi = require_serve()
+    from fastapi import File, Form, UploadFile
+    from fastapi.exceptions import RequestValidationError
+    from fastapi.responses import JSONResponse
+
+    service = Service(model_dir, queue_size, concurrency, policy)
+    app = fastapi.FastAPI(title="gqcnn grasp policy", version="1",
+                          description="Plans parallel-jaw grasps on depth images with a GQ-CNN.")
+    app.state.service = service
+    if warm_up:
+        threading.Thread(target=service.warm_up, name="warm-up", daemon=True).start()
+
+    @app.exception_handler(RequestValidationError)
+    def _invalid(request, exc: RequestValidationError):
+        first = exc.errors()[0] if exc.errors() else {}
+        loc = [str(p) for p in first.get("loc", ()) if p not in ("body", "query")]
+        field = loc[0] if loc else "request"
+        return JSONResponse(status_code=422, content={
+            "detail": f"{field}: {first.get('msg', 'invalid')}", "field": field})
+
+    @app.get("/health")
+    def health():
+        if service.ready.is_set():
+            return {"status": "ready"}
+        status = f"warm-up failed: {service.failed}" if service.failed else "warming up"
+        return JSONResponse(status_code=503, content={"status": status})
+
+    @app.get("/model")
+    def model():
+        return service.description()
+
+    @app.post("/plan")
+    def plan(depth: Annotated[UploadFile, File(description="depth image, .npy, metres")],
+             intrinsics: Annotated[UploadFile, File(description="our JSON or a gqcnn .intr")],
+             segmask: Annotated[UploadFile | None, File(description="object mask, PNG")] = None,
+             seed: Annotated[int, Form(ge=0, description="random seed")] = 0):
+        if not service.ready.is_set():
+            return JSONResponse(status_code=503, content={"detail": "warming up"})
+        if not service.admit():
+            return JSONResponse(status_code=503, content={
+                "detail": f"the queue is full ({service.queue_size} requests in); retry later"})
+        try:
+            names = Names(f"depth ({depth.filename})", f"intrinsics ({intrinsics.filename})",
+                          f"segmask ({segmask.filename})" if segmask else "segmask")
+            return service.plan(depth.file.read(), intrinsics.file.read(),
+                                segmask.file.read() if segmask is not None else None, seed,
+                                names)
+        except InputError as exc:
+            return JSONResponse(status_code=422, content={"detail": str(exc),
+                                                          "field": exc.field})
+        except Exception as exc:  # noqa: BLE001 - answered, never a traceback over HTTP
+            log.exception("plan failed")
+            return JSONResponse(status_code=500, content={
+                "detail": f"internal error ({type(exc).__name__}); see the server's log"})
+        finally:
+            service.release()
+
+    return app
+
+
+def app_from_env():
+    """uvicorn's factory in worker processes (``--workers N``): the settings from :data:`ENV`."""
+    s = json.loads(os.environ[ENV])
+    return create_app(s["model"], s["queue_size"], s["concurrency"])
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        require_serve()
+        import uvicorn
+    except ImportError as exc:
+        return fail("gqcnn", str(exc))
+    if args.ray:
+        from .serve_ray import serve_with_ray
+
+        return serve_with_ray(args)
+    try:
+        Planner(args.model)  # the model's files checked here: a clear error, not a worker's
+    except (ValueError, FileNotFoundError) as exc:
+        return fail("gqcnn", str(exc))
+    if args.workers > 1:
+        os.environ[ENV] = json.dumps({"model": str(args.model), "queue_size": args.queue,
+                                      "concurrency": args.concurrency})
+        uvicorn.run("gqcnn.serve:app_from_env", factory=True, host=args.host, port=args.port,
+                    workers=args.workers, log_level="info")
+    else:
+        uvicorn.run(create_app(args.model, args.queue, args.concurrency), host=args.host,
+                    port=args.port, log_level="info")
+    return 0
+
+
+def register(sub) -> None:
+    s = sub.add_parser("serve", help="serve the policy over HTTP (FastAPI on uvicorn)")
+    s.add_argument("model", help="model directory")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int_in(0, 65535), default=8000)
+    s.add_argument("--queue", type=int_in(1, 10_000), default=8,
+                   help="requests in at once (planning or waiting); more get 503 (default 8)")
+    s.add_argument("--concurrency", type=WORKERS, default=1,
+                   help="plans at once within a process (default 1)")
+    s.add_argument("--workers", type=WORKERS, default=1, help="uvicorn worker processes")
+    s.add_argument("--ray", action="store_true", help="deploy on Ray Serve instead")
+    s.add_argument("--replicas", type=WORKERS, default=2, help="Ray Serve replicas (--ray)")
+    s.add_argument("--ray-address", default=None, help="a Ray cluster (default: start one)")
+    s.set_defaults(func=run)
