@@ -26,6 +26,7 @@ bench:
 	$(BIN)/python -m benchmarks.bench_on_policy
 	$(BIN)/python -m benchmarks.bench_train --dataset data/datasets/default
 	$(BIN)/python -m benchmarks.bench_plan
+	$(BIN)/python -m benchmarks.bench_serve
 	$(BIN)/python -m benchmarks.bench_physics
 
 TRAIN_OBJECTS ?= 600

@@ -20,13 +20,13 @@ from . import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     parser, sub = command_parser("gqcnn", __doc__, __version__)
-    from . import plan_cmd, serve, train_cmd
+    from . import plan_cmd, serve_cmd, train_cmd
 
     plan = sub.add_parser("plan", help="plan a parallel-jaw grasp on a depth image")
     plan_cmd.add_arguments(plan)
     plan.set_defaults(func=plan_cmd.run)
     train_cmd.register(sub)
-    serve.register(sub)
+    serve_cmd.register(sub)
     return parser
 
 

@@ -17,12 +17,12 @@ and ``/plan`` answer 503. Endpoints:
 Plans run in the server's thread pool, at most ``concurrency`` at a time (the network is
 shared; each request has its own random stream from its seed, so a plan over HTTP equals the
 in-process plan). An unexpected failure answers 500 with the exception's type, never a
-traceback (the log has it). ``--workers N`` runs N uvicorn worker processes, ``--ray`` N Ray
-Serve replicas of the same app (:mod:`gqcnn.serve_ray`).
+traceback (the log has it). The command (:mod:`gqcnn.serve_cmd`): ``--workers N`` runs N
+uvicorn worker processes, ``--ray`` N Ray Serve replicas of the same app
+(:mod:`gqcnn.serve_ray`).
 """
 
 
-import argparse
 import json
 import logging
 import os
@@ -31,8 +31,6 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-
-from dexgen.command import WORKERS, fail, int_in
 
 from .planner import (
     DEFAULT_POLICY,
@@ -200,44 +198,3 @@ def app_from_env():
     """uvicorn's factory in worker processes (``--workers N``): the settings from :data:`ENV`."""
     s = json.loads(os.environ[ENV])
     return create_app(s["model"], s["queue_size"], s["concurrency"])
-
-
-def run(args: argparse.Namespace) -> int:
-    try:
-        require_serve()
-        import uvicorn
-    except ImportError as exc:
-        return fail("gqcnn", str(exc))
-    if args.ray:
-        from .serve_ray import serve_with_ray
-
-        return serve_with_ray(args)
-    try:
-        Planner(args.model)  # the model's files checked here: a clear error, not a worker's
-    except (ValueError, FileNotFoundError) as exc:
-        return fail("gqcnn", str(exc))
-    if args.workers > 1:
-        os.environ[ENV] = json.dumps({"model": str(args.model), "queue_size": args.queue,
-                                      "concurrency": args.concurrency})
-        uvicorn.run("gqcnn.serve:app_from_env", factory=True, host=args.host, port=args.port,
-                    workers=args.workers, log_level="info")
-    else:
-        uvicorn.run(create_app(args.model, args.queue, args.concurrency), host=args.host,
-                    port=args.port, log_level="info")
-    return 0
-
-
-def register(sub) -> None:
-    s = sub.add_parser("serve", help="serve the policy over HTTP (FastAPI on uvicorn)")
-    s.add_argument("model", help="model directory")
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int_in(0, 65535), default=8000)
-    s.add_argument("--queue", type=int_in(1, 10_000), default=8,
-                   help="requests in at once (planning or waiting); more get 503 (default 8)")
-    s.add_argument("--concurrency", type=WORKERS, default=1,
-                   help="plans at once within a process (default 1)")
-    s.add_argument("--workers", type=WORKERS, default=1, help="uvicorn worker processes")
-    s.add_argument("--ray", action="store_true", help="deploy on Ray Serve instead")
-    s.add_argument("--replicas", type=WORKERS, default=2, help="Ray Serve replicas (--ray)")
-    s.add_argument("--ray-address", default=None, help="a Ray cluster (default: start one)")
-    s.set_defaults(func=run)

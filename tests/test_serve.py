@@ -7,16 +7,15 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+import httpx  # the serve extra (make install installs it)
 import numpy as np
 import pytest
+import uvicorn
 
-httpx = pytest.importorskip("httpx")  # the serve extra; make install installs it
-uvicorn = pytest.importorskip("uvicorn")
-
-from gqcnn.cli import main as gqcnn  # noqa: E402
-from gqcnn.client import PlanClient, ServerBusy  # noqa: E402
-from gqcnn.planner import InputError, Planner  # noqa: E402
-from gqcnn.serve import create_app, warm_up_image  # noqa: E402
+from gqcnn.cli import main as gqcnn
+from gqcnn.client import PlanClient, ServerBusy
+from gqcnn.planner import InputError, Planner
+from gqcnn.serve import create_app, warm_up_image
 
 FAST = {"num_gmm_samples": 20, "num_iters": 1}
 
@@ -230,7 +229,7 @@ def test_batch_planning_of_a_folder(model, image, tmp_path, capsys):
 
 def test_ray_serve_replicas_answer_the_same_plans(model, image):
     """`gqcnn serve --ray`: two Ray Serve replicas of the same app on a local Ray."""
-    ray = pytest.importorskip("ray")
+    import ray
     from ray import serve
 
     from gqcnn.serve_ray import deployment

@@ -219,8 +219,9 @@ def test_the_policy_plans_with_metric_crops():
     """The CEM policy with a metric crop window (its seeds, its resampled grasps and their
     crops): a plan on the box scene, through the box."""
     import torch
-
     from box_scene import box_scene
+
+    from dexgen.camera import Intrinsics
     from dexgen.project import ProjectionConfig
     from gqcnn.model import GraspQualityModel, Normalization, build_model
     from gqcnn.policy import CEMPolicy, PolicyConfig
@@ -231,8 +232,6 @@ def test_the_policy_plans_with_metric_crops():
     scene = box_scene()
     cfg = dataclasses.replace(PolicyConfig(num_iters=2),
                               projection=ProjectionConfig(crop_window=0.128))
-    from dexgen.camera import Intrinsics
-
     plan = CEMPolicy(model, cfg).plan(scene["depth"], Intrinsics(), 0, scene["mask"])
     assert plan.found and scene["mask"][round(plan.row), round(plan.col)]
     assert plan.crop.shape == (32, 32, 1)
