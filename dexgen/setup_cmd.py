@@ -96,13 +96,14 @@ def save_setup_picture(setup, path, seed: int = 0) -> str:
     ax = axes[2]
     ax.imshow(np.where(depth > 0, depth, np.nan), cmap="viridis")
     rows, cols = np.nonzero(mask)
-    crop = ProjectionConfig().crop_size
+    proj = ProjectionConfig(crop_window=setup.crop_window)
     if len(rows):
         r, c = rows.mean(), cols.mean()
         z = float(np.median(depth[mask]))
+        crop = float(proj.crop_px(intr.fx, np.array([z]))[0])  # the setup's window at z
         half_open = g.max_width / 2 * intr.fx / z
         ax.add_patch(Rectangle((c - crop / 2, r - crop / 2), crop, crop, fill=False,
-                               color="white", lw=1.5, label=f"crop {crop} px"))
+                               color="white", lw=1.5, label=f"crop {crop:.0f} px"))
         for s in (-1, 1):
             ax.plot([c + s * half_open] * 2, [r - 8, r + 8], color="tab:red", lw=2)
         ax.plot([c - half_open, c + half_open], [r, r], color="tab:red", lw=1,

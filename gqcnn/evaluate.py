@@ -256,14 +256,21 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     setup = load_setup(cfg.setup) if cfg.setup else own
     if setup is not None:
         # The images and the gripper are the setup's; the crops stay the model's own (what its
-        # network was trained on), so another setup shows what the mismatch costs.
+        # network was trained on), so another setup shows what the mismatch costs. With the
+        # model's own setup, what the config sets itself (a camera, sensor constants, labels)
+        # is kept; --setup replaces them.
+        given = cfg.setup is not None
+        default = EvalConfig()
         policy = setup_policy(cfg.policy, setup)
         policy = dataclasses.replace(policy, projection=setup_projection(
-            policy.projection, own or setup))
-        cfg = dataclasses.replace(cfg, state=setup_state(cfg.state, setup),
-                                  noise=setup_noise(cfg.noise, setup), policy=policy,
-                                  labels=setup_labels(cfg.labels or model_labels(model_dir),
-                                                      setup))
+            policy.projection, own) if own is not None else cfg.policy.projection)
+        state = setup_state(cfg.state, setup) if given or cfg.state == default.state \
+            else cfg.state
+        noise = setup_noise(cfg.noise, setup) if given or \
+            cfg.noise.sensor == default.noise.sensor else cfg.noise
+        labels = cfg.labels if cfg.labels is not None and not given else setup_labels(
+            cfg.labels or model_labels(model_dir), setup)
+        cfg = dataclasses.replace(cfg, state=state, noise=noise, policy=policy, labels=labels)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
     bench = TrialBench(model_dir, meshes_dir, cfg)  # loads and checks everything up front
@@ -299,6 +306,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report["near_duplicates"] = near_duplicates
     report["setup"] = setup.name if setup is not None else None
     report["camera"] = dataclasses.asdict(cfg.state.intrinsics)
+    report["camera_radius"] = list(cfg.state.camera_radius)
     report["opening"] = labels.gripper.max_width
     write_json(out / "report.json", {**report, "trials": trials})
     write_text(out / "report.md", markdown(report))

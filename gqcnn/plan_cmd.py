@@ -37,6 +37,7 @@ import torch
 
 from dexgen.command import SEED, int_in
 from dexgen.config import ConfigError, load_config, with_overrides
+from dexgen.files import output_dir
 from dexgen.progress import progress_bar
 
 from .cpu import tune_cpu
@@ -77,8 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iters", type=int, default=None,
                         help=f"CEM iterations (default {DEFAULT_POLICY.num_iters})")
     parser.add_argument("--opening", type=float, default=None,
-                        help="gripper opening (its max_width) in metres (default "
-                             f"{DEFAULT_POLICY.sampler.gripper.max_width})")
+                        help="gripper opening (its max_width) in metres (default: the model's "
+                             "setup's)")
     parser.add_argument("--clearance", action=argparse.BooleanOptionalAction, default=None,
                         help="cap grasp depths so the opened gripper clears the observed surface "
                              "(default on)")
@@ -139,14 +140,15 @@ def write_png(path: str | Path, image: np.ndarray) -> None:
 def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: str | Path,
                mask_path: str | Path | None = None, out_path: str | Path | None = None,
                seed: int = 0, cfg: PolicyConfig = DEFAULT_POLICY,
-               bf16: bool | None = None, any_setup: bool = False) -> PlanResult:
+               bf16: bool | None = None, any_setup: bool = False,
+               opening: float | None = None) -> PlanResult:
     """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem.
     The model's setup gives the gripper and the crops (:class:`gqcnn.planner.Planner`), and an
     image that does not fit it is refused unless ``any_setup``."""
     intrinsics = read_intrinsics(intrinsics_path, str(intrinsics_path))
     depth = read_depth(depth_path, str(depth_path))
     mask = read_mask(mask_path, str(mask_path)) if mask_path is not None else None
-    planner = Planner(model_dir, cfg, bf16, any_setup)
+    planner = Planner(model_dir, cfg, bf16, any_setup, opening)
     t0 = time.perf_counter()
     result = planner.plan(depth, intrinsics, mask, seed,
                           Names(str(depth_path), str(intrinsics_path), str(mask_path)))
@@ -172,10 +174,8 @@ def plan_batch(args: argparse.Namespace, cfg: PolicyConfig, files: list[Path]) -
     if not files:
         raise ValueError(f"{args.depth}: no .npy depth images")
     intrinsics = read_intrinsics(args.intrinsics, args.intrinsics)
-    planner = Planner(args.model, cfg, args.bf16, args.any_setup)
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    planner = Planner(args.model, cfg, args.bf16, args.any_setup, args.opening)
+    out = output_dir(args.out, "plan folder") if args.out else None
     bad = 0
     bar = progress_bar(len(files), "plan", "image")
     for f in files:
@@ -192,6 +192,9 @@ def plan_batch(args: argparse.Namespace, cfg: PolicyConfig, files: list[Path]) -
         except ValueError as exc:
             bad += 1
             line["error"] = str(exc)
+        except Exception as exc:  # noqa: BLE001 - one bad image never stops a batch
+            bad += 1
+            line["error"] = f"{f}: {type(exc).__name__}: {exc}"
         sys.stdout.write(json.dumps(line) + "\n")
         sys.stdout.flush()
         bar.update()
@@ -209,8 +212,6 @@ def policy_config(args: argparse.Namespace) -> PolicyConfig:
     cfg = DEFAULT_POLICY if args.config is None else load_config(PolicyConfig, args.config)
     sampler = {k: v for k, v in (("num_samples", args.num_seeds), ("clearance", args.clearance))
                if v is not None}
-    if args.opening is not None:
-        sampler["gripper"] = {"max_width": args.opening}
     over = {"sampler": sampler, **({"num_iters": args.iters} if args.iters is not None else {})}
     return with_overrides(cfg, over)
 
@@ -232,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
                     raise ValueError(f"--{flag.replace('_', '-')} is the server's setting "
                                      "(gqcnn serve), not the client's")
             if args.any_setup:
-                raise ValueError("--any-setup is the server's setting (gqcnn serve)")
+                raise ValueError("--any-setup is the server's setting (gqcnn serve "
+                                 "--any-setup)")
 
             result = plan_on_server(args.server, args.depth, args.intrinsics, args.segmask,
                                     args.seed)
@@ -243,7 +245,8 @@ def run(args: argparse.Namespace) -> int:
             if files is not None:
                 return plan_batch(args, cfg, files)
             result = plan_files(args.model, args.depth, args.intrinsics, args.segmask,
-                                args.out, args.seed, cfg, args.bf16, args.any_setup)
+                                args.out, args.seed, cfg, args.bf16, args.any_setup,
+                                args.opening)
     except (ConfigError, InputError, ValueError, FileNotFoundError) as exc:
         print(f"gqcnn: error: {exc}", file=sys.stderr)
         return 2

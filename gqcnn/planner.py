@@ -20,6 +20,8 @@ import cv2
 import numpy as np
 
 from dexgen.camera import Intrinsics
+from dexgen.config import with_overrides
+from dexgen.image_sampler.depth_image import check_depth_image
 from dexgen.setups import misfits, setup_policy
 
 from .held_out import model_setup
@@ -95,13 +97,18 @@ class Planner:
     """The model of ``model_dir`` and its policy (see the module docstring)."""
 
     def __init__(self, model_dir: str | Path, cfg: PolicyConfig = DEFAULT_POLICY,
-                 bf16: bool | None = None, any_setup: bool = False) -> None:
+                 bf16: bool | None = None, any_setup: bool = False,
+                 opening: float | None = None) -> None:
+        """``opening`` (m) changes only the opening of the gripper (the setup's, or the
+        config's when it names its own)."""
         self.model_dir = Path(model_dir)
         self.model = GraspQualityModel.load(model_dir)
         self.setup = model_setup(model_dir)
         if self.setup is not None:
             own_gripper = cfg.sampler.gripper != DEFAULT_POLICY.sampler.gripper
             cfg = setup_policy(cfg, self.setup, keep_gripper=own_gripper)
+        if opening is not None:
+            cfg = with_overrides(cfg, {"sampler": {"gripper": {"max_width": opening}}})
         self.cfg = cfg
         self.any_setup = any_setup
         self.policy = CEMPolicy(self.model, cfg, bf16=bf16)
@@ -109,19 +116,25 @@ class Planner:
     def check(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None,
               names: Names = Names()) -> None:
         """Raise :class:`InputError` when the inputs do not fit each other or the setup."""
-        d_shape = np.shape(depth)[:2]
-        if depth.ndim in (2, 3) and (intrinsics.height, intrinsics.width) != d_shape:
-            raise InputError("intrinsics", f"{names.intrinsics}: intrinsics are for "
-                             f"{intrinsics.width} x {intrinsics.height} images but "
-                             f"{names.depth} is {d_shape[1]} x {d_shape[0]} (width x height)")
-        if mask is not None and mask.shape != d_shape:
-            raise InputError("segmask", f"{names.segmask}: the mask is {mask.shape[1]} x "
-                             f"{mask.shape[0]} but {names.depth} is {d_shape[1]} x "
-                             f"{d_shape[0]} (width x height)")
+        shape = np.shape(depth)
+        if len(shape) in (2, 3):
+            d_shape = shape[:2]
+            if (intrinsics.height, intrinsics.width) != d_shape:
+                raise InputError("intrinsics", f"{names.intrinsics}: intrinsics are for "
+                                 f"{intrinsics.width} x {intrinsics.height} images but "
+                                 f"{names.depth} is {d_shape[1]} x {d_shape[0]} (width x "
+                                 "height)")
+            if mask is not None and mask.shape != d_shape:
+                raise InputError("segmask", f"{names.segmask}: the mask is {mask.shape[1]} x "
+                                 f"{mask.shape[0]} but {names.depth} is {d_shape[1]} x "
+                                 f"{d_shape[0]} (width x height)")
+        try:  # shape, finite values, units: the planner's own checks, with the file named
+            d, _ = check_depth_image(depth, intrinsics, mask)
+        except (ValueError, TypeError) as exc:
+            raise InputError("depth", f"{names.depth}: {exc}") from None
         if self.setup is None:
             return
-        d = np.asarray(depth, dtype=np.float64)
-        valid = np.isfinite(d) & (d > 0)
+        valid = d > 0
         median = float(np.median(d[valid])) if valid.any() else 0.0
         why = misfits(self.setup, intrinsics, median)
         if why:

@@ -46,6 +46,9 @@ log = logging.getLogger(__name__)
 
 #: The environment variable that carries ``gqcnn serve``'s settings to uvicorn's workers.
 ENV = "GQCNN_SERVE"
+#: The most requests a server admits at once: below the 40 threads of Starlette's pool, so that
+#: a request beyond the queue is refused (503) rather than waiting in the pool.
+MAX_QUEUE = 32
 
 
 def require_serve():
@@ -77,9 +80,9 @@ class Service:
     """The model, its readiness and the admission count of one server process."""
 
     def __init__(self, model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
-                 policy=DEFAULT_POLICY) -> None:
+                 policy=DEFAULT_POLICY, any_setup: bool = False) -> None:
         self.model_dir = Path(model_dir)
-        self.planner = Planner(model_dir, policy)
+        self.planner = Planner(model_dir, policy, any_setup=any_setup)
         self.queue_size = queue_size
         self.ready = threading.Event()
         self._lock = threading.Lock()
@@ -131,7 +134,7 @@ class Service:
 
 
 def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
-               warm_up: bool = True, policy=DEFAULT_POLICY):
+               warm_up: bool = True, policy=DEFAULT_POLICY, any_setup: bool = False):
     """The FastAPI app serving ``model_dir`` (see the module docstring); ``warm_up=False``
     leaves the warm-up to a call of ``app.state.service.warm_up()``."""
     fastapi = require_serve()
@@ -139,7 +142,10 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
 
-    service = Service(model_dir, queue_size, concurrency, policy)
+    if queue_size > MAX_QUEUE:
+        raise ValueError(f"queue_size must be <= {MAX_QUEUE} (the server's worker threads), "
+                         f"got {queue_size}")
+    service = Service(model_dir, queue_size, concurrency, policy, any_setup)
     app = fastapi.FastAPI(title="gqcnn grasp policy", version="1",
                           description="Plans parallel-jaw grasps on depth images with a GQ-CNN.")
     app.state.service = service
@@ -155,7 +161,7 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
             "detail": f"{field}: {first.get('msg', 'invalid')}", "field": field})
 
     @app.get("/health")
-    def health():
+    async def health():  # on the event loop: never behind queued plans
         if service.ready.is_set():
             return {"status": "ready"}
         status = f"warm-up failed: {service.failed}" if service.failed else "warming up"
@@ -197,4 +203,5 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
 def app_from_env():
     """uvicorn's factory in worker processes (``--workers N``): the settings from :data:`ENV`."""
     s = json.loads(os.environ[ENV])
-    return create_app(s["model"], s["queue_size"], s["concurrency"])
+    return create_app(s["model"], s["queue_size"], s["concurrency"],
+                      any_setup=s.get("any_setup", False))

@@ -10,7 +10,7 @@ import os
 from dexgen.command import WORKERS, fail, int_in
 
 from .planner import Planner
-from .serve import ENV, create_app, require_serve
+from .serve import ENV, MAX_QUEUE, create_app, require_serve
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,11 +29,13 @@ def run(args: argparse.Namespace) -> int:
         return fail("gqcnn", str(exc))
     if args.workers > 1:
         os.environ[ENV] = json.dumps({"model": str(args.model), "queue_size": args.queue,
-                                      "concurrency": args.concurrency})
+                                      "concurrency": args.concurrency,
+                                      "any_setup": args.any_setup})
         uvicorn.run("gqcnn.serve:app_from_env", factory=True, host=args.host, port=args.port,
                     workers=args.workers, log_level="info")
     else:
-        uvicorn.run(create_app(args.model, args.queue, args.concurrency), host=args.host,
+        uvicorn.run(create_app(args.model, args.queue, args.concurrency,
+                               any_setup=args.any_setup), host=args.host,
                     port=args.port, log_level="info")
     return 0
 
@@ -43,11 +45,13 @@ def register(sub) -> None:
     s.add_argument("model", help="model directory")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int_in(0, 65535), default=8000)
-    s.add_argument("--queue", type=int_in(1, 10_000), default=8,
+    s.add_argument("--queue", type=int_in(1, MAX_QUEUE), default=8,
                    help="requests in at once (planning or waiting); more get 503 (default 8)")
     s.add_argument("--concurrency", type=WORKERS, default=1,
                    help="plans at once within a process (default 1)")
     s.add_argument("--workers", type=WORKERS, default=1, help="uvicorn worker processes")
+    s.add_argument("--any-setup", action="store_true",
+                   help="plan on images that do not fit the model's setup (a warning each)")
     s.add_argument("--ray", action="store_true", help="deploy on Ray Serve instead")
     s.add_argument("--replicas", type=WORKERS, default=2, help="Ray Serve replicas (--ray)")
     s.add_argument("--ray-address", default=None, help="a Ray cluster (default: start one)")

@@ -18,7 +18,7 @@ log = logging.getLogger(__name__)
 
 
 def deployment(model_dir: str | Path, replicas: int, queue_size: int = 8,
-               concurrency: int = 1, cpus: float = 1.0):
+               concurrency: int = 1, cpus: float = 1.0, any_setup: bool = False):
     """The bound Ray Serve application: ``replicas`` replicas of the gqcnn app."""
     from ray import serve
 
@@ -27,7 +27,7 @@ def deployment(model_dir: str | Path, replicas: int, queue_size: int = 8,
     path = str(Path(model_dir).resolve())
 
     def build_app():  # a function (not a partial): Ray Serve calls it in each replica
-        return create_app(path, queue_size, concurrency)
+        return create_app(path, queue_size, concurrency, any_setup=any_setup)
 
     ingress = serve.ingress(build_app)()
     return serve.deployment(ingress, name="gqcnn", num_replicas=replicas,
@@ -45,9 +45,16 @@ def serve_with_ray(args: argparse.Namespace) -> int:
     except ImportError:
         return fail("gqcnn", "gqcnn serve --ray needs Ray Serve: pip install 'ray[serve]' "
                              "(make install installs it)")
+    from .planner import Planner
+
+    try:
+        Planner(args.model)  # the model's files checked here: a clear error, not a replica's
+    except (ValueError, FileNotFoundError) as exc:
+        return fail("gqcnn", str(exc))
     ray.init(address=args.ray_address, ignore_reinit_error=True)
     serve.start(http_options={"host": args.host, "port": args.port})
-    serve.run(deployment(args.model, args.replicas, args.queue, args.concurrency),
+    serve.run(deployment(args.model, args.replicas, args.queue, args.concurrency,
+                         any_setup=args.any_setup),
               name="gqcnn", route_prefix="/")
     log.warning("gqcnn serve: %d Ray Serve replicas of %s on http://%s:%d", args.replicas,
                 args.model, args.host, args.port)

@@ -256,3 +256,17 @@ def test_ray_serve_replicas_answer_the_same_plans(model, image):
     finally:
         serve.shutdown()
         ray.shutdown()
+
+
+def test_batch_output_that_cannot_be_a_folder_exits_2(model, image, tmp_path, capsys):
+    depth, intr = image
+    folder = tmp_path / "images"
+    folder.mkdir()
+    np.save(folder / "a.npy", depth)
+    (tmp_path / "c.json").write_text(json.dumps(intr.to_dict()))
+    (tmp_path / "file").write_text("x")
+    for out in (tmp_path / "file", "/sys/dexgen_batch"):
+        assert gqcnn(["plan", str(model), "--depth", str(folder), "--intrinsics",
+                      str(tmp_path / "c.json"), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert str(out) in err and "Traceback" not in err

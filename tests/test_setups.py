@@ -235,3 +235,52 @@ def test_the_policy_plans_with_metric_crops():
     plan = CEMPolicy(model, cfg).plan(scene["depth"], Intrinsics(), 0, scene["mask"])
     assert plan.found and scene["mask"][round(plan.row), round(plan.col)]
     assert plan.crop.shape == (32, 32, 1)
+
+
+def test_an_opening_changes_only_the_setups_opening(setup_model, tmp_path):
+    """--opening keeps the setup's jaws and palm (a robotiq model stays a robotiq gripper)."""
+    import shutil
+
+    from gqcnn.planner import Planner
+
+    robotiq = load_setup("robotiq_d435")
+    copy = tmp_path / "model"
+    shutil.copytree(setup_model, copy)
+    meta = json.loads((copy / "model.json").read_text())
+    meta["setup"] = robotiq.to_json()
+    (copy / "model.json").write_text(json.dumps(meta))
+    assert Planner(copy).cfg.sampler.gripper == robotiq.gripper
+    narrow = Planner(copy, opening=0.05).cfg.sampler.gripper
+    assert narrow == dataclasses.replace(robotiq.gripper, max_width=0.05)
+    assert Planner(copy).cfg.projection.crop_window == robotiq.crop_window
+
+
+def test_bad_depth_arrays_are_input_errors(setup_model):
+    import numpy as np
+
+    from dexgen.camera import Intrinsics
+    from gqcnn.planner import InputError, Names, Planner
+
+    planner = Planner(setup_model)
+    mask = np.ones((480, 640), bool)
+    for depth, words in ((np.zeros(640), "(H, W) or (H, W, 1)"),
+                         (np.full((480, 640), 700.0), "metres"),
+                         (np.full((480, 640), "a"), "d.npy")):
+        with pytest.raises(InputError, match=words.replace("(", r"\(").replace(")", r"\)")):
+            planner.check(depth, Intrinsics(), mask, Names("d.npy"))
+
+
+def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(setup_model, tmp_path):
+    from dexgen.procedural import generate_meshes
+    from dexgen.state import StateConfig
+    from gqcnn.evaluate import EvalConfig, evaluate
+    from gqcnn.policy import PolicyConfig
+
+    generate_meshes(tmp_path / "heldout", 1, seed=11)
+    cfg = EvalConfig(trials=1, policy=PolicyConfig(num_gmm_samples=20, num_iters=1),
+                     state=StateConfig(camera_radius=(0.6, 0.62)))
+    kept = evaluate(setup_model, tmp_path / "heldout", tmp_path / "a", cfg)
+    assert kept["camera_radius"] == [0.6, 0.62]
+    other = evaluate(setup_model, tmp_path / "heldout", tmp_path / "b",
+                     dataclasses.replace(cfg, setup="robotiq_d435"))
+    assert other["camera_radius"] == [0.4, 0.6]
