@@ -18,3 +18,15 @@ def smoke_dataset(tmp_path_factory):
                               meshes_dir=str(root / "meshes"), shard_size=30)
     generate_dataset(cfg, root / "data", workers=1)
     return root / "data", root / "meshes"
+
+
+@pytest.fixture(scope="session")
+def smoke_model(smoke_dataset, tmp_path_factory):
+    """A model trained briefly on the smoke dataset (with its baseline and its dexnet2 setup), as
+    `gqcnn train` saves it; tests only read it."""
+    from gqcnn.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("smoke_model") / "model"
+    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=300,
+                      precision="fp32", threads=1), smoke_dataset[0], out)
+    return out

@@ -162,17 +162,6 @@ def test_an_output_folder_that_cannot_be_written_exits_2(world, smoke_dataset, s
     assert "/sys/dexgen_fuzz" in stderr and "Traceback" not in stderr
 
 
-@pytest.fixture(scope="module")
-def smoke_model(smoke_dataset, tmp_path_factory):
-    """A model trained briefly on the smoke dataset (with its baseline), as `gqcnn train` saves."""
-    from gqcnn.train import TrainConfig, train
-
-    out = tmp_path_factory.mktemp("fuzz_model") / "model"
-    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=300,
-                      precision="fp32", threads=1), smoke_dataset[0], out)
-    return out
-
-
 @pytest.mark.parametrize("damage", ["flipped byte", "truncated", "missing"])
 @pytest.mark.parametrize("command", ["show", "analyze", "baseline", "train", "inspect"])
 def test_a_damaged_dataset_is_named_by_every_command(smoke_dataset, smoke_model, tmp_path,

@@ -21,13 +21,8 @@ FAST = {"num_gmm_samples": 20, "num_iters": 1}
 
 
 @pytest.fixture(scope="module")
-def model(smoke_dataset, tmp_path_factory):
-    from gqcnn.train import TrainConfig, train
-
-    out = tmp_path_factory.mktemp("serve_model") / "model"
-    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=200,
-                      precision="fp32", threads=1), smoke_dataset[0], out)
-    return out
+def model(smoke_model):
+    return smoke_model
 
 
 def policy():

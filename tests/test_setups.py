@@ -100,23 +100,12 @@ def test_generate_with_a_bad_setup_exits_2_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.fixture(scope="module")
-def setup_model(smoke_dataset, tmp_path_factory):
-    """A model briefly trained on the smoke dataset: its record holds the dexnet2 setup."""
-    from gqcnn.train import TrainConfig, train
-
-    out = tmp_path_factory.mktemp("setup_model") / "model"
-    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=200,
-                      precision="fp32", threads=1), smoke_dataset[0], out)
-    return out
-
-
-def test_a_model_records_its_setup(setup_model):
+def test_a_model_records_its_setup(smoke_model):
     from gqcnn.held_out import model_setup
 
-    meta = json.loads((setup_model / "model.json").read_text())
+    meta = json.loads((smoke_model / "model.json").read_text())
     assert meta["setup"]["name"] == "dexnet2"
-    assert model_setup(setup_model) == load_setup("dexnet2")
+    assert model_setup(smoke_model) == load_setup("dexnet2")
 
 
 @pytest.mark.parametrize("change, reason", [
@@ -126,7 +115,7 @@ def test_a_model_records_its_setup(setup_model):
     ({"depth": 2.0}, "the median depth 2.000 m is outside the setup's camera distances 0.65-0.75"),
 ])
 def test_a_plan_on_an_image_that_does_not_fit_the_setup_exits_2_unless_told(
-        setup_model, tmp_path, capsys, change, reason):
+        smoke_model, tmp_path, capsys, change, reason):
     import numpy as np
 
     from dexgen.camera import Intrinsics
@@ -139,7 +128,7 @@ def test_a_plan_on_an_image_that_does_not_fit_the_setup_exits_2_unless_told(
     depth[intr.height // 3: intr.height // 2, intr.width // 3: intr.width // 2] = depth_m - 0.03
     np.save(tmp_path / "depth.npy", depth)
     (tmp_path / "cam.json").write_text(json.dumps(intr.to_dict()))
-    args = ["plan", str(setup_model), "--depth", str(tmp_path / "depth.npy"), "--intrinsics",
+    args = ["plan", str(smoke_model), "--depth", str(tmp_path / "depth.npy"), "--intrinsics",
             str(tmp_path / "cam.json"), "--num-seeds", "20", "--iters", "1"]
     assert gqcnn(args) == 2
     out, err = capsys.readouterr()
@@ -196,7 +185,7 @@ def test_metric_crops_of_a_grasp_agree_across_camera_distances(window):
         assert diff < 0.0005, diff
 
 
-def test_evaluate_takes_the_models_setup_or_another(setup_model, tmp_path):
+def test_evaluate_takes_the_models_setup_or_another(smoke_model, tmp_path):
     """By default the trials use the model's setup; --setup takes another setup's camera and
     gripper (the crops stay the model's)."""
     from dexgen.procedural import generate_meshes
@@ -205,9 +194,9 @@ def test_evaluate_takes_the_models_setup_or_another(setup_model, tmp_path):
 
     generate_meshes(tmp_path / "heldout", 1, seed=11)
     policy = PolicyConfig(num_gmm_samples=20, num_iters=1)
-    own = evaluate(setup_model, tmp_path / "heldout", tmp_path / "a",
+    own = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "a",
                    EvalConfig(trials=1, policy=policy))
-    other = evaluate(setup_model, tmp_path / "heldout", tmp_path / "b",
+    other = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "b",
                      EvalConfig(trials=1, policy=policy, setup="robotiq_d435"))
     assert own["setup"] == "dexnet2" and other["setup"] == "robotiq_d435"
     assert (own["camera"]["width"], own["opening"]) == (640, 0.05)
@@ -237,7 +226,7 @@ def test_the_policy_plans_with_metric_crops():
     assert plan.crop.shape == (32, 32, 1)
 
 
-def test_an_opening_changes_only_the_setups_opening(setup_model, tmp_path):
+def test_an_opening_changes_only_the_setups_opening(smoke_model, tmp_path):
     """--opening keeps the setup's jaws and palm (a robotiq model stays a robotiq gripper)."""
     import shutil
 
@@ -245,7 +234,7 @@ def test_an_opening_changes_only_the_setups_opening(setup_model, tmp_path):
 
     robotiq = load_setup("robotiq_d435")
     copy = tmp_path / "model"
-    shutil.copytree(setup_model, copy)
+    shutil.copytree(smoke_model, copy)
     meta = json.loads((copy / "model.json").read_text())
     meta["setup"] = robotiq.to_json()
     (copy / "model.json").write_text(json.dumps(meta))
@@ -255,13 +244,13 @@ def test_an_opening_changes_only_the_setups_opening(setup_model, tmp_path):
     assert Planner(copy).cfg.projection.crop_window == robotiq.crop_window
 
 
-def test_bad_depth_arrays_are_input_errors(setup_model):
+def test_bad_depth_arrays_are_input_errors(smoke_model):
     import numpy as np
 
     from dexgen.camera import Intrinsics
     from gqcnn.planner import InputError, Names, Planner
 
-    planner = Planner(setup_model)
+    planner = Planner(smoke_model)
     mask = np.ones((480, 640), bool)
     for depth, words in ((np.zeros(640), "(H, W) or (H, W, 1)"),
                          (np.full((480, 640), 700.0), "metres"),
@@ -270,7 +259,7 @@ def test_bad_depth_arrays_are_input_errors(setup_model):
             planner.check(depth, Intrinsics(), mask, Names("d.npy"))
 
 
-def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(setup_model, tmp_path):
+def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(smoke_model, tmp_path):
     from dexgen.procedural import generate_meshes
     from dexgen.state import StateConfig
     from gqcnn.evaluate import EvalConfig, evaluate
@@ -279,8 +268,8 @@ def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(setup_model,
     generate_meshes(tmp_path / "heldout", 1, seed=11)
     cfg = EvalConfig(trials=1, policy=PolicyConfig(num_gmm_samples=20, num_iters=1),
                      state=StateConfig(camera_radius=(0.6, 0.62)))
-    kept = evaluate(setup_model, tmp_path / "heldout", tmp_path / "a", cfg)
+    kept = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "a", cfg)
     assert kept["camera_radius"] == [0.6, 0.62]
-    other = evaluate(setup_model, tmp_path / "heldout", tmp_path / "b",
+    other = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "b",
                      dataclasses.replace(cfg, setup="robotiq_d435"))
     assert other["camera_radius"] == [0.4, 0.6]
