@@ -13,4 +13,5 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     den = 1 + z * z / n
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
+    # the bounds bracket p also in floating point (at k = 0 or n they meet it up to rounding)
+    return min(p, max(0.0, mid - half)), max(p, min(1.0, mid + half))

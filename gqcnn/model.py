@@ -11,7 +11,9 @@ Variants (``VARIANTS``):
 * ``paper`` — the network of the paper (about 18 M parameters, fc3 on 16 x 16 x 64);
 * ``gqcnn`` — the later gqcnn configuration with a second 2x2 pool after conv2_2 (fc3 on
   8 x 8 x 64, about 5.4 M parameters);
-* ``small`` — a network for CPUs: conv 5x5x16, pool, conv 3x3x32, pool, fc 128, pose 16, fc 128.
+* ``small`` — a network for CPUs: conv 5x5x16, pool, conv 3x3x32, pool, fc 128, pose 16, fc 128;
+* ``medium`` — between the two: conv 5x5x32, pool, conv 3x3x32, conv 3x3x64, pool, fc 256,
+  pose 16, fc 256 (about 1.2 M parameters).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ VARIANTS = {
     "paper": Architecture(((7, 64), (5, 64), (3, 64), (3, 64)), (1, 3), (1,), 1024, 16, 1024),
     "gqcnn": Architecture(((7, 64), (5, 64), (3, 64), (3, 64)), (1, 3), (1, 3), 1024, 16, 1024),
     "small": Architecture(((5, 16), (3, 32)), (), (0, 1), 128, 16, 128),
+    "medium": Architecture(((5, 32), (3, 32), (3, 64)), (), (0, 2), 256, 16, 256),
 }
 
 

@@ -43,7 +43,6 @@ import numpy as np
 import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
-from threadpoolctl import ThreadpoolController
 
 from dexgen.camera import Intrinsics
 from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range
@@ -64,6 +63,7 @@ from dexgen.image_sampler.sampling import (
 from dexgen.project import ProjectionConfig, grasp_crops, wrap_axis_angle
 
 from .model import GraspQualityModel
+from .process_state import FIT_LOCK, one_blas_thread
 
 log = logging.getLogger(__name__)
 
@@ -221,17 +221,6 @@ def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> Grasp
                              model.threshold, True)
 
 
-_THREADPOOLS: ThreadpoolController | None = None
-
-
-def _one_blas_thread():
-    """A context with BLAS on one thread (the library scan is done once, it costs ~5 ms)."""
-    global _THREADPOOLS
-    if _THREADPOOLS is None:
-        _THREADPOOLS = ThreadpoolController()
-    return _THREADPOOLS.limit(limits=1, user_api="blas")
-
-
 def _not_found(reason: str, **counts: int) -> PlanResult:
     log.info("no grasp found: %s", reason)
     return PlanResult(False, f"no grasp found: {reason}", **counts)
@@ -286,7 +275,7 @@ class CEMPolicy:
                               weights_init=np.full(k, 1.0 / k), init_params="k-means++",
                               max_iter=100, random_state=int(rng.integers(2**31 - 1)))
         # Tiny problems: BLAS threads would only contend with torch's (spinning) OpenMP pool.
-        with warnings.catch_warnings(), _one_blas_thread():
+        with FIT_LOCK, warnings.catch_warnings(), one_blas_thread():
             warnings.simplefilter("ignore", ConvergenceWarning)
             try:
                 gmm.fit(x)
@@ -297,7 +286,7 @@ class CEMPolicy:
         count = 0
         for _ in range(cfg.max_resample_rounds):
             gmm.random_state = int(rng.integers(2**31 - 1))
-            with _one_blas_thread():
+            with one_blas_thread():
                 samples, _ = gmm.sample(cfg.num_gmm_samples - count)
             c = candidates_from_features(samples * std + mean, filled, intrinsics, mask,
                                          cfg.sampler, cfg.projection)

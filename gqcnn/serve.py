@@ -9,7 +9,8 @@ and ``/plan`` answer 503. Endpoints:
   ``seed`` (default 0). Answers the JSON ``gqcnn plan`` prints (200, also for "no grasp" with
   ``found: false`` and the reason); 422 ``{"detail": ..., "field": ...}`` for bad input; 503
   when ``queue_size`` requests are already in (planning or waiting): the queue does not grow
-  without bound.
+  without bound. A 200 carries ``Server-Timing: plan;dur=MS``, the server's time for it
+  (decoding, any wait for a planning slot, the plan), so a client can tell it from the network's.
 * ``GET /health`` — ``{"status": "ready"}`` (200) or ``{"status": "warming up"}`` (503).
 * ``GET /model`` — the model's variant, setup, training data and validation metrics.
 * ``/docs``, ``/openapi.json`` — FastAPI's.
@@ -27,6 +28,7 @@ import json
 import logging
 import os
 import threading
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -138,7 +140,7 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
     """The FastAPI app serving ``model_dir`` (see the module docstring); ``warm_up=False``
     leaves the warm-up to a call of ``app.state.service.warm_up()``."""
     fastapi = require_serve()
-    from fastapi import File, Form, UploadFile
+    from fastapi import File, Form, Response, UploadFile
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
 
@@ -172,7 +174,8 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
         return service.description()
 
     @app.post("/plan")
-    def plan(depth: Annotated[UploadFile, File(description="depth image, .npy, metres")],
+    def plan(response: Response,
+             depth: Annotated[UploadFile, File(description="depth image, .npy, metres")],
              intrinsics: Annotated[UploadFile, File(description="our JSON or a gqcnn .intr")],
              segmask: Annotated[UploadFile | None, File(description="object mask, PNG")] = None,
              seed: Annotated[int, Form(ge=0, description="random seed")] = 0):
@@ -184,9 +187,11 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
         try:
             names = Names(f"depth ({depth.filename})", f"intrinsics ({intrinsics.filename})",
                           f"segmask ({segmask.filename})" if segmask else "segmask")
-            return service.plan(depth.file.read(), intrinsics.file.read(),
-                                segmask.file.read() if segmask is not None else None, seed,
-                                names)
+            t0 = time.perf_counter()
+            out = service.plan(depth.file.read(), intrinsics.file.read(),
+                               segmask.file.read() if segmask is not None else None, seed, names)
+            response.headers["Server-Timing"] = f"plan;dur={1000 * (time.perf_counter() - t0):.1f}"
+            return out
         except InputError as exc:
             return JSONResponse(status_code=422, content={"detail": str(exc),
                                                           "field": exc.field})

@@ -19,6 +19,12 @@ def test_wilson_interval():
     lo, hi = wilson_interval(50, 100)
     assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
     assert wilson_interval(0, 10)[0] == 0.0
+    # the bounds bracket the rate in floating point too (k = 0 or n: a plot's error bars were
+    # negative at 104 of these before, e.g. (0, 11) and (6, 6), and matplotlib refused them)
+    for n in range(1, 300):
+        for k in (0, n // 3, n):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
 
 
 @pytest.fixture(scope="module")

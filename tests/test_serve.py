@@ -103,6 +103,19 @@ def test_a_plan_over_http_equals_the_in_process_plan(server, model, image):
     assert info["variant"] == "small" and info["setup"]["name"] == "dexnet2"
 
 
+def test_a_plan_answer_carries_the_server_time(server, image):
+    depth, intr = image
+    buf = __import__("io").BytesIO()
+    np.save(buf, depth)
+    t0 = time.perf_counter()
+    r = httpx.post(server.url + "/plan", files={
+        "depth": ("d.npy", buf.getvalue()),
+        "intrinsics": ("c.json", json.dumps(intr.to_dict()).encode())}, timeout=60)
+    wall_ms = 1000 * (time.perf_counter() - t0)
+    name, dur = r.headers["server-timing"].split(";dur=")
+    assert r.status_code == 200 and name == "plan" and 0 < float(dur) <= wall_ms
+
+
 def test_bad_input_is_a_422_naming_the_field(server, image):
     depth, intr = image
     good_intr = ("c.json", json.dumps(intr.to_dict()).encode())
