@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -24,6 +26,7 @@ from typing import Annotated
 
 import h5py
 import numpy as np
+from scipy.special import ndtr
 
 from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
@@ -38,13 +41,31 @@ SPLITS = ("object", "pose", "image")
 
 @dataclass(frozen=True)
 class Batch:
-    """images (B, S, S) float32 metres, depths (B,) float32 metres, labels (B,) int64, and the
-    rows' robust epsilon (B,) float32."""
+    """images (B, S, S) float32 metres, depths (B,) float32 metres, labels (B,) int64, the
+    rows' robust epsilon (B,) float32 and, for soft labels, targets (B,) float32: the
+    probability that a fresh estimate of the row's label is positive (see
+    :func:`soft_targets`)."""
 
     images: np.ndarray
     depths: np.ndarray
     labels: np.ndarray
     quality: np.ndarray
+    targets: np.ndarray | None = None
+
+
+def soft_targets(quality: np.ndarray, quality_std: np.ndarray, collision_free: np.ndarray,
+                 threshold: float, samples: int) -> np.ndarray:
+    """P(positive) (n,) of rows whose robust epsilon (n,) is a Monte Carlo mean of ``samples``
+    perturbations with standard deviation ``quality_std`` (n,): the chance that another
+    ``samples``-sample estimate exceeds ``threshold``, ``Phi((q - delta) / (s sqrt(2 / S)))``
+    (the difference of two independent estimates has variance ``2 s^2 / S``); 0 where not
+    collision-free, a step where the spread is 0."""
+    q = np.asarray(quality, dtype=np.float64)
+    se = np.asarray(quality_std, dtype=np.float64) * math.sqrt(2.0 / samples)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(se > 0, ndtr((q - threshold) / np.where(se > 0, se, 1.0)),
+                     (q > threshold).astype(np.float64))
+    return (p * (np.asarray(collision_free) > 0)).astype(np.float32)
 
 
 def training_subset(manifest: dict, count: int, seed: int, source: str = "dataset") -> np.ndarray:
@@ -69,7 +90,7 @@ class ShardDataset:
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
                  seed: int = 0, max_shards: int = 2, source: int | None = None,
-                 train_objects: int | None = None) -> None:
+                 train_objects: int | None = None, soft_samples: int = 0) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -79,6 +100,8 @@ class ShardDataset:
         #: The label threshold of the dataset (its label config, recorded in the manifest).
         self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
+        #: > 0: batches carry soft targets for labels of this many robust samples.
+        self.soft_samples = soft_samples
         self.max_shards = max(1, max_shards)
         self.files = [verify_shard(self.dir, s) for s in self.manifest["shards"]]
         val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
@@ -113,8 +136,13 @@ class ShardDataset:
             z = f["hand_poses"][()][rows, HAND_POSE["depth"]]
             q = f["robust_ferrari_canny"][()][rows]
             cf = f["collision_free"][()][rows] > 0
+            q_std = f["robust_ferrari_canny_std"][()][rows] if self.soft_samples else None
         label = is_positive(q, cf if self.require_cf else None, self.threshold)
-        return {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
+        out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
+        if q_std is not None:
+            out["targets"] = soft_targets(q, q_std, cf if self.require_cf else np.ones_like(cf),
+                                          self.threshold, self.soft_samples)
+        return out
 
     def label_balance(self) -> float:
         """Fraction of positive rows."""
@@ -148,15 +176,14 @@ class ShardDataset:
                 full = (n // batch_size) * batch_size
                 for s in range(0, full, batch_size):
                     idx = perm[s:s + batch_size]
-                    yield Batch(data["images"][idx], data["depths"][idx], data["labels"][idx],
-                                data["quality"][idx])
+                    yield Batch(**{key: v[idx] for key, v in data.items()})
                 rest = perm[full:]
                 carry = {key: v[rest] for key, v in data.items()} if len(rest) else None
                 del data
             finally:
                 ShardDataset.loaded_now -= len(window)
         if carry is not None and not drop_last:
-            yield Batch(carry["images"], carry["depths"], carry["labels"], carry["quality"])
+            yield Batch(**carry)
 
 
 def collect(ds: ShardDataset, limit: int | None = None) -> tuple[np.ndarray, np.ndarray,
@@ -234,4 +261,4 @@ def augment(batch: Batch, rng: np.random.Generator, cfg: AugmentConfig) -> Batch
         im[flip_lr] = im[flip_lr, :, ::-1]
         flip_ud = rng.uniform(size=n) < 0.5
         im[flip_ud] = im[flip_ud, ::-1, :]
-    return Batch(im, z, batch.labels, batch.quality)
+    return dataclasses.replace(batch, images=im, depths=z)

@@ -32,7 +32,7 @@ from dexgen.files import atomic_path, output_dir
 from dexgen.labels import dataset_labels
 from dexgen.progress import progress_bar
 from dexgen.setups import dataset_setup
-from dexgen.shards import dataset_meshes
+from dexgen.shards import dataset_meshes, read_manifest
 
 from .baseline import BASELINE_FILE, fit_baseline
 from .cpu import tune_cpu
@@ -71,6 +71,10 @@ class TrainConfig:
     #: Only the rows of this grasp source, for training and validation (0 mesh-sampled, 1 the
     #: image sampler's; datasets with on-policy rows); None: all.
     grasp_source: Annotated[int | None, Range(ge=0, le=1)] = None
+    #: Train on soft labels: each row's target is the chance that another estimate of its
+    #: robust epsilon (as many samples) passes the threshold (:func:`gqcnn.data.soft_targets`),
+    #: not the 0/1 label of this one; validation is on the 0/1 labels either way.
+    soft_labels: bool = False
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
     #: Train on only this many of the dataset's training objects (a seeded choice, nested across
@@ -112,7 +116,12 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
     common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
-    return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects, **common),
+    soft = 0
+    if cfg.soft_labels:
+        manifest = read_manifest(Path(dataset_dir))
+        soft = dataset_labels(manifest, f"{dataset_dir}/manifest.json").robust.num_samples
+    return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,
+                         soft_samples=soft, **common),
             ShardDataset(dataset_dir, "validation", **common))
 
 
@@ -225,7 +234,12 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             y = torch.from_numpy(b.labels)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 logits = model(im, z)
-            loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
+            if b.targets is not None:  # class probabilities (1 - p, p) as the target
+                t = torch.from_numpy(b.targets)
+                loss = nn.functional.cross_entropy(logits.float(), torch.stack([1 - t, t], 1),
+                                                   weight=weight)
+            else:
+                loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -9,9 +9,9 @@ import torch
 
 from dexgen.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
 from gqcnn.baseline import fit_logistic, gradient_step, height_features
-from gqcnn.data import AugmentConfig, ShardDataset, augment, training_subset
+from gqcnn.data import AugmentConfig, ShardDataset, augment, soft_targets, training_subset
 from gqcnn.model import GraspQualityModel, build_model, count_parameters
-from gqcnn.train import TrainConfig, train
+from gqcnn.train import TrainConfig, split_datasets, train
 
 
 def test_paper_network_shape_and_size():
@@ -193,3 +193,29 @@ def test_resume_gives_the_same_weights(smoke_dataset, tmp_path):
     assert len(hist) == 3  # header + 2 epochs
     with pytest.raises(ValueError, match="another config"):
         train(dataclasses.replace(cfg, base_lr=0.5), data, tmp_path / "cut", resume=True)
+
+
+def test_soft_targets_against_hand_computed_values():
+    # q = delta: 0.5; one standard error sqrt(2/S) s above: Phi(1); no spread: the step;
+    # not collision-free: 0
+    s, n = 0.01, 25
+    se = s * (2 / n) ** 0.5
+    p = soft_targets(np.array([0.002, 0.002 + se, 0.002 - 2 * se, 0.003, 0.001, 0.01]),
+                     np.array([s, s, s, 0.0, 0.0, s]),
+                     np.array([1, 1, 1, 1, 1, 0]), 0.002, n)
+    np.testing.assert_allclose(p, [0.5, 0.841345, 0.022750, 1.0, 0.0, 0.0], atol=1e-5)
+
+
+def test_soft_label_training_reads_the_spread_and_validates_on_0_1_labels(smoke_dataset,
+                                                                          tmp_path):
+    data, _ = smoke_dataset
+    cfg = TrainConfig(variant="small", epochs=1, batch_size=16, precision="fp32",
+                      soft_labels=True)
+    train_ds, val_ds = split_datasets(cfg, data)
+    b = next(train_ds.batches(64))
+    assert b.targets is not None and b.targets.dtype == np.float32
+    assert np.all((b.targets > 0.5) | (b.labels == 0))  # a positive row is likelier than not
+    assert np.all((0 <= b.targets) & (b.targets <= 1)) and 0 < b.targets.std()
+    assert next(val_ds.batches(64)).targets is None
+    result = train(cfg, data, tmp_path / "soft")
+    assert np.isfinite(result.history[0]["train_loss"])

@@ -1,0 +1,63 @@
+"""How noisy are a dataset's labels, and what ranking would a perfect network reach against them?
+
+    python -m benchmarks.label_noise [--dataset data/datasets/default] [--source 1]
+
+Robust epsilon is a Monte Carlo mean of S perturbation samples (``labels.robust.num_samples``),
+stored with its spread s. For the rows of one grasp source (default the image sampler's), each
+row's label is drawn again as another S-sample estimate (normal, mean the stored q, standard
+error s / sqrt(S)), for S and 4 S and 16 S, and compared with the stored label; the score of a
+predictor that knew each row's expected epsilon (the stored q, collisions known) is ranked
+against the redrawn labels: the mean within-image ROC AUC and the overall AUC it reaches are
+the ceilings that label noise alone leaves (an estimate: the stored q stands for the
+expectation).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import h5py
+import numpy as np
+from sklearn.metrics import roc_auc_score
+
+from dexgen.labels import dataset_labels
+from dexgen.shards import read_manifest, verify_shard
+
+FIELDS = ("robust_ferrari_canny", "robust_ferrari_canny_std", "collision_free", "image_labels",
+          "grasp_source")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", default="data/datasets/default")
+    ap.add_argument("--source", type=int, default=1, help="grasp source (0 mesh, 1 image)")
+    args = ap.parse_args()
+    manifest = read_manifest(Path(args.dataset))
+    labels = dataset_labels(manifest, f"{args.dataset}/manifest.json")
+    cols: dict[str, list] = {k: [] for k in FIELDS}
+    for shard in manifest["shards"]:
+        with h5py.File(verify_shard(Path(args.dataset), shard), "r") as f:
+            for k in FIELDS:
+                cols[k].append(f[k][()])
+    r = {k: np.concatenate(v) for k, v in cols.items()}
+    sel = r["grasp_source"] == args.source
+    q, s = r["robust_ferrari_canny"][sel].astype(float), r["robust_ferrari_canny_std"][sel]
+    free, image = r["collision_free"][sel] > 0, r["image_labels"][sel]
+    stored = (q > labels.threshold) & free
+    score = np.where(free, q, -1.0)
+    rng = np.random.default_rng(0)
+    n = labels.robust.num_samples
+    print(f"{args.dataset}: {sel.sum()} rows of grasp source {args.source}, "
+          f"{stored.mean():.1%} positive, labels of {n} samples")
+    for samples in (n, 4 * n, 16 * n):
+        redrawn = (q + rng.normal(size=len(q)) * s / np.sqrt(samples) > labels.threshold) & free
+        aucs = [roc_auc_score(redrawn[k], score[k]) for k in
+                (image == i for i in np.unique(image)) if 0 < redrawn[k].sum() < k.sum()]
+        print(f"labels of {samples} samples: {np.mean(redrawn != stored):.1%} differ from the "
+              f"stored ones; a perfect predictor's mean within-image AUC {np.mean(aucs):.3f} "
+              f"({len(aucs)} images), overall AUC {roc_auc_score(redrawn, score):.3f}")
+
+
+if __name__ == "__main__":
+    main()
