@@ -50,6 +50,11 @@ class OnPolicyConfig:
     noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
     #: The image sampler; its gripper is always the labels' gripper.
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    #: Robust-epsilon samples of these rows' labels; 0: the labels' own (``labels.robust``).
+    #: More samples, less label noise (25 samples: a redrawn label differs on ~9 % of the
+    #: rows, 100: ~4 %; ``python -m benchmarks.label_noise``) at ~samples/25 times the cost of
+    #: robust epsilon.
+    robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
 
     def __post_init__(self) -> None:
         if self.per_view < 0 or self.views_per_pose < 0:
@@ -74,6 +79,9 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     if n == 0:
         return {}
     X_CG = cands.poses(intr)
+    if cfg.robust_samples:
+        labels = dataclasses.replace(labels, robust=dataclasses.replace(
+            labels.robust, num_samples=cfg.robust_samples))
     truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
     rows = datapoint_rows(grasp_crops(filled, ig, projection, intr.fx), ig, intr, state.X_WC,

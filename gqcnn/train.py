@@ -117,9 +117,12 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
     soft = 0
-    if cfg.soft_labels:
+    if cfg.soft_labels:  # the rows' robust samples: the labels', or the on-policy rows' own
         manifest = read_manifest(Path(dataset_dir))
         soft = dataset_labels(manifest, f"{dataset_dir}/manifest.json").robust.num_samples
+        on_policy = manifest.get("config", {}).get("on_policy", {}).get("robust_samples", 0)
+        if cfg.grasp_source == 1 and on_policy:
+            soft = on_policy
     return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,
                          soft_samples=soft, **common),
             ShardDataset(dataset_dir, "validation", **common))

@@ -282,6 +282,15 @@ def test_changed_config_is_refused(smoke, tmp_path):
         generate_dataset(dataclasses.replace(cfg, views_per_pose=3), tmp_path / "a")
     h = hashlib.sha256((tmp_path / "a" / "manifest.json").read_bytes()).hexdigest()
     assert h
+    # a field added since the dataset was made, at its default, is the same config: a manifest
+    # without on_policy.robust_samples is complete for today's config, not "another config"
+    path = tmp_path / "a" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    del manifest["config"]["on_policy"]["robust_samples"]
+    path.write_text(json.dumps(manifest))
+    assert generate_dataset(cfg, tmp_path / "a")["datapoints"] == manifest["datapoints"]
+    with pytest.raises(ValueError, match="another config"):
+        generate_dataset(dataclasses.replace(cfg, views_per_pose=3), tmp_path / "a")
 
 
 def test_stored_views_read_back(smoke, tmp_path):

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dexgen.config import load_config
+from dexgen.config import from_dict, load_config
 from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, is_positive
 from dexgen.objects import GraspObject
 from dexgen.on_policy import IMAGE_SAMPLED, MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig
@@ -62,6 +62,27 @@ def test_off_by_default_keeps_the_fields():
     assert OnPolicyConfig().noise.kind == "sensor"
     with pytest.raises(ValueError, match="per_view"):
         OnPolicyConfig(per_view=-1)
+
+
+def test_robust_samples_relabel_the_same_candidates(on_policy):
+    root, cfg = on_policy
+    cfg = dataclasses.replace(cfg, max_objects=1)
+
+    def image_rows(name, on):
+        m = generate_dataset(dataclasses.replace(cfg, on_policy=on), root / name)
+        rows = [read_shard(root / name / s["file"]) for s in m["shards"]]
+        data = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+        return {k: v[data[SOURCE_FIELD] == IMAGE_SAMPLED] for k, v in data.items()}
+
+    a = image_rows("s25", cfg.on_policy)
+    b = image_rows("s100", dataclasses.replace(cfg.on_policy, robust_samples=100))
+    # the same candidates and crops (drawn before the labels), labels from 4x the samples
+    assert len(a["hand_poses"]) > 0
+    np.testing.assert_array_equal(a["hand_poses"], b["hand_poses"])
+    np.testing.assert_array_equal(a["depth_ims_tf_table"], b["depth_ims_tf_table"])
+    assert not np.array_equal(a["robust_ferrari_canny"], b["robust_ferrari_canny"])
+    with pytest.raises(ValueError, match="robust_samples"):
+        from_dict(OnPolicyConfig, {"robust_samples": -1})
 
 
 def test_outcomes_carry_the_full_robust_labels():
