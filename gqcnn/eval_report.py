@@ -95,7 +95,7 @@ def summarize(trials: list[dict], cfg, threshold: float) -> dict:
         for p in POLICIES:
             o[p] += int(bool(t[p].get("success")))
     return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise.kind,
-            "ground_truth": cfg.ground_truth,
+            "ground_truth": cfg.ground_truth, "robust_samples": cfg.robust_samples,
             "graspable_trials": len(fit), "policies": policies, "objects": objects}
 
 

@@ -82,6 +82,11 @@ class EvalConfig:
     state: StateConfig = field(default_factory=StateConfig)
     #: The ground truth; None takes the label config of the model's training dataset.
     labels: LabelConfig | None = None
+    #: Robust-epsilon samples of the ground truth; 0: the labels' own (25, as the dataset's).
+    #: The ground truth is a Monte Carlo estimate too: with 25 samples a redrawn label differs
+    #: on ~9 % of the candidates (``python -m benchmarks.label_noise``), which caps what any
+    #: policy's ranking can measure; 100 halves that at ~4x the ground truth's robust cost.
+    robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
     #: The policy; its image sampler's gripper is always the ground truth's.
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     #: "analytic" (the label rule), or "physics" / "both": every policy's grasp is also executed
@@ -109,7 +114,11 @@ class TrialBench:
     def __init__(self, model_dir: str | Path, meshes_dir: str | Path, cfg: EvalConfig) -> None:
         self.cfg, self.meshes_dir = cfg, Path(meshes_dir)
         self.entries = read_meshes(meshes_dir)
-        self.labels = labels = cfg.labels or model_labels(model_dir)
+        labels = cfg.labels or model_labels(model_dir)
+        if cfg.robust_samples:
+            labels = dataclasses.replace(labels, robust=dataclasses.replace(
+                labels.robust, num_samples=cfg.robust_samples))
+        self.labels = labels
         self.baseline = LogisticBaseline.load(model_dir)
         self.policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
             cfg.policy.sampler, gripper=labels.gripper))

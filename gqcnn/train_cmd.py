@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from dexgen.command import SEED, WORKERS, fail
+from dexgen.command import SEED, WORKERS, fail, int_in
 
 
 def _fail(message: str) -> int:
@@ -67,6 +67,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         cfg = load_config(EvalConfig, args.config) if args.config else EvalConfig()
         overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
                                        ("ground_truth", args.ground_truth),
+                                       ("robust_samples", args.robust_samples),
                                        ("setup", args.setup)) if v is not None}
         if args.noise is not None:
             overrides["noise"] = {"kind": args.noise}
@@ -120,6 +121,9 @@ def register(sub) -> None:
     e.add_argument("--ground-truth", choices=("analytic", "physics", "both"), default=None,
                    help="also execute every planned grasp in MuJoCo (physics, both; extra "
                         "[physics]) and report both outcomes (default: the config's, analytic)")
+    e.add_argument("--robust-samples", type=int_in(0, 10_000), default=None, metavar="N",
+                   help="robust-epsilon samples of the ground truth (default: the config's, 0 = "
+                        "the labels' own, 25)")
     e.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
                    help="take the trial images with this setup's camera and judge them with "
                         "its gripper (a shipped name or a file; default: the model's setup)")

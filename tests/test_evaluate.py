@@ -104,6 +104,11 @@ def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
     assert 0 <= rank["oracle_top1_success"] <= 1
     assert "mean within-image AUC" in (tmp_path / "a" / "report.md").read_text()
     assert (tmp_path / "a" / "success.png").exists() and (tmp_path / "a" / "gallery.png").exists()
+    # a ground truth of more robust samples: the same trials and candidates, other labels
+    c = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "c",
+                 dataclasses.replace(cfg, robust_samples=60))
+    assert c["robust_samples"] == 60 and a["robust_samples"] == 0
+    assert c["ranking"]["candidates"] == rank["candidates"]
 
 
 def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
