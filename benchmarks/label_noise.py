@@ -48,6 +48,8 @@ def main() -> None:
     score = np.where(free, q, -1.0)
     rng = np.random.default_rng(0)
     n = labels.robust.num_samples
+    if args.source == 1:  # the on-policy rows may have their own (on_policy.robust_samples)
+        n = manifest.get("config", {}).get("on_policy", {}).get("robust_samples", 0) or n
     print(f"{args.dataset}: {sel.sum()} rows of grasp source {args.source}, "
           f"{stored.mean():.1%} positive, labels of {n} samples")
     for samples in (n, 4 * n, 16 * n):
