@@ -2,7 +2,8 @@
 :mod:`gqcnn.serve` as a Ray Serve deployment of N replicas (ray's ``serve`` extra).
 
 Each replica builds its own app (:func:`gqcnn.serve.create_app`: the model loaded and warmed up
-in the replica, its own queue); Ray Serve's proxy spreads the requests over them. On one machine
+in the replica before it counts as started, its own queue); Ray Serve's proxy spreads the
+requests over them. On one machine
 it starts a local Ray; on a cluster (``ray start --head`` on the head node, ``ray start
 --address HEAD:6379`` on the others, the model folder at the same path on every node) give
 ``--ray-address auto`` on the head and the replicas spread over the nodes.
@@ -27,7 +28,12 @@ def deployment(model_dir: str | Path, replicas: int, queue_size: int = 8,
     path = str(Path(model_dir).resolve())
 
     def build_app():  # a function (not a partial): Ray Serve calls it in each replica
-        return create_app(path, queue_size, concurrency, any_setup=any_setup)
+        # Warmed up before the replica reports itself started: the proxy routes to every
+        # started replica, and /health, answered by whichever replica gets it, could say
+        # "ready" while another still answers 503 "warming up" (seen in CI).
+        app = create_app(path, queue_size, concurrency, warm_up=False, any_setup=any_setup)
+        app.state.service.warm_up()
+        return app
 
     ingress = serve.ingress(build_app)()
     return serve.deployment(ingress, name="gqcnn", num_replicas=replicas,
