@@ -22,6 +22,7 @@ import numpy as np
 from sklearn.metrics import roc_auc_score
 
 from dexgen.labels import dataset_labels
+from dexgen.on_policy import row_robust_samples
 from dexgen.shards import read_manifest, verify_shard
 
 FIELDS = ("robust_ferrari_canny", "robust_ferrari_canny_std", "collision_free", "image_labels",
@@ -47,9 +48,7 @@ def main() -> None:
     stored = (q > labels.threshold) & free
     score = np.where(free, q, -1.0)
     rng = np.random.default_rng(0)
-    n = labels.robust.num_samples
-    if args.source == 1:  # the on-policy rows may have their own (on_policy.robust_samples)
-        n = manifest.get("config", {}).get("on_policy", {}).get("robust_samples", 0) or n
+    n = row_robust_samples(manifest, args.source, f"{args.dataset}/manifest.json")
     print(f"{args.dataset}: {sel.sum()} rows of grasp source {args.source}, "
           f"{stored.mean():.1%} positive, labels of {n} samples")
     for samples in (n, 4 * n, 16 * n):

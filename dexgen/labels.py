@@ -22,6 +22,7 @@ Two callers, one set of parts:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -74,6 +75,14 @@ def dataset_labels(manifest: dict, source: str = "manifest.json") -> LabelConfig
         raise ConfigError(f"{source}: the dataset manifest records no label config "
                           "(config.labels)") from None
     return from_dict(LabelConfig, data, f"{source}: config.labels")
+
+
+def with_robust_samples(labels: LabelConfig, samples: int) -> LabelConfig:
+    """``labels`` with robust epsilon from ``samples`` perturbations (0: unchanged)."""
+    if not samples:
+        return labels
+    return dataclasses.replace(labels, robust=dataclasses.replace(labels.robust,
+                                                                  num_samples=samples))
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ import numpy as np
 from .config import NON_NEGATIVE, Range
 from .image_sampler.depth_image import check_depth_image, inpaint_depth
 from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
-from .labels import LabelConfig, grasp_outcomes
+from .labels import LabelConfig, dataset_labels, grasp_outcomes, with_robust_samples
 from .noise import ImageNoiseConfig
 from .objects import GraspObject
 from .project import ProjectionConfig, grasp_crops
@@ -62,6 +62,16 @@ class OnPolicyConfig:
                              f"{self.views_per_pose}")
 
 
+def row_robust_samples(manifest: dict, source: int | None,
+                       where: str = "manifest.json") -> int:
+    """The robust-epsilon samples behind the labels of a dataset's rows of grasp ``source``
+    (None: all rows): the labels' own, or ``on_policy.robust_samples`` for the image-sampled
+    rows where it was set."""
+    own = dataset_labels(manifest, where).robust.num_samples
+    on_policy = (manifest.get("config") or {}).get("on_policy", {}).get("robust_samples", 0)
+    return on_policy if source == IMAGE_SAMPLED and on_policy else own
+
+
 def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
                     pose_label: int, image_label: int, rng: np.random.Generator,
                     cfg: OnPolicyConfig, labels: LabelConfig,
@@ -79,9 +89,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     if n == 0:
         return {}
     X_CG = cands.poses(intr)
-    if cfg.robust_samples:
-        labels = dataclasses.replace(labels, robust=dataclasses.replace(
-            labels.robust, num_samples=cfg.robust_samples))
+    labels = with_robust_samples(labels, cfg.robust_samples)
     truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
     rows = datapoint_rows(grasp_crops(filled, ig, projection, intr.fx), ig, intr, state.X_WC,

@@ -222,11 +222,11 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     return manifest
 
 
-def _same_config(manifest: dict, cfg_dict: dict) -> bool:
+def _same_config(recorded: dict | None, cfg_dict: dict) -> bool:
     """Whether a recorded config is ``cfg_dict`` once read back with today's defaults (a field
     added since, at its default, changes nothing that was made)."""
     try:
-        return to_dict(dataset_config(manifest)) == cfg_dict
+        return to_dict(dataset_config({"config": recorded})) == cfg_dict
     except (ValueError, TypeError):
         return False
 
@@ -240,7 +240,7 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
     cfg_dict = to_dict(cfg)
     if (out / MANIFEST).exists():
         manifest = read_manifest(out)
-        if not _same_config({"config": manifest.get("config")}, cfg_dict):
+        if not _same_config(manifest.get("config"), cfg_dict):
             raise ValueError(f"{out}: holds a dataset made with another config; use a new folder")
         if not verify_dataset(out):
             log.info("%s is complete (%d datapoints)", out, manifest["datapoints"])
@@ -254,7 +254,7 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
     units.mkdir(parents=True, exist_ok=True)
     stamp = units / "config.json"
     if stamp.exists():
-        if not _same_config({"config": json.loads(stamp.read_text())}, cfg_dict):
+        if not _same_config(json.loads(stamp.read_text()), cfg_dict):
             raise ValueError(f"{out}: an unfinished run with another config is here; "
                              "use a new folder or delete it")
     else:

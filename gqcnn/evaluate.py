@@ -36,7 +36,7 @@ from dexgen.config import NON_NEGATIVE, Range
 from dexgen.files import output_dir, write_json, write_text
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
-from dexgen.labels import LabelConfig, grasp_outcomes, graspable
+from dexgen.labels import LabelConfig, grasp_outcomes, graspable, with_robust_samples
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.noise import ImageNoiseConfig
 from dexgen.objects import ObjectCache
@@ -114,11 +114,8 @@ class TrialBench:
     def __init__(self, model_dir: str | Path, meshes_dir: str | Path, cfg: EvalConfig) -> None:
         self.cfg, self.meshes_dir = cfg, Path(meshes_dir)
         self.entries = read_meshes(meshes_dir)
-        labels = cfg.labels or model_labels(model_dir)
-        if cfg.robust_samples:
-            labels = dataclasses.replace(labels, robust=dataclasses.replace(
-                labels.robust, num_samples=cfg.robust_samples))
-        self.labels = labels
+        self.labels = labels = with_robust_samples(cfg.labels or model_labels(model_dir),
+                                                   cfg.robust_samples)
         self.baseline = LogisticBaseline.load(model_dir)
         self.policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
             cfg.policy.sampler, gripper=labels.gripper))

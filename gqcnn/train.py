@@ -30,6 +30,7 @@ from torch import nn
 from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range, dump_config, to_dict
 from dexgen.files import atomic_path, output_dir
 from dexgen.labels import dataset_labels
+from dexgen.on_policy import row_robust_samples
 from dexgen.progress import progress_bar
 from dexgen.setups import dataset_setup
 from dexgen.shards import dataset_meshes, read_manifest
@@ -116,13 +117,8 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
     common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
-    soft = 0
-    if cfg.soft_labels:  # the rows' robust samples: the labels', or the on-policy rows' own
-        manifest = read_manifest(Path(dataset_dir))
-        soft = dataset_labels(manifest, f"{dataset_dir}/manifest.json").robust.num_samples
-        on_policy = manifest.get("config", {}).get("on_policy", {}).get("robust_samples", 0)
-        if cfg.grasp_source == 1 and on_policy:
-            soft = on_policy
+    soft = row_robust_samples(read_manifest(Path(dataset_dir)), cfg.grasp_source,
+                              f"{dataset_dir}/manifest.json") if cfg.soft_labels else 0
     return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,
                          soft_samples=soft, **common),
             ShardDataset(dataset_dir, "validation", **common))
