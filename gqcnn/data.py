@@ -212,11 +212,13 @@ def _hashed_fraction(obj: np.ndarray, key: np.ndarray, seed: int, kind: str) -> 
     return vals[inv.reshape(-1)]
 
 
-def normalization(ds: ShardDataset, max_rows: int = 100_000) -> Normalization:
-    """Image and depth mean/std of (up to ``max_rows`` of) the training split, shard order."""
+def normalization(ds: ShardDataset, max_rows: int = 100_000,
+                  relative: bool = False) -> Normalization:
+    """Image and depth mean/std of (up to ``max_rows`` of) the training split, shard order; with
+    ``relative`` the image statistics are those of the crops minus their grasp depths."""
     ims, zs, n = [], [], 0
     for b in ds.batches(4096):
-        ims.append(b.images)
+        ims.append(b.images - b.depths[:, None, None] if relative else b.images)
         zs.append(b.depths)
         n += len(b.depths)
         if n >= max_rows:
@@ -224,7 +226,7 @@ def normalization(ds: ShardDataset, max_rows: int = 100_000) -> Normalization:
     im = np.concatenate(ims).astype(np.float64)
     z = np.concatenate(zs).astype(np.float64)
     return Normalization(float(im.mean()), float(im.std() + 1e-12), float(z.mean()),
-                         float(z.std() + 1e-12))
+                         float(z.std() + 1e-12), relative)
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,6 @@ Variants (``VARIANTS``):
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import asdict, dataclass
@@ -186,6 +185,10 @@ class Normalization:
     im_std: float
     z_mean: float
     z_std: float
+    #: The image channel is the crop minus the grasp depth (the depth of the surface relative to
+    #: the jaws' centre, gqcnn's ``im_depth_sub``) before ``im_mean``/``im_std``; False: absolute
+    #: depths (Dex-Net 2.0).
+    relative: bool = False
 
 
 def network_inputs(norm: Normalization, crops: np.ndarray,
@@ -196,9 +199,11 @@ def network_inputs(norm: Normalization, crops: np.ndarray,
     im = np.asarray(crops, dtype=np.float32)
     if im.ndim == 4:
         im = im[..., 0]
+    z = np.asarray(depths, dtype=np.float32)
+    if norm.relative:
+        im = im - z.reshape(-1, 1, 1)
     im_t = torch.from_numpy((im - norm.im_mean) / norm.im_std).unsqueeze(1)
-    z_t = torch.from_numpy(((np.asarray(depths, dtype=np.float32) - norm.z_mean) / norm.z_std)
-                           .reshape(-1, 1))
+    z_t = torch.from_numpy(((z - norm.z_mean) / norm.z_std).reshape(-1, 1))
     return im_t.contiguous(memory_format=torch.channels_last), z_t
 
 
@@ -262,12 +267,16 @@ class GraspQualityModel:
             raise ValueError(f"{meta_path}: 'variant' must be one of {sorted(VARIANTS)}, got "
                              f"{variant!r}")
         norm = meta.get("normalization")
-        fields = {f.name for f in dataclasses.fields(Normalization)}
-        if not isinstance(norm, dict) or set(norm) != fields or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                for v in norm.values()) or min(norm["im_std"], norm["z_std"]) <= 0:
+        fields = {"im_mean", "im_std", "z_mean", "z_std"}
+        if isinstance(norm, dict) and "relative" not in norm:  # a model saved before the flag
+            norm = {**norm, "relative": False}
+        if not isinstance(norm, dict) or set(norm) != fields | {"relative"} or not all(
+                isinstance(norm[k], (int, float)) and not isinstance(norm[k], bool)
+                and math.isfinite(norm[k]) for k in fields) or not isinstance(
+                norm["relative"], bool) or min(norm["im_std"], norm["z_std"]) <= 0:
             raise ValueError(f"{meta_path}: 'normalization' must hold finite numbers "
-                             f"{sorted(fields)} with positive standard deviations, got {norm!r}")
+                             f"{sorted(fields)} with positive standard deviations and "
+                             f"'relative' true or false, got {norm!r}")
         if not weights.is_file():
             raise FileNotFoundError(f"{weights}: the model's weights are missing")
         want = meta.get("weights_sha256")
@@ -292,5 +301,6 @@ class GraspQualityModel:
                    if torch.is_floating_point(t)):
             raise ValueError(f"{weights}: the weights hold NaN or infinite values")
         model = model.to(memory_format=torch.channels_last)
-        return cls(model, variant, Normalization(**{k: float(v) for k, v in norm.items()}),
+        return cls(model, variant, Normalization(*(float(norm[k]) for k in (
+                       "im_mean", "im_std", "z_mean", "z_std")), norm["relative"]),
                    meta.get("threshold"), bool(meta.get("bf16", False)))

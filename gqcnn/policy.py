@@ -88,12 +88,18 @@ class PolicyConfig:
     #: GMM draws per iteration to replace invalid samples
     max_resample_rounds: Annotated[int, NON_NEGATIVE] = 5
     batch: Annotated[int, AT_LEAST_ONE] = 512  # network batch
+    #: score each crop as the mean over its mirror images that show the same grasp axis
+    #: (1: the crop alone; 2: and its 180 degree turn; 4: and both flips), the symmetries the
+    #: training augmentation (``AugmentConfig.rotate_flip``) teaches the network
+    symmetric_views: Annotated[int, Range(ge=1, le=4)] = 1
 
     def __post_init__(self) -> None:
         if self.num_iters < 0 or self.num_gmm_samples < 1 or self.max_resample_rounds < 1:
             raise ValueError("need num_iters >= 0, num_gmm_samples >= 1, max_resample_rounds >= 1")
         if not 0 < self.elite_frac <= 1 or not 0 < self.gmm_component_frac <= 1:
             raise ValueError("elite_frac and gmm_component_frac must be in (0, 1]")
+        if self.symmetric_views not in (1, 2, 4):
+            raise ValueError(f"symmetric_views must be 1, 2 or 4, got {self.symmetric_views}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,6 +212,22 @@ def candidates_from_features(features: np.ndarray, filled: np.ndarray, intrinsic
                            wrap_axis_angle(np.arctan2(d[:, 0], d[:, 1])), depth[ok], width[ok])
 
 
+def symmetric_scores(model: GraspQualityModel, crops: np.ndarray, depths: np.ndarray,
+                     views: int = 1, batch: int = 512) -> np.ndarray:
+    """Mean P(success) (N,) float32 of crops (N, S, S, 1) at depths (N,) over ``views`` of each
+    crop: 1 the crop, 2 with its 180 degree turn, 4 with its left-right and up-down flips too
+    (each keeps the grasp axis horizontal and centred)."""
+    if views not in (1, 2, 4):
+        raise ValueError(f"symmetric_views must be 1, 2 or 4, got {views}")
+    flips = [(1, 2)] if views == 2 else [(2,), (1,), (1, 2)] if views == 4 else []
+    with torch.inference_mode():
+        q = model.predict(crops, depths, batch=batch).astype(np.float64)
+        for axes in flips:
+            q += model.predict(np.ascontiguousarray(np.flip(crops, axis=axes)), depths,
+                               batch=batch)
+    return (q / views).astype(np.float32)
+
+
 def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> GraspQualityModel:
     """The model as the policy runs it; ``bf16`` (default: the model's setting) picks the
     precision. In bf16 the network is a bf16 copy run under the model's bf16 autocast: the same
@@ -257,8 +279,8 @@ class CEMPolicy:
         """(q (n,) float32, crops (n, 32, 32, 1) float32) of candidates in a filled image."""
         ig = cands.image_grasps(intrinsics, self.cfg.sampler.gripper.max_width)
         crops = grasp_crops(filled, ig, self.cfg.projection, intrinsics.fx)
-        with torch.inference_mode():
-            q = self.model.predict(crops, ig.depth.astype(np.float32), batch=self.cfg.batch)
+        q = symmetric_scores(self.model, crops, ig.depth.astype(np.float32),
+                             self.cfg.symmetric_views, self.cfg.batch)
         return q, crops
 
     def _resample(self, features: np.ndarray, filled: np.ndarray, intrinsics: Intrinsics,

@@ -76,6 +76,9 @@ class TrainConfig:
     #: robust epsilon (as many samples) passes the threshold (:func:`gqcnn.data.soft_targets`),
     #: not the 0/1 label of this one; validation is on the 0/1 labels either way.
     soft_labels: bool = False
+    #: The network sees each crop minus its grasp depth (``Normalization.relative``) instead of
+    #: absolute depths; a fine-tuning run must match its starting model.
+    relative_crops: bool = False
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
     #: Train on only this many of the dataset's training objects (a seeded choice, nested across
@@ -190,11 +193,15 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         if start_model.variant != cfg.variant:
             raise ValueError(f"init_from {cfg.init_from}: a {start_model.variant!r} network, "
                              f"the config trains {cfg.variant!r}")
+        if start_model.norm.relative != cfg.relative_crops:
+            raise ValueError(f"init_from {cfg.init_from}: its network sees "
+                             f"{'relative' if start_model.norm.relative else 'absolute'} crops, "
+                             f"the config sets relative_crops: {str(cfg.relative_crops).lower()}")
         model.load_state_dict(start_model.model.state_dict())
         norm = start_model.norm
         log.info("fine-tuning from %s", cfg.init_from)
     else:
-        norm = normalization(train_ds)
+        norm = normalization(train_ds, relative=cfg.relative_crops)
     positive = train_ds.label_balance()
     log.info("train %d rows (%.1f %% positive), validation %d rows; bf16 %s", len(train_ds),
              100 * positive, len(val_ds), bf16)

@@ -34,6 +34,17 @@ def test_a_saved_model_records_and_passes_its_checksum(model_dir):
     assert GraspQualityModel.load(model_dir).variant == "small"
 
 
+def test_relative_crops_survive_saving_and_old_models_load_as_absolute(model_dir, tmp_path):
+    import dataclasses
+
+    rel = tmp_path / "relative"
+    GraspQualityModel(build_model("small"), "small", dataclasses.replace(NORM, relative=True),
+                      0.002).save(rel)
+    assert GraspQualityModel.load(rel).norm.relative is True
+    edit_meta(model_dir, lambda m: m["normalization"].pop("relative"))  # saved before the flag
+    assert GraspQualityModel.load(model_dir).norm == NORM and NORM.relative is False
+
+
 @pytest.mark.parametrize("case,match", [
     ("no model.json", r"model.json: cannot read the model description"),
     ("model.json not JSON", r"model.json: corrupted model description"),
@@ -44,6 +55,7 @@ def test_a_saved_model_records_and_passes_its_checksum(model_dir):
     ("no normalization", r"model.json: 'normalization' must hold finite numbers"),
     ("NaN normalization", r"model.json: 'normalization' must hold finite numbers"),
     ("zero std", r"positive standard deviations"),
+    ("relative not a flag", r"'relative' true or false"),
     ("no weights", r"model.pt: the model's weights are missing"),
     ("empty weights", r"model.pt: checksum mismatch"),
     ("flipped byte", r"model.pt: checksum mismatch with .*model.json"),
@@ -70,6 +82,8 @@ def test_bad_model_files_name_the_file(model_dir, tmp_path, capsys, case, match)
         edit_meta(model_dir, lambda m: m["normalization"].update(im_mean=float("nan")))
     elif case == "zero std":
         edit_meta(model_dir, lambda m: m["normalization"].update(z_std=0.0))
+    elif case == "relative not a flag":
+        edit_meta(model_dir, lambda m: m["normalization"].update(relative=1))
     elif case == "no weights":
         weights.unlink()
     elif case == "empty weights":

@@ -10,7 +10,13 @@ import torch
 from dexgen.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
 from gqcnn.baseline import fit_logistic, gradient_step, height_features
 from gqcnn.data import AugmentConfig, ShardDataset, augment, soft_targets, training_subset
-from gqcnn.model import GraspQualityModel, build_model, count_parameters
+from gqcnn.model import (
+    GraspQualityModel,
+    Normalization,
+    build_model,
+    count_parameters,
+    network_inputs,
+)
 from gqcnn.train import TrainConfig, split_datasets, train
 
 
@@ -219,3 +225,25 @@ def test_soft_label_training_reads_the_spread_and_validates_on_0_1_labels(smoke_
     assert next(val_ds.batches(64)).targets is None
     result = train(cfg, data, tmp_path / "soft")
     assert np.isfinite(result.history[0]["train_loss"])
+
+
+def test_relative_crops_see_the_surface_relative_to_the_grasp_depth(smoke_dataset, tmp_path):
+    rng = np.random.default_rng(0)
+    crops = (0.6 + 0.03 * rng.random((4, 32, 32))).astype(np.float32)
+    z = rng.uniform(0.55, 0.7, 4).astype(np.float32)
+    rel = Normalization(0.0, 0.02, 0.6, 0.03, relative=True)
+    absolute = Normalization(0.6, 0.02, 0.6, 0.03)
+    shifted = network_inputs(rel, crops + 0.05, z + 0.05)[0]  # the scene 5 cm farther away
+    np.testing.assert_allclose(shifted, network_inputs(rel, crops, z)[0], atol=1e-4)
+    assert (network_inputs(absolute, crops + 0.05, z)[0]
+            - network_inputs(absolute, crops, z)[0]).abs().min() > 1.0
+    data, _ = smoke_dataset
+    cfg = TrainConfig(variant="small", epochs=1, batch_size=16, precision="fp32",
+                      relative_crops=True)
+    result = train(cfg, data, tmp_path / "rel")
+    # The image statistics are those of crop - depth (near 0: the surface around the jaws).
+    assert result.normalization.relative and abs(result.normalization.im_mean) < 0.1
+    assert GraspQualityModel.load(tmp_path / "rel").norm == result.normalization
+    with pytest.raises(ValueError, match="relative crops, the config sets relative_crops"):
+        train(dataclasses.replace(cfg, relative_crops=False, init_from=str(tmp_path / "rel")),
+              data, tmp_path / "ft")
