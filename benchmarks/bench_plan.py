@@ -8,9 +8,11 @@ iterations of 50 (about 400 network evaluations), crops, the GQ-CNN in one batch
 
 Configurations, interleaved scene by scene so that load from other processes falls on all alike:
 each variant ('paper', 'gqcnn', 'small') in fp32 and in bf16 (bf16 weights under CPU autocast;
-AMX where the CPU has it), and 'paper' in bf16 by autocast alone (the fp32 weights cast on every
-call) for reference. Printed: median, 95th percentile and minimum seconds per plan, the network's
-share of it, network evaluations per plan, grasps found, and the speed-up over the reference.
+AMX where the CPU has it), in fp32 with the score averaged over 4 mirror images of each crop
+(``PolicyConfig.symmetric_views``), and 'paper' in bf16 by autocast alone (the fp32 weights
+cast on every call) for reference. Printed: median, 95th percentile and minimum seconds per
+plan, the network's share of it, network evaluations per plan, grasps found, and the speed-up
+over the reference.
 The networks are untrained (seeded): timing does not depend on the weights. On a machine shared
 with other processes the median and p95 include their load (the load average is printed); the
 minimum is the steadier number.
@@ -40,7 +42,7 @@ from dexgen.render import DepthRenderer  # noqa: E402
 from dexgen.transforms import look_at, make_pose, rot_z  # noqa: E402
 from gqcnn.cpu import tune_cpu  # noqa: E402
 from gqcnn.model import GraspQualityModel, Normalization, build_model  # noqa: E402
-from gqcnn.policy import CEMPolicy  # noqa: E402
+from gqcnn.policy import CEMPolicy, PolicyConfig  # noqa: E402
 
 INTR = Intrinsics()
 
@@ -109,6 +111,9 @@ def build_policies(variants: list[str]) -> dict[str, tuple[CEMPolicy, TimedModel
                                   variant, Normalization(0.6, 0.02, 0.6, 0.02))
         for bf16 in (False, True):
             policies[f"{variant} {'bf16' if bf16 else 'fp32'}"] = CEMPolicy(model, bf16=bf16)
+        # The mean score over a crop's 4 mirror images (the policy's symmetric_views).
+        policies[f"{variant} fp32, 4 views"] = CEMPolicy(model, PolicyConfig(symmetric_views=4),
+                                                         bf16=False)
         if variant == "paper":  # bf16 by autocast alone: the fp32 weights cast on every call
             policy = CEMPolicy(model)
             policy.model = GraspQualityModel(model.model, variant, model.norm, bf16=True)
@@ -162,10 +167,13 @@ def main() -> None:
         t = np.asarray(times[name])
         ref = medians.get(f"{name} autocast only")
         speedup = f"{ref / medians[name]:8.2f}x" if ref else ""
+        if name.endswith(", 4 views"):  # the cost of the mirror images: relative to 1 view
+            speedup = f"{medians[name] / medians[name.removesuffix(', 4 views')]:8.2f}/"
         print(f"{name:<34} {medians[name]:9.3f} {np.percentile(t, 95):7.3f} {t.min():7.3f} "
               f"{100 * timed.seconds / t.sum():6.1f} {timed.evaluations / len(t):6.0f} "
               f"{found[name]:>3}/{len(t):<2} {speedup:>9}")
-    print("\nspeed-up: bf16 weights cast once over bf16 autocast alone (the same arithmetic). "
+    print("\nspeed-up: bf16 weights cast once over bf16 autocast alone (the same arithmetic); "
+          "'4 views' rows: time per plan over the same variant's fp32 with 1 view (x/). "
           "Target: <= 0.5 s per plan; Dex-Net 2.0's CEM policy: 2.5 s per plan on a desktop "
           "with a GPU.")
 
