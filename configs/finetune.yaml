@@ -7,3 +7,4 @@ grasp_source: 1
 epochs: 3
 base_lr: 0.003
 threads: 2
+relative_crops: true  # as the pretrained model (a mismatch is refused)
