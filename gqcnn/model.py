@@ -18,6 +18,7 @@ Variants (``VARIANTS``):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import asdict, dataclass
@@ -267,7 +268,7 @@ class GraspQualityModel:
             raise ValueError(f"{meta_path}: 'variant' must be one of {sorted(VARIANTS)}, got "
                              f"{variant!r}")
         norm = meta.get("normalization")
-        fields = {"im_mean", "im_std", "z_mean", "z_std"}
+        fields = {f.name for f in dataclasses.fields(Normalization)} - {"relative"}
         if isinstance(norm, dict) and "relative" not in norm:  # a model saved before the flag
             norm = {**norm, "relative": False}
         if not isinstance(norm, dict) or set(norm) != fields | {"relative"} or not all(
@@ -301,6 +302,6 @@ class GraspQualityModel:
                    if torch.is_floating_point(t)):
             raise ValueError(f"{weights}: the weights hold NaN or infinite values")
         model = model.to(memory_format=torch.channels_last)
-        return cls(model, variant, Normalization(*(float(norm[k]) for k in (
-                       "im_mean", "im_std", "z_mean", "z_std")), norm["relative"]),
+        return cls(model, variant, Normalization(**{k: float(norm[k]) for k in fields},
+                                                 relative=norm["relative"]),
                    meta.get("threshold"), bool(meta.get("bf16", False)))
