@@ -23,13 +23,14 @@ from typing import Annotated
 
 import numpy as np
 
+from .camera import Intrinsics
 from .config import NON_NEGATIVE, Range
 from .image_sampler.depth_image import check_depth_image, inpaint_depth
 from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
 from .labels import LabelConfig, dataset_labels, grasp_outcomes, with_robust_samples
 from .noise import ImageNoiseConfig
 from .objects import GraspObject
-from .project import ProjectionConfig, grasp_crops
+from .project import ProjectionConfig, crop_margin_px, grasp_crops
 from .shards import datapoint_rows
 from .state import State
 
@@ -55,6 +56,10 @@ class OnPolicyConfig:
     #: rows, 100: ~4 %; ``python -m benchmarks.label_noise``) at ~samples/25 times the cost of
     #: robust epsilon.
     robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
+    #: The noise only over the object's window (:func:`noised_view`: its mask's bounding box
+    #: and the half diagonal of a crop around it), the clean render elsewhere: the same crops
+    #: and candidates in distribution at a fraction of the sensor model's cost.
+    noise_window: bool = False
 
     def __post_init__(self) -> None:
         if self.per_view < 0 or self.views_per_pose < 0:
@@ -72,6 +77,40 @@ def row_robust_samples(manifest: dict, source: int | None,
     return on_policy if source == IMAGE_SAMPLED and on_policy else own
 
 
+def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
+                rng: np.random.Generator, cfg: OnPolicyConfig,
+                projection: ProjectionConfig) -> np.ndarray:
+    """The clean render depth (H, W) m with object mask (H, W) bool as the sampler sees it:
+    through ``cfg.noise`` everywhere, or with ``cfg.noise_window`` only inside the window
+    (H, W bool, :func:`object_window`) that holds every crop a candidate can have (its centre
+    lies on the mask), the clean render outside."""
+    window = object_window(depth, mask, intrinsics, projection) if cfg.noise_window else None
+    if window is None:
+        return cfg.noise.apply(depth, intrinsics, rng)
+    r0, r1, c0, c1 = window
+    sub = dataclasses.replace(intrinsics, cx=intrinsics.cx - c0, cy=intrinsics.cy - r0,
+                              width=c1 - c0, height=r1 - r0)
+    image = np.array(depth, dtype=np.float32)
+    image[r0:r1, c0:c1] = cfg.noise.apply(image[r0:r1, c0:c1], sub, rng)
+    return image
+
+
+def object_window(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
+                  projection: ProjectionConfig) -> tuple[int, int, int, int] | None:
+    """(row0, row1, col0, col1), half-open: the bounding box of ``mask`` (H, W) grown by the
+    half diagonal of a crop (:func:`dexgen.project.crop_margin_px`; metric crops at the
+    object's nearest depth in ``depth`` (H, W) m) and 2 px, clipped to the image; None for an
+    empty mask."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    near = float(depth[mask].min())
+    margin = int(np.ceil(crop_margin_px(projection, intrinsics.fx, max(near, 1e-3)))) + 2
+    H, W = mask.shape
+    return (max(int(rows[0]) - margin, 0), min(int(rows[-1]) + 1 + margin, H),
+            max(int(cols[0]) - margin, 0), min(int(cols[-1]) + 1 + margin, W))
+
+
 def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
                     pose_label: int, image_label: int, rng: np.random.Generator,
                     cfg: OnPolicyConfig, labels: LabelConfig,
@@ -81,7 +120,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     intr = state.intrinsics
     sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
                                   gripper=labels.gripper)
-    image = cfg.noise.apply(depth, intr, rng)
+    image = noised_view(depth, mask, intr, rng, cfg, projection)
     d, m = check_depth_image(image, intr, mask)
     filled = inpaint_depth(d, sampler.inpaint_scale)
     cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection, observed=d > 0)

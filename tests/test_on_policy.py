@@ -21,7 +21,8 @@ def on_policy(tmp_path_factory):
     generate_meshes(root / "meshes", 3, seed=0)
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(root / "meshes"), shard_size=200,
-                              on_policy=OnPolicyConfig(per_view=6, views_per_pose=2))
+                              on_policy=OnPolicyConfig(per_view=6, views_per_pose=2,
+                                                        noise_window=True))
     return root, cfg
 
 
@@ -62,6 +63,36 @@ def test_off_by_default_keeps_the_fields():
     assert OnPolicyConfig().noise.kind == "sensor"
     with pytest.raises(ValueError, match="per_view"):
         OnPolicyConfig(per_view=-1)
+
+
+def test_noise_window_noises_only_around_the_object():
+    """noise_window: the sensor model inside the object's window (its mask's box grown by a
+    crop's half diagonal, so every candidate's crop lies in it), the clean render outside."""
+    from box_scene import INTR, box_scene
+
+    from dexgen.on_policy import noised_view, object_window
+    from dexgen.project import ProjectionConfig, crop_margin_px
+
+    scene = box_scene()
+    depth, mask, proj = scene["depth"], scene["mask"], ProjectionConfig()
+    cfg = OnPolicyConfig(per_view=10, noise_window=True)
+    image = noised_view(depth, mask, INTR, np.random.default_rng(0), cfg, proj)
+    r0, r1, c0, c1 = object_window(depth, mask, INTR, proj)
+    rows, cols = np.nonzero(mask)
+    m = crop_margin_px(proj)
+    assert (r0, c0) <= (rows.min() - m, cols.min() - m) and r0 >= 0 and c0 >= 0
+    assert r1 >= rows.max() + 1 + m and c1 >= cols.max() + 1 + m
+    assert (r1 - r0) * (c1 - c0) < 0.5 * mask.size  # a fraction of the sensor model's work
+    outside = np.ones(mask.shape, bool)
+    outside[r0:r1, c0:c1] = False
+    np.testing.assert_array_equal(image[outside], depth[outside])
+    inside = image[r0:r1, c0:c1]
+    assert np.mean(inside != depth[r0:r1, c0:c1]) > 0.5 and np.any(inside == 0)  # noise, holes
+    whole = noised_view(depth, mask, INTR, np.random.default_rng(0),
+                        dataclasses.replace(cfg, noise_window=False), proj)
+    assert np.mean(whole[outside] != depth[outside]) > 0.5
+    # no object in view: the whole image
+    assert object_window(depth, np.zeros_like(mask), INTR, proj) is None
 
 
 def test_robust_samples_relabel_the_same_candidates(on_policy):

@@ -53,15 +53,20 @@ def _reference(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([e for e, _ in out]), np.array([c for _, c in out])
 
 
-def _check(w: np.ndarray) -> np.ndarray:
+def _check(w: np.ndarray, atol: float = ATOL) -> np.ndarray:
     """Assert agreement with the reference; returns ``fast``."""
     eps, closure, fast = epsilon_soft_pair(w)
     ref_eps, ref_closure = _reference(w)
     assert eps.shape == closure.shape == fast.shape == (len(w),)
     assert eps.dtype == np.float64 and closure.dtype == bool and fast.dtype == bool
     np.testing.assert_array_equal(closure, ref_closure)
-    np.testing.assert_allclose(eps, ref_eps, rtol=RTOL, atol=ATOL)
+    np.testing.assert_allclose(eps, ref_eps, rtol=RTOL, atol=atol)
     return fast
+
+
+def _torsion_bound(w: np.ndarray) -> float:
+    """The error bound PARALLEL_TOL |tau| of nearly opposite normals (|tau| <= max |w|)."""
+    return soft_pair.PARALLEL_TOL * float(np.abs(w).max())
 
 
 def test_matches_reference_on_mixed_grasps():
@@ -84,7 +89,7 @@ def test_matches_reference_on_mixed_grasps():
                 w = _near_antipodal(rng, n, m, gamma, exact=True)
             else:
                 w = _near_antipodal(rng, n, m, 0.0)
-            fast = _check(w)
+            fast = _check(w, atol=_torsion_bound(w) if kind == "tiny" else ATOL)
             if kind == "antipodal":
                 assert fast.all()  # opposite normals: the prism-over-Q path
             if kind == "no-torsion":
@@ -93,6 +98,23 @@ def test_matches_reference_on_mixed_grasps():
             closed += int(_reference(w)[1].sum())
     assert total >= 1000
     assert 0.2 < closed / total < 0.9  # a real mix of closed and open grasps
+
+
+def test_nearly_opposite_normals_take_the_parallel_path():
+    """Pairs on two parallel faces, opposite only to rounding (1e-9 .. 1e-7: what the image
+    sampler's pairs give): no qhull, and within PARALLEL_TOL |tau| of it."""
+    rng = np.random.default_rng(17)
+    for m in (4, 8):
+        axis = _unit(rng.normal(size=(40, 3)))
+        off = _unit(np.cross(axis, rng.normal(size=(40, 3))))
+        tilt = 10 ** rng.uniform(-9, -7, (40, 1))
+        points = np.zeros((40, 2, 3))  # torques about the contacts' own midpoint
+        points[:, 0], points[:, 1] = -0.03 * axis, 0.03 * axis
+        normals = np.stack([axis, _unit(-axis + tilt * off)], 1)
+        w = _wrenches(points, normals, 0.5, m, 0.005, np.zeros((40, 3)))
+        fast = _check(w, atol=_torsion_bound(w))
+        assert fast.all()
+        assert soft_pair._fast_block(w)[2].sum() < len(w)  # the general path cannot
 
 
 def test_fast_path_on_generic_grasps():

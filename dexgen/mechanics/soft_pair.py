@@ -41,7 +41,10 @@ Grasps outside general position go to the qhull reference (``fast`` is False for
 input, wrench sets that are not such prisms (``m < 3``), ill-conditioned ``D_i`` (torsion or
 friction 0 or tiny, ``cond > COND_MAX``) or ``N`` (``P`` flat or nearly so, ``COND_MAX_N``), and
 ``|d_iF|`` within ``D_TOL`` of zero (e.g. exactly antipodal contacts, whose common direction is the
-torsion axis, parallel to every side face). Force closure uses the convention of
+torsion axis, parallel to every side face). Opposite normals, the image sampler's pairs on two
+parallel faces, take a second closed form (``_parallel_block``, exact for exactly opposite normals;
+for normals up to ``PARALLEL_TOL`` off opposite within ``PARALLEL_TOL |tau|`` of the exact value,
+tens of times below any threshold delta). Force closure uses the convention of
 :mod:`dexgen.mechanics.hull`: the smallest facet distance must exceed ``FC_TOL * max_i |w_i|``,
 else epsilon is 0.
 """
@@ -66,8 +69,11 @@ COND_MAX_N = 1e4
 D_TOL = 1e-9
 #: Largest deviation (relative to ``max |w|``) of the input from an exact prism image.
 STRUCT_TOL = 1e-10
-#: Opposite normals: largest |tau_1 + tau_2| / |tau_1| for the prism-over-Q path.
-PARALLEL_TOL = 1e-9
+#: Opposite normals: largest |tau_1 + tau_2| / |tau_1| for the prism-over-Q path. Pairs found
+#: in a depth image on two parallel faces are opposite to ~1e-7 (rounding in the contact
+#: normals); below 1e-6 they take that path instead of qhull (~10 ms each) at an error of at
+#: most PARALLEL_TOL |tau| (~1e-9 here, against thresholds of ~1e-3).
+PARALLEL_TOL = 1e-6
 
 
 @cache
@@ -218,7 +224,10 @@ def _parallel_block(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     sides ``F + [-tau, tau]`` over the facets F of ``Q``; projected along ``tau`` these are the
     facets of the join of the two (skew) projected m-gons, ``conv(edge of one u the other)``.
     Returns eps, force_closure and ok (B,); grasps not in that structure (not opposite normals,
-    unequal torsions, m-gon planes not skew) have ok False.
+    unequal torsions, m-gon planes not skew) have ok False. Normals opposite only to within
+    ``PARALLEL_TOL`` (``|tau_1 + tau_2| <= PARALLEL_TOL |tau_1|``) are taken with
+    ``tau_2 = -tau_1``: that moves every vertex of piece 2, hence the wrench set (in Hausdorff
+    distance) and its epsilon, by at most ``PARALLEL_TOL |tau_1|``.
     """
     bsz, _, k, _ = w.shape
     m = k // 2
