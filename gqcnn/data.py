@@ -51,6 +51,8 @@ class Batch:
     labels: np.ndarray
     quality: np.ndarray
     targets: np.ndarray | None = None
+    #: (B,) int64 the rows' rendered views (``image_labels``), in batches drawn ``by_view``.
+    views: np.ndarray | None = None
 
 
 def soft_targets(quality: np.ndarray, quality_std: np.ndarray, collision_free: np.ndarray,
@@ -129,7 +131,7 @@ class ShardDataset:
     def __len__(self) -> int:
         return self.size
 
-    def _load(self, k: int) -> dict[str, np.ndarray]:
+    def _load(self, k: int, views: bool = False) -> dict[str, np.ndarray]:
         rows = self.rows[k]
         with h5py.File(self.files[k], "r") as f:
             im = f["depth_ims_tf_table"][()][rows, :, :, 0]
@@ -137,8 +139,11 @@ class ShardDataset:
             q = f["robust_ferrari_canny"][()][rows]
             cf = f["collision_free"][()][rows] > 0
             q_std = f["robust_ferrari_canny_std"][()][rows] if self.soft_samples else None
+            view = f["image_labels"][()][rows].astype(np.int64) if views else None
         label = is_positive(q, cf if self.require_cf else None, self.threshold)
         out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
+        if view is not None:
+            out["views"] = view
         if q_std is not None:
             out["targets"] = soft_targets(q, q_std, cf if self.require_cf else np.ones_like(cf),
                                           self.threshold, self.soft_samples)
@@ -152,9 +157,12 @@ class ShardDataset:
         return pos / self.size if self.size else float("nan")
 
     def batches(self, batch_size: int, rng: np.random.Generator | None = None,
-                drop_last: bool = False) -> Iterator[Batch]:
+                drop_last: bool = False, by_view: bool = False) -> Iterator[Batch]:
         """Batches over the split: shards in a random order (or in order without ``rng``), a
-        window of at most ``max_shards`` shards in memory, shuffled within it."""
+        window of at most ``max_shards`` shards in memory, shuffled within it. ``by_view``:
+        shuffled view by view instead (the rows of one rendered view side by side, the views
+        in a random order; a view splits only at a batch boundary), each batch with its
+        ``views``."""
         order = rng.permutation(len(self.files)) if rng is not None else range(len(self.files))
         order = [k for k in order if len(self.rows[k])]
         carry: dict[str, np.ndarray] | None = None
@@ -166,13 +174,18 @@ class ShardDataset:
                     ShardDataset.loaded_now += 1
                     ShardDataset.loaded_max = max(ShardDataset.loaded_max,
                                                   ShardDataset.loaded_now)
-                    parts.append(self._load(k))
+                    parts.append(self._load(k, by_view))
                 if carry is not None:
                     parts.append(carry)
                 data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
                 del parts
                 n = len(data["labels"])
                 perm = rng.permutation(n) if rng is not None else np.arange(n)
+                if by_view:  # the rows in a random order of their views
+                    _, view = np.unique(data["views"][perm], return_inverse=True)
+                    place = rng.permutation(view.max() + 1) if rng is not None else \
+                        np.arange(view.max() + 1)
+                    perm = perm[np.argsort(place[view], kind="stable")]
                 full = (n // batch_size) * batch_size
                 for s in range(0, full, batch_size):
                     idx = perm[s:s + batch_size]

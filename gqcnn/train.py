@@ -38,6 +38,7 @@ from dexgen.shards import dataset_meshes, read_manifest
 from .baseline import BASELINE_FILE, fit_baseline
 from .cpu import tune_cpu
 from .data import AugmentConfig, ShardDataset, augment, normalization
+from .losses import within_view_pair_loss
 from .model import GraspQualityModel, Normalization, build_model, network_inputs
 
 log = logging.getLogger(__name__)
@@ -79,6 +80,10 @@ class TrainConfig:
     #: The network sees each crop minus its grasp depth (``Normalization.relative``) instead of
     #: absolute depths; a fine-tuning run must match its starting model.
     relative_crops: bool = False
+    #: > 0: add this times the within-view pairwise ranking loss
+    #: (:func:`gqcnn.losses.within_view_pair_loss`) to the cross-entropy, on batches drawn
+    #: view by view (``ShardDataset.batches(by_view=True)``).
+    pairwise_weight: Annotated[float, Range(ge=0.0, le=1000.0)] = 0.0
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
     #: Train on only this many of the dataset's training objects (a seeded choice, nested across
@@ -232,7 +237,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         t0 = time.perf_counter()
         seen, loss_sum, correct = 0, 0.0, 0
         bar = progress_bar(per_epoch, f"epoch {epoch + 1}/{cfg.epochs}", "sample", leave=False)
-        for b in train_ds.batches(cfg.batch_size, rng, drop_last=True):
+        for b in train_ds.batches(cfg.batch_size, rng, drop_last=True,
+                                  by_view=cfg.pairwise_weight > 0):
             if seen >= per_epoch:
                 break
             b = augment(b, aug_rng, cfg.augment)
@@ -246,6 +252,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                                                    weight=weight)
             else:
                 loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
+            if cfg.pairwise_weight > 0:
+                loss = loss + cfg.pairwise_weight * within_view_pair_loss(
+                    logits.float(), y, torch.from_numpy(b.views))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
