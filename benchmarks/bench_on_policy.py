@@ -1,12 +1,13 @@
 """Benchmark: the cost of the on-policy rows (the image sampler's candidates, labelled on the
-mesh) by ``per_view`` and the sampler's ``max_clearance_tests``, beside the mesh-sampled rows
-alone, measured in one run on the same objects.
+mesh) by ``per_view``, ``views_per_pose``, the sampler's ``max_clearance_tests`` and
+``max_pairs`` and ``noise_window``, beside the mesh-sampled rows alone, measured in one run on
+the same objects.
 
     python -m benchmarks.bench_on_policy [--objects 12] [--meshes data/meshes/train]
 
 Each line: the seconds of the ``on_policy`` stage and of the rest of ``generate_unit`` on the
-first N objects (one process), and the rows made. The default dataset config uses per_view 10
-and max_clearance_tests 200.
+first N objects (one process), and the rows made. The last line is the default dataset's
+(configs/default.yaml).
 """
 
 from __future__ import annotations
@@ -18,7 +19,11 @@ from dexgen.config import with_overrides
 from dexgen.meshes import read_manifest
 from dexgen.unit import DatasetConfig, generate_unit
 
-VARIANTS = ((0, 2000), (5, 2000), (5, 300), (5, 200), (5, 100), (10, 2000), (10, 200))
+#: (per_view, views_per_pose, max_clearance_tests, max_pairs, noise_window)
+VARIANTS = ((0, 1, 2000, 100_000, False), (5, 1, 2000, 100_000, False),
+            (5, 1, 200, 100_000, False), (10, 1, 2000, 100_000, False),
+            (10, 1, 200, 100_000, False), (10, 3, 200, 100_000, False),
+            (10, 3, 200, 100_000, True), (10, 3, 200, 20_000, True))
 
 
 def main() -> None:
@@ -27,12 +32,13 @@ def main() -> None:
     ap.add_argument("--meshes", default="data/meshes/train")
     args = ap.parse_args()
     entries = read_manifest(args.meshes)[: args.objects]
-    print(f"{'per_view':>8} {'max_tests':>9} {'on-policy s':>11} {'other s':>8} {'rows':>6} "
-          f"{'image rows':>10}")
+    print(f"{'per_view':>8} {'views':>5} {'max_tests':>9} {'max_pairs':>9} {'window':>6} "
+          f"{'on-policy s':>11} {'other s':>8} {'rows':>6} {'image rows':>10}")
     base_rows = None
-    for per_view, tests in VARIANTS:
+    for per_view, views, tests, pairs, window in VARIANTS:
         cfg = with_overrides(DatasetConfig(), {"on_policy": {
-            "per_view": per_view, "sampler": {"max_clearance_tests": tests}}})
+            "per_view": per_view, "views_per_pose": views, "noise_window": window,
+            "sampler": {"max_clearance_tests": tests, "max_pairs": pairs}}})
         on, rest, rows = 0.0, 0.0, 0
         for i, e in enumerate(entries):
             t0 = time.perf_counter()
@@ -42,8 +48,8 @@ def main() -> None:
             rest += total - unit.timings["on_policy"]
             rows += len(unit)
         base_rows = rows if base_rows is None else base_rows
-        print(f"{per_view:>8} {tests:>9} {on:>11.2f} {rest:>8.2f} {rows:>6} "
-              f"{rows - base_rows:>10}")
+        print(f"{per_view:>8} {views:>5} {tests:>9} {pairs:>9} {str(window):>6} {on:>11.2f} "
+              f"{rest:>8.2f} {rows:>6} {rows - base_rows:>10}")
 
 
 if __name__ == "__main__":

@@ -11,8 +11,9 @@ crop from the same inpainted image, in the dataset's fields (``grasp_source`` = 
 mesh-sampled rows have 0). ``per_view`` sets how many candidates a view draws (about 70 % of
 them fit and become rows, beside ~10 mesh-sampled rows per view by default) on the first
 ``views_per_pose`` views of each stable pose; ``per_view`` 0 turns them off. Cost: ~10 ms per row
-on one core (robust epsilon, the approach sweep, the sampler's clearance), ~40 ms per view for
-the sensor model.
+on one core (robust epsilon, the approach sweep, the sampler's clearance), ~20 ms per view for
+the sensor model over the whole 640 x 480 image (``noise_window``: over the object's window
+only, the rest of the view clean; a fifth less on-policy time, README "Session 11").
 """
 
 from __future__ import annotations
@@ -81,9 +82,10 @@ def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
                 rng: np.random.Generator, cfg: OnPolicyConfig,
                 projection: ProjectionConfig) -> np.ndarray:
     """The clean render depth (H, W) m with object mask (H, W) bool as the sampler sees it:
-    through ``cfg.noise`` everywhere, or with ``cfg.noise_window`` only inside the window
-    (H, W bool, :func:`object_window`) that holds every crop a candidate can have (its centre
-    lies on the mask), the clean render outside."""
+    through ``cfg.noise`` everywhere, or with ``cfg.noise_window`` only inside the rectangle
+    of :func:`object_window`, which holds every crop a candidate can have (its centre lies on
+    the mask; 2 px of slack cover a metric crop widened by the noise), the clean render
+    outside."""
     window = object_window(depth, mask, intrinsics, projection) if cfg.noise_window else None
     if window is None:
         return cfg.noise.apply(depth, intrinsics, rng)
