@@ -72,7 +72,7 @@ def judge(audit_dir: str | Path, variants: dict[str, dict]) -> dict[str, dict]:
     label variant, given as overrides of the audited dataset's label config, e.g.
     ``{"clearance 1 mm": {"collision": {"clearance": 0.001}}}``."""
     objects, report = read_audit(audit_dir)
-    cfg, natural = audit_source(report["source"])
+    cfg, natural = audit_source(report["source"], report.get("dataset_config"))
     natural = report["strict"]["natural_positive_rate"] if natural is None else natural
     stable, strict = strict_outcomes(objects)
     stored = np.array([t["label"] for o in objects for t in o["trials"]], bool)

@@ -25,14 +25,14 @@ import logging
 import math
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated
 
 import numpy as np
 
 from .collision import approach_clear, approach_frames
-from .config import AT_LEAST_ONE, NON_NEGATIVE, Range
+from .config import AT_LEAST_ONE, NON_NEGATIVE, Range, load_config
 from .files import output_dir, read_json
 from .labels import is_positive
 from .meshes import MeshEntry
@@ -41,7 +41,8 @@ from .physics import PhysicsConfig, PhysicsScene, require_physics
 from .robust import perturb_poses
 from .stats import wilson_interval
 from .transforms import invert, rotate_vectors, transform_points
-from .unit import DatasetConfig, dataset_config, unit_labels, unit_seed
+from .unit import DatasetConfig, unit_labels, unit_seed
+from .unit import dataset_config as dataset_config_of
 from .workers import process_pool
 
 log = logging.getLogger(__name__)
@@ -251,27 +252,36 @@ def perturbed_summary(stable: list[dict], label: np.ndarray, eps: np.ndarray) ->
     return out
 
 
-def audit_source(source: str | Path) -> tuple[DatasetConfig, float | None]:
+def audit_source(source: str | Path, dataset_config: str | Path | None = None
+                 ) -> tuple[DatasetConfig, float | None]:
     """The dataset config of a dataset folder (its manifest's, and its positive rate) or of a
-    mesh folder (the defaults on those meshes, natural rate None: from the audited objects)."""
+    mesh folder (``dataset_config``'s, a YAML file as ``dexgen generate`` takes, or the defaults,
+    on those meshes; natural rate None: from the audited objects)."""
     path = Path(source) / "manifest.json"
     manifest = read_json(path, "manifest", "give a dataset folder or a mesh folder")
     kind = manifest.get("kind")
     if kind == "dexgen-dataset":
-        return dataset_config(manifest, str(path)), float(manifest["positive_rate"])
+        if dataset_config is not None:
+            raise ValueError(f"{source}: a dataset is audited with its own config (its "
+                             "manifest's); a dataset config is for a mesh folder")
+        return dataset_config_of(manifest, str(path)), float(manifest["positive_rate"])
     if kind == "dexgen-meshes":
-        return DatasetConfig(meshes_dir=str(source)), None
+        cfg = DatasetConfig() if dataset_config is None else load_config(DatasetConfig,
+                                                                         dataset_config)
+        return replace(cfg, meshes_dir=str(source)), None
     raise ValueError(f"{path}: neither a dataset nor a mesh folder (kind {kind!r})")
 
 
 def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | None = None,
-                  workers: int = 1, pictures: bool = True) -> dict:
-    """Run the audit of a dataset or mesh folder; writes and returns the report."""
+                  workers: int = 1, pictures: bool = True,
+                  dataset_config: str | Path | None = None) -> dict:
+    """Run the audit of a dataset or mesh folder (labelled as ``dataset_config`` labels, see
+    :func:`audit_source`); writes and returns the report."""
     from .progress import progress_bar
 
     require_physics()
     audit = audit or AuditConfig()
-    cfg, natural = audit_source(source)
+    cfg, natural = audit_source(source, dataset_config)
     entries = read_meshes(cfg.meshes_dir)
     if cfg.max_objects:
         entries = entries[:cfg.max_objects]
@@ -296,7 +306,8 @@ def physics_check(source: str | Path, out_dir: str | Path, audit: AuditConfig | 
     report = summarize(results, cfg.labels.threshold, audit.physics.unstable_deg, natural)
     from .config import to_dict
 
-    report.update({"source": str(source), "meshes": cfg.meshes_dir, "wall_seconds": wall,
+    report.update({"source": str(source), "dataset_config": None if dataset_config is None
+                   else str(dataset_config), "meshes": cfg.meshes_dir, "wall_seconds": wall,
                    "workers": workers, "trials_per_second": report["trials"] / wall if wall
                    else float("nan"), "config": to_dict(audit)})
     from .files import write_json

@@ -20,7 +20,8 @@ def run(args: argparse.Namespace) -> int:
         physics = {k: v for k, v in (("grip_force", args.grip_force),
                                      ("protocol", args.protocol)) if v is not None}
         audit = with_overrides(audit, {**over, "physics": physics})
-        report = physics_check(args.source, args.out, audit, args.workers)
+        report = physics_check(args.source, args.out, audit, args.workers,
+                               dataset_config=args.dataset_config)
     except (ConfigError, FileNotFoundError, ValueError, ImportError) as exc:
         return fail("dexgen", str(exc))
     a = report["strict"]
@@ -38,6 +39,9 @@ def register(sub) -> None:
     pc.add_argument("--out", required=True, help="report folder")
     pc.add_argument("--config", default=None, help="YAML audit config (dexgen.physics_check."
                     "AuditConfig: objects, grasps, seed, physics)")
+    pc.add_argument("--dataset-config", default=None, help="for a mesh folder: label it as this "
+                    "dataset config (YAML, as dexgen generate takes, e.g. configs/default.yaml) "
+                    "does; default the built-in defaults")
     pc.add_argument("--objects", type=int, default=None, help="objects to audit (default 20)")
     pc.add_argument("--grasps", type=int, default=None, help="grasps per object (default 25)")
     pc.add_argument("--seed", type=SEED, default=None)
