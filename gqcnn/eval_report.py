@@ -46,6 +46,12 @@ def markdown(report: dict) -> str:
                          f"{e['physics_unstable']} |")
     if "ranking" in report:
         lines += [""] + ranking_markdown(report["ranking"])
+    if "ranking_physics" in report:
+        lines += ["", "The same ranking against MuJoCo (a random subset of up to "
+                  f"{report['physics_candidates']} candidates per image executed, strict; images "
+                  "on poses that do not stand left out; `analytic`: the analytic ground truth's "
+                  "own order, successes first, then robust epsilon):", ""]
+        lines += ranking_markdown(report["ranking_physics"])
     lines += ["", "| object | trials | " + " | ".join(POLICIES) + " |",
               "|---|---|" + "---|" * len(POLICIES)]
     for obj, o in sorted(report["objects"].items()):
@@ -96,6 +102,7 @@ def summarize(trials: list[dict], cfg, threshold: float) -> dict:
             o[p] += int(bool(t[p].get("success")))
     return {"trials_run": n, "seed": cfg.seed, "threshold": threshold, "noise": cfg.noise.kind,
             "ground_truth": cfg.ground_truth, "robust_samples": cfg.robust_samples,
+            "physics_candidates": cfg.physics_candidates,
             "graspable_trials": len(fit), "policies": policies, "objects": objects}
 
 

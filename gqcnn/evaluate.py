@@ -94,6 +94,11 @@ class EvalConfig:
     #: physical one first with "physics".
     ground_truth: str = "analytic"
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    #: With a physical ground truth: also execute up to this many of each trial's first-round
+    #: candidates (a seeded random subset) in MuJoCo and rank them against what holds
+    #: (``report["ranking_physics"]``: the GQ-CNN, the logistic baseline and the analytic ground
+    #: truth itself as scores; images whose pose does not stand are left out). 0: none.
+    physics_candidates: Annotated[int, Range(ge=0, le=100_000)] = 0
     #: The setup (a shipped name or a file, :mod:`dexgen.setups`) whose camera takes the trial
     #: images and whose gripper the ground truth and the sampler use; None: the model's own.
     #: Its values replace the state's camera, the sensor constants and the labels' gripper.
@@ -102,6 +107,8 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if self.physics_candidates and self.ground_truth == "analytic":
+            raise ValueError("physics_candidates needs ground_truth physics or both")
         if self.ground_truth not in GROUND_TRUTHS:
             raise ValueError(f"ground_truth must be one of {GROUND_TRUTHS}, got "
                              f"{self.ground_truth!r}")
@@ -143,6 +150,24 @@ class TrialBench:
         return sample_antipodal(obj.mesh, rng, self.labels.gripper.max_width,
                                 self.labels.antipodal, obj.caster)
 
+    def physical_candidates(self, state, X_C: np.ndarray, seed: np.random.SeedSequence,
+                            ranked: dict[str, np.ndarray], quality: np.ndarray
+                            ) -> dict[str, np.ndarray]:
+        """Up to ``physics_candidates`` of the n candidates X_C (n, 4, 4), a random subset
+        from ``seed``, executed in MuJoCo: their strict outcomes and scores (the GQ-CNN's, the
+        logistic baseline's, the analytic ground truth's ``quality`` (n,)); None each when the
+        pose does not stand."""
+        n = len(X_C)
+        idx = np.sort(np.random.default_rng(seed).choice(
+            n, min(self.cfg.physics_candidates, n), replace=False))
+        scene, X_OW = self.scene(state.object_index), invert(state.X_WO)
+        results = [scene.trial(state.X_WO, X_OW @ state.X_WC @ X_C[i], state.mu) for i in idx]
+        if results and results[0].unstable:  # the image is left out of this ranking
+            return dict.fromkeys(PHYSICS_RANKED)
+        return {"physics_success": np.array([r.strict for r in results], bool),
+                "physics_gqcnn": ranked["gqcnn"][idx], "physics_logistic": ranked["logistic"][idx],
+                "physics_analytic": quality[idx]}
+
     def run(self, t: int) -> tuple[dict, dict[str, np.ndarray], tuple | None]:
         """Trial ``t`` from its own random streams: (its report row, the first round's
         candidates' ground truth and scores for the ranking, (image, plan) for the gallery
@@ -170,7 +195,8 @@ class TrialBench:
         t_cand = t_fill + time.perf_counter() - t0
         n = len(cands)
         row["candidates"] = n
-        ranked = {"success": np.zeros(0), "gqcnn": np.zeros(0), "logistic": np.zeros(0)}
+        ranked = dict.fromkeys(RANKED + (PHYSICS_RANKED if cfg.physics_candidates else ()),
+                               np.zeros(0))
         if n:
             X_C = cands.poses(intr)
             truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_C, r_gt,
@@ -197,6 +223,9 @@ class TrialBench:
             q_gq = policy.score(filled, cands, intr)[0]  # the GQ-CNN on the same candidates
             ranked = {"success": np.asarray(succ_all), "gqcnn": np.asarray(q_gq),
                       "logistic": np.asarray(q_lr)}
+            if cfg.physics_candidates:
+                ranked.update(self.physical_candidates(
+                    state, X_C, ss.spawn(1)[0], ranked, quality))
         else:
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
@@ -226,6 +255,11 @@ class TrialBench:
             labels)
         return row, ranked, ((image, plan) if t < GALLERY else None)
 
+
+#: Per trial, the first round's candidates: ground truth and scores (:func:`ranking_metrics`),
+#: and with ``physics_candidates`` the executed subset's outcomes and scores.
+RANKED = ("success", "gqcnn", "logistic")
+PHYSICS_RANKED = ("physics_success", "physics_gqcnn", "physics_logistic", "physics_analytic")
 
 #: Trials drawn in the report's gallery (the first ones).
 GALLERY = 12
@@ -282,7 +316,8 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     bench = TrialBench(model_dir, meshes_dir, cfg)  # loads and checks everything up front
     labels = bench.labels
     trials, gallery = [], []
-    ranked: dict[str, list[np.ndarray]] = {"success": [], "gqcnn": [], "logistic": []}
+    ranked: dict[str, list[np.ndarray]] = {k: [] for k in RANKED + (
+        PHYSICS_RANKED if cfg.physics_candidates else ())}
     bar = progress_bar(cfg.trials, "trials", "trial")
     pool = None
     if workers > 1:
@@ -294,7 +329,8 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
         for row, cands, picture in results:
             trials.append(row)
             for key in ranked:
-                ranked[key].append(cands[key])
+                if cands[key] is not None:  # None: left out (a pose that does not stand)
+                    ranked[key].append(cands[key])
             if picture is not None:
                 gallery.append((picture[0], picture[1], row))
             bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn']['success'] for r in trials]):.0%}")
@@ -307,6 +343,10 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report = summarize(trials, cfg, labels.threshold)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
+    if cfg.physics_candidates:
+        report["ranking_physics"] = ranking_metrics(
+            ranked["physics_success"], {k: ranked[f"physics_{k}"] for k in (
+                "gqcnn", "logistic", "analytic")}, cfg.seed)
     out.mkdir(parents=True, exist_ok=True)
     report["model"], report["meshes"] = str(model_dir), str(meshes_dir)
     report["near_duplicates"] = near_duplicates

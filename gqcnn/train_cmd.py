@@ -68,6 +68,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         overrides = {k: v for k, v in (("trials", args.trials), ("seed", args.seed),
                                        ("ground_truth", args.ground_truth),
                                        ("robust_samples", args.robust_samples),
+                                       ("physics_candidates", args.physics_candidates),
                                        ("setup", args.setup)) if v is not None}
         if args.noise is not None:
             overrides["noise"] = {"kind": args.noise}
@@ -124,6 +125,10 @@ def register(sub) -> None:
     e.add_argument("--robust-samples", type=int_in(0, 10_000), default=None, metavar="N",
                    help="robust-epsilon samples of the ground truth (default: the config's, 0 = "
                         "the labels' own, 25)")
+    e.add_argument("--physics-candidates", type=int_in(0, 100_000), default=None, metavar="K",
+                   help="with --ground-truth physics|both: also execute up to K first-round "
+                        "candidates per trial in MuJoCo and rank them against what holds "
+                        "(default: the config's, 0)")
     e.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
                    help="take the trial images with this setup's camera and judge them with "
                         "its gripper (a shipped name or a file; default: the model's setup)")

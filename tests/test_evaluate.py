@@ -116,9 +116,18 @@ def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
     from dexgen.procedural import generate_meshes
 
     generate_meshes(tmp_path / "heldout", 2, seed=9, family="convex")
-    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3, ground_truth="both"),
+    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3, ground_truth="both",
+                                         physics_candidates=4),
                               policy=PolicyConfig(num_gmm_samples=20, num_iters=1))
     r = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "ev", cfg)
+    # up to 4 first-round candidates per image executed and ranked against what holds
+    rp = r["ranking_physics"]
+    assert set(rp["scores"]) == {"gqcnn", "logistic", "analytic"}
+    assert rp["images"] <= 3 and rp["candidates"] <= 4 * rp["images"]
+    assert rp["oracle_top1_success"] >= rp["scores"]["gqcnn"]["top1_success"]
+    assert "ranking against MuJoCo" in (tmp_path / "ev" / "report.md").read_text()
+    with pytest.raises(ValueError, match="physics_candidates needs"):
+        EvalConfig(physics_candidates=4)
     trials = json.loads((tmp_path / "ev" / "report.json").read_text())["trials"]
     for name, e in r["policies"].items():
         phys = [t[name]["physics_success"] for t in trials]
