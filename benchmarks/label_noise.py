@@ -10,6 +10,10 @@ predictor that knew each row's expected epsilon (the stored q, collisions known)
 against the redrawn labels: the mean within-image ROC AUC and the overall AUC it reaches are
 the ceilings that label noise alone leaves (an estimate: the stored q stands for the
 expectation).
+
+``--against OTHER`` compares the labels with another dataset made of the same rows under other
+label settings (e.g. ``labels: {outcome_friction: mean}``, the image-sampled rows labelled at the
+labels' mean friction instead of each state's): the share of rows whose label differs.
 """
 
 from __future__ import annotations
@@ -26,22 +30,30 @@ from dexgen.on_policy import row_robust_samples
 from dexgen.shards import read_manifest, verify_shard
 
 FIELDS = ("robust_ferrari_canny", "robust_ferrari_canny_std", "collision_free", "image_labels",
-          "grasp_source")
+          "grasp_source", "hand_poses")
+
+
+def read_rows(dataset: str) -> tuple[dict, dict[str, np.ndarray]]:
+    """The manifest and the columns of :data:`FIELDS` of every shard (verified)."""
+    manifest = read_manifest(Path(dataset))
+    cols: dict[str, list] = {k: [] for k in FIELDS}
+    for shard in manifest["shards"]:
+        with h5py.File(verify_shard(Path(dataset), shard), "r") as f:
+            for k in FIELDS:
+                cols[k].append(f[k][()])
+    return manifest, {k: np.concatenate(v) for k, v in cols.items()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default="data/datasets/default")
     ap.add_argument("--source", type=int, default=1, help="grasp source (0 mesh, 1 image)")
+    ap.add_argument("--against", help="another dataset of the same rows: compare the labels")
     args = ap.parse_args()
-    manifest = read_manifest(Path(args.dataset))
+    manifest, r = read_rows(args.dataset)
     labels = dataset_labels(manifest, f"{args.dataset}/manifest.json")
-    cols: dict[str, list] = {k: [] for k in FIELDS}
-    for shard in manifest["shards"]:
-        with h5py.File(verify_shard(Path(args.dataset), shard), "r") as f:
-            for k in FIELDS:
-                cols[k].append(f[k][()])
-    r = {k: np.concatenate(v) for k, v in cols.items()}
+    if args.against:
+        compare(r, labels.threshold, args.against, args.source)
     sel = r["grasp_source"] == args.source
     q, s = r["robust_ferrari_canny"][sel].astype(float), r["robust_ferrari_canny_std"][sel]
     free, image = r["collision_free"][sel] > 0, r["image_labels"][sel]
@@ -58,6 +70,21 @@ def main() -> None:
         print(f"labels of {samples} samples: {np.mean(redrawn != stored):.1%} differ from the "
               f"stored ones; a perfect predictor's mean within-image AUC {np.mean(aucs):.3f} "
               f"({len(aucs)} images), overall AUC {roc_auc_score(redrawn, score):.3f}")
+
+
+def compare(r: dict[str, np.ndarray], threshold: float, other: str, source: int) -> None:
+    """Print the share of rows of ``source`` whose label differs in dataset ``other``."""
+    manifest, o = read_rows(other)
+    if len(o["hand_poses"]) != len(r["hand_poses"]) or not np.array_equal(o["hand_poses"],
+                                                                          r["hand_poses"]):
+        raise SystemExit(f"{other}: not the same rows (grasps) as the dataset compared")
+    t = dataset_labels(manifest, f"{other}/manifest.json").threshold
+    sel = r["grasp_source"] == source
+    a = (r["robust_ferrari_canny"] > threshold) & (r["collision_free"] > 0)
+    b = (o["robust_ferrari_canny"] > t) & (o["collision_free"] > 0)
+    print(f"against {other}: {np.mean(a[sel] != b[sel]):.1%} of the {sel.sum()} rows of grasp "
+          f"source {source} have another label ({a[sel].mean():.1%} vs {b[sel].mean():.1%} "
+          f"positive); of the others {np.mean(a[~sel] != b[~sel]):.1%}")
 
 
 if __name__ == "__main__":

@@ -15,9 +15,10 @@ Two callers, one set of parts:
   friction, so one label serves every state), table-parallel and collision filters per stable
   pose (any of the approach directions clear);
 * :func:`grasp_outcomes` — the evaluation (and any later ground truth beside it): given 6-DoF
-  grasps ``X_WG`` on the object at ``X_WO`` and the state's friction, robust epsilon, the approach
-  along each grasp's own z and success; :func:`graspable` asks it whether any mesh-sampled grasp,
-  executed top-down from the camera, succeeds (the reference for an image planner's "no grasp").
+  grasps ``X_WG`` on the object at ``X_WO`` and the state's friction (or the labels' own,
+  ``outcome_friction: mean``), robust epsilon, the approach along each grasp's own z and
+  success; :func:`graspable` asks it whether any mesh-sampled grasp, executed top-down from the
+  camera, succeeds (the reference for an image planner's "no grasp").
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ from .transforms import invert
 log = logging.getLogger(__name__)
 
 
+OUTCOME_FRICTIONS = ("state", "mean")
+
+
 @dataclass(frozen=True)
 class LabelConfig:
     """Everything that makes a grasp label."""
@@ -55,6 +59,16 @@ class LabelConfig:
     friction: Annotated[float, NON_NEGATIVE] = 0.5
     #: A grasp is positive when its robust epsilon exceeds this (and it is collision-free).
     threshold: Annotated[float, NON_NEGATIVE] = 0.002
+    #: The friction :func:`grasp_outcomes` (the evaluation's ground truth and the image-sampled
+    #: datapoints) takes robust epsilon at: "state", the state's own mu (perturbed by the robust
+    #: sigma), or "mean", ``friction`` as the mesh-sampled labels do (robust over the state
+    #: sampler's spread, so the label does not hang on a friction no image shows).
+    outcome_friction: str = "state"
+
+    def __post_init__(self) -> None:
+        if self.outcome_friction not in OUTCOME_FRICTIONS:
+            raise ValueError(f"outcome_friction must be one of {OUTCOME_FRICTIONS}, got "
+                             f"{self.outcome_friction!r}")
 
 
 def is_positive(robust_eps: np.ndarray, collision_free: np.ndarray | None,
@@ -150,10 +164,12 @@ class GraspOutcomes:
 def grasp_outcomes(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarray,
                    rng: np.random.Generator, cfg: LabelConfig) -> GraspOutcomes:
     """What happens to grasps X_WG (n, 4, 4) (x_G closing, z_G approach) on ``obj`` at X_WO
-    (4, 4) with friction ``mu``: robust epsilon at ``mu``, the approach of
-    ``cfg.collision.approach_dist`` along each z_G clear, and :func:`is_positive`."""
+    (4, 4) with the state's friction ``mu``: robust epsilon at ``mu`` (at ``cfg.friction`` when
+    ``cfg.outcome_friction`` is "mean"), the approach of ``cfg.collision.approach_dist`` along
+    each z_G clear, and :func:`is_positive`."""
     X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
     X_OG = invert(X_WO)[None] @ X_WG
+    mu = mu if cfg.outcome_friction == "state" else cfg.friction
     labels = robust_epsilon(obj.caster, X_OG[:, :3, 3], X_OG[:, :3, 0], mu,
                             cfg.gripper.max_width, rng, cfg.robust)
     collider = obj.collider(X_WO, cfg.gripper, cfg.collision.clearance)

@@ -214,3 +214,24 @@ def test_top_down_grasps_are_the_planners_frames():
     assert np.all(cos >= math.cos(math.radians(30.0)) - 1e-12)
     p_W = (X_WO[:3, :3] @ centers[keep].T).T + X_WO[:3, 3]
     np.testing.assert_allclose(X_WG[:, :3, 3], p_W, atol=1e-12)
+
+
+def test_outcome_friction_state_or_mean():
+    """"state" takes robust epsilon at the state's friction, "mean" at the labels' own (the
+    mesh-sampled labels' rule): then the state's friction changes nothing."""
+    box = trimesh.creation.box((0.03, 0.08, 0.04))
+    X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])
+    X = np.stack([_grasp_frame([0, 0, 0.025], [1, 0, 0]),
+                  _grasp_frame([0.004, 0, 0.02], [1, 0, 0])])
+    obj = GraspObject(box)
+
+    def eps(mu, cfg):
+        return grasp_outcomes(obj, X_WO, mu, X, np.random.default_rng(3), cfg).robust_epsilon
+
+    state, mean = LabelConfig(), LabelConfig(outcome_friction="mean")
+    assert state.outcome_friction == "state"  # the default, as before
+    assert np.all(eps(0.3, state) < eps(0.7, state))  # torsion 2/3 mu r grows with mu
+    assert np.array_equal(eps(0.3, mean), eps(0.7, mean))
+    assert np.array_equal(eps(0.3, mean), eps(mean.friction, state))
+    with pytest.raises(ValueError, match="outcome_friction"):
+        LabelConfig(outcome_friction="trial")
