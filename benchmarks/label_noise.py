@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
-from dexgen.labels import dataset_labels
+from dexgen.labels import dataset_labels, is_positive
 from dexgen.on_policy import row_robust_samples
 from dexgen.shards import read_manifest, verify_shard
 
@@ -57,7 +57,7 @@ def main() -> None:
     sel = r["grasp_source"] == args.source
     q, s = r["robust_ferrari_canny"][sel].astype(float), r["robust_ferrari_canny_std"][sel]
     free, image = r["collision_free"][sel] > 0, r["image_labels"][sel]
-    stored = (q > labels.threshold) & free
+    stored = is_positive(q, free, labels.threshold)
     score = np.where(free, q, -1.0)
     rng = np.random.default_rng(0)
     n = row_robust_samples(manifest, args.source, f"{args.dataset}/manifest.json")
@@ -80,8 +80,8 @@ def compare(r: dict[str, np.ndarray], threshold: float, other: str, source: int)
         raise SystemExit(f"{other}: not the same rows (grasps) as the dataset compared")
     t = dataset_labels(manifest, f"{other}/manifest.json").threshold
     sel = r["grasp_source"] == source
-    a = (r["robust_ferrari_canny"] > threshold) & (r["collision_free"] > 0)
-    b = (o["robust_ferrari_canny"] > t) & (o["collision_free"] > 0)
+    a = is_positive(r["robust_ferrari_canny"], r["collision_free"], threshold)
+    b = is_positive(o["robust_ferrari_canny"], o["collision_free"], t)
     print(f"against {other}: {np.mean(a[sel] != b[sel]):.1%} of the {sel.sum()} rows of grasp "
           f"source {source} have another label ({a[sel].mean():.1%} vs {b[sel].mean():.1%} "
           f"positive); of the others {np.mean(a[~sel] != b[~sel]):.1%}")
