@@ -24,16 +24,16 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from dexgen.meshes import load_entry_mesh, read_manifest
-from dexgen.physics import PhysicsConfig, PhysicsScene
-from dexgen.physics_check import CACHE, AuditConfig, physics_check
+from dexgen.physics import PhysicsConfig, mesh_folder_scene
+from dexgen.physics_check import AuditConfig, physics_check
 from dexgen.procedural import generate_meshes
 
 
 def _trials_job(args) -> list[bool]:
     mesh_dir, entry, trials, cfg = args
     with threadpool_limits(1):
-        scene = PhysicsScene(load_entry_mesh(mesh_dir, entry), cfg=cfg,
-                             cache_dir=Path(mesh_dir) / CACHE, key=entry.sha256)
+        scene = mesh_folder_scene(mesh_dir, load_entry_mesh(mesh_dir, entry), entry.sha256,
+                                  cfg=cfg)
         return [scene.trial(np.array(t["X_WO"]), np.array(t["X_OG"]), t["mu"]).held
                 for t in trials]
 

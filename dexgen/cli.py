@@ -213,6 +213,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
              f"positives {manifest['positives']} ({manifest['positive_rate']:.1%}), split "
              f"{len(manifest['split']['train'])} train / "
              f"{len(manifest['split']['validation'])} validation objects",
+             *_physics_line(manifest),
              f"{'object':<34}{'split':<12}{'grasps':>7}{'points':>8}{'positive':>10}"]
     for o in manifest["objects"]:
         rate = o["positives"] / o["datapoints"] if o["datapoints"] else float("nan")
@@ -284,6 +285,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
                              "hand_poses"][pick, HAND_POSE["depth"]]), title, args.out)
     sys.stderr.write(f"wrote {args.out}\n")
     return 0
+
+
+def _physics_line(manifest: dict) -> list[str]:
+    """The physical labels' line of ``dexgen inspect`` (none without them)."""
+    c = manifest.get("physics")
+    if not c:
+        return []
+    rate = c["physics_held"] / c["physics_executed"] if c["physics_executed"] else float("nan")
+    return [f"physical labels (MuJoCo): {c['physics_executed']} image-sampled rows executed, "
+            f"{c['physics_held']} held ({rate:.1%})"]
 
 
 def _fail(message: str) -> int:

@@ -14,6 +14,15 @@ them fit and become rows, beside ~10 mesh-sampled rows per view by default) on t
 on one core (robust epsilon, the approach sweep, the sampler's clearance), ~20 ms per view for
 the sensor model over the whole 640 x 480 image (``noise_window``: over the object's window
 only, the rest of the view clean; a fifth less on-policy time, README "Session 11").
+
+Physical labels (``physics``, off by default; extra [physics]): each image-sampled row is also
+executed in MuJoCo in its own state (:meth:`dexgen.physics.PhysicsScene.trial`: the object
+settled in its pose at the view's friction, the grasp approached along its z, closed, lifted and
+shaken) and its strict outcome stored in ``physics_success`` (1 held with nothing touched on
+the way in, 0 not; :data:`NOT_EXECUTED` where the pose does not stand in MuJoCo, and on the
+mesh-sampled rows), with the pose's settling rotation in ``physics_settle_deg``. ~0.12 CPU-s a
+row (CoACD decompositions cached next to the meshes, by mesh hash): a recipe of its own
+(configs/physics_labels.yaml), not ``make dataset``.
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ from .image_sampler.sampling import SamplerConfig, sample_antipodal_filled
 from .labels import LabelConfig, dataset_labels, grasp_outcomes, with_robust_samples
 from .noise import ImageNoiseConfig
 from .objects import GraspObject
+from .physics_model import PhysicsConfig
 from .project import ProjectionConfig, crop_margin_px, grasp_crops
 from .shards import datapoint_rows
 from .state import State
@@ -38,6 +48,11 @@ from .state import State
 #: The field that tells the two kinds of rows apart (only in datasets with on-policy rows).
 SOURCE_FIELD = "grasp_source"
 MESH_SAMPLED, IMAGE_SAMPLED = 0, 1
+#: The physical labels' fields (only in datasets made with ``on_policy.physics``).
+PHYSICS_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
+    "physics_success": ((), "uint8"), "physics_settle_deg": ((), "float32")}
+#: ``physics_success`` of a row no trial was run for.
+NOT_EXECUTED = 255
 
 
 @dataclass(frozen=True)
@@ -61,6 +76,15 @@ class OnPolicyConfig:
     #: and the half diagonal of a crop around it), the clean render elsewhere: the same crops
     #: and candidates in distribution at a fraction of the sensor model's cost.
     noise_window: bool = False
+    #: Execute every image-sampled row in MuJoCo with these settings and store its outcome
+    #: (the module docstring); None (the default): no physical labels.
+    physics: PhysicsConfig | None = None
+
+    def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
+        """The shard fields these rows add to :data:`dexgen.shards.FIELDS`."""
+        if not self.per_view:
+            return {}
+        return {SOURCE_FIELD: ((), "uint8"), **(PHYSICS_FIELDS if self.physics else {})}
 
     def __post_init__(self) -> None:
         if self.per_view < 0 or self.views_per_pose < 0:
@@ -76,6 +100,43 @@ def row_robust_samples(manifest: dict, source: int | None,
     own = dataset_labels(manifest, where).robust.num_samples
     on_policy = (manifest.get("config") or {}).get("on_policy", {}).get("robust_samples", 0)
     return on_policy if source == IMAGE_SAMPLED and on_policy else own
+
+
+#: The manifest's counts of physical labels (per object, and in total under "physics").
+PHYSICS_COUNTS = ("physics_executed", "physics_held")
+
+
+def physics_counts(fields: dict[str, np.ndarray]) -> dict[str, int]:
+    """The rows of ``fields`` (a unit's arrays) executed in MuJoCo and those held; {} for a
+    dataset without physical labels."""
+    if "physics_success" not in fields:
+        return {}
+    ps = fields["physics_success"]
+    return dict(zip(PHYSICS_COUNTS, (int(np.sum(ps != NOT_EXECUTED)), int(np.sum(ps == 1)))))
+
+
+def mesh_sampled_extras(n: int, cfg: OnPolicyConfig) -> dict[str, np.ndarray]:
+    """The fields of :meth:`OnPolicyConfig.fields` for n mesh-sampled rows (no trial run)."""
+    out = {SOURCE_FIELD: np.full(n, MESH_SAMPLED)} if cfg.per_view else {}
+    if cfg.per_view and cfg.physics:
+        out["physics_success"] = np.full(n, NOT_EXECUTED)
+        out["physics_settle_deg"] = np.full(n, np.nan)
+    return out
+
+
+def physical_labels(scene, X_WO: np.ndarray, X_WG: np.ndarray, mu: float
+                    ) -> dict[str, np.ndarray]:
+    """The physical-label fields of grasps X_WG (n, 4, 4; x_G closing, z_G approach) on the
+    object of ``scene`` (a :class:`dexgen.physics.PhysicsScene`) released at X_WO (4, 4) with
+    friction ``mu``: ``physics_success`` (n,) (:data:`NOT_EXECUTED` each when the pose turns
+    more than the scene's ``unstable_deg`` while settling) and ``physics_settle_deg`` (n,)."""
+    n = len(X_WG)
+    settle_deg = scene.settle(X_WO, mu)[1]
+    success = np.full(n, NOT_EXECUTED, dtype=np.uint8)
+    if settle_deg <= scene.cfg.unstable_deg:
+        X_OW = np.linalg.inv(np.asarray(X_WO, dtype=np.float64))
+        success[:] = [scene.trial(X_WO, X_OW @ X, mu).strict for X in X_WG]
+    return {"physics_success": success, "physics_settle_deg": np.full(n, settle_deg)}
 
 
 def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
@@ -116,9 +177,10 @@ def object_window(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
 def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
                     pose_label: int, image_label: int, rng: np.random.Generator,
                     cfg: OnPolicyConfig, labels: LabelConfig,
-                    projection: ProjectionConfig) -> dict[str, np.ndarray]:
+                    projection: ProjectionConfig, scene=None) -> dict[str, np.ndarray]:
     """The image-sampled datapoints of one clean rendered view (depth (H, W), mask (H, W)) of
-    ``obj`` in ``state``: a dict of the dataset's fields (n rows each; n may be 0)."""
+    ``obj`` in ``state``: a dict of the dataset's fields (n rows each; n may be 0); with
+    ``cfg.physics``, ``scene`` is the object's :class:`dexgen.physics.PhysicsScene`."""
     intr = state.intrinsics
     sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
                                   gripper=labels.gripper)
@@ -131,7 +193,8 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
         return {}
     X_CG = cands.poses(intr)
     labels = with_robust_samples(labels, cfg.robust_samples)
-    truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_CG, rng, labels)
+    X_WG = state.X_WC[None] @ X_CG
+    truth = grasp_outcomes(obj, state.X_WO, state.mu, X_WG, rng, labels)
     ig = cands.image_grasps(intr, labels.gripper.max_width)
     rows = datapoint_rows(grasp_crops(filled, ig, projection, intr.fx), ig, intr, state.X_WC,
                           state.object_index, pose_label, image_label,
@@ -141,4 +204,8 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
                           force_closure=truth.robust.force_closure,
                           collision_free=truth.collision_free)
     rows[SOURCE_FIELD] = np.full(n, IMAGE_SAMPLED)
+    if cfg.physics:
+        if scene is None:
+            raise ValueError("on_policy.physics is set but no physics scene was given")
+        rows.update(physical_labels(scene, state.X_WO, X_WG, state.mu))
     return rows

@@ -43,8 +43,8 @@ from .physics_model import (
 )
 from .transforms import pose_to_quaternion
 
-__all__ = ["PROTOCOLS", "PhysicsConfig", "PhysicsScene", "TrialResult", "convex_parts", "is_convex",
-           "require_physics", "scene_xml"]
+__all__ = ["CACHE", "PROTOCOLS", "PhysicsConfig", "PhysicsScene", "TrialResult", "convex_parts",
+           "is_convex", "mesh_folder_scene", "require_physics", "scene_xml"]
 
 OBJECT, TABLE, HAND = 1, 2, 3
 HAND_OBJECT, HAND_TABLE = 4 * OBJECT + HAND, 4 * TABLE + HAND
@@ -52,6 +52,8 @@ HAND_OBJECT, HAND_TABLE = 4 * OBJECT + HAND, 4 * TABLE + HAND
 REACH_TOLERANCE = 2e-4
 #: Seconds between updates of the hand's target and looks at the contacts.
 CONTROL_PERIOD = 0.004
+#: The folder, inside a mesh folder, that caches its objects' convex decompositions.
+CACHE = ".physics"
 INSTALL_HINT = ("the physics check needs the optional extra 'physics' (MuJoCo and CoACD): "
                 "pip install -e '.[physics]' (make install installs it)")
 
@@ -303,3 +305,11 @@ class PhysicsScene:
                            approach_table=bool(approach_table),
                            table_contact=bool(table_contact), settle_deg=float(settle_deg),
                            unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise)
+
+
+def mesh_folder_scene(mesh_dir: str | Path, mesh: trimesh.Trimesh, sha256: str,
+                      gripper: GripperConfig | None = None,
+                      cfg: PhysicsConfig | None = None) -> PhysicsScene:
+    """The scene of one object of the mesh folder ``mesh_dir`` (its ``mesh``, file hash
+    ``sha256``), the decomposition cached in ``mesh_dir/.physics`` (:data:`CACHE`)."""
+    return PhysicsScene(mesh, gripper, cfg, Path(mesh_dir) / CACHE, sha256)

@@ -37,7 +37,7 @@ from .files import output_dir, read_json
 from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_meshes
-from .physics import PhysicsConfig, PhysicsScene, require_physics
+from .physics import PhysicsConfig, mesh_folder_scene, require_physics
 from .robust import perturb_poses
 from .stats import wilson_interval
 from .transforms import invert, rotate_vectors, transform_points
@@ -49,8 +49,6 @@ log = logging.getLogger(__name__)
 
 #: Label thresholds whose agreement the report also gives.
 THRESHOLDS = (0.001, 0.002, 0.005)
-#: The physics cache folder, next to the meshes.
-CACHE = ".physics"
 
 
 @dataclass(frozen=True)
@@ -108,8 +106,7 @@ def audit_object(args: tuple[str, MeshEntry, int, DatasetConfig, AuditConfig]) -
     rng = np.random.default_rng(np.random.SeedSequence(
         [audit.seed, zlib.crc32(entry.id.encode("utf-8")), 0xA0D17]))
     pick = _choose(positive, audit.grasps, rng)
-    scene = PhysicsScene(obj.mesh, lc.gripper, audit.physics, Path(mesh_dir) / CACHE,
-                         entry.sha256)
+    scene = mesh_folder_scene(mesh_dir, obj.mesh, entry.sha256, lc.gripper, audit.physics)
     states = {}
     for i in pick:
         k, g = int(kk[i]), int(gg[i])

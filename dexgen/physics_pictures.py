@@ -15,7 +15,7 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from scipy.spatial import ConvexHull  # noqa: E402
 
 from .gripper import box_layout  # noqa: E402
-from .physics import PhysicsConfig, PhysicsScene  # noqa: E402
+from .physics import PhysicsConfig, mesh_folder_scene  # noqa: E402
 from .stats import wilson_interval  # noqa: E402
 
 
@@ -113,8 +113,8 @@ def save_trial_strip(objects: list[dict], cfg, physics: PhysicsConfig, path: Pat
     for row, t in zip(axes, picks):
         entry = entries[t["object"]]
         mesh = load_entry_mesh(cfg.meshes_dir, entry)
-        scene = PhysicsScene(mesh, cfg.labels.gripper, physics,
-                             Path(cfg.meshes_dir) / ".physics", entry.sha256)
+        scene = mesh_folder_scene(cfg.meshes_dir, mesh, entry.sha256, cfg.labels.gripper,
+                                  physics)
         frames: list = []
         res = scene.trial(np.array(t["X_WO"]), np.array(t["X_OG"]), t["mu"], frames)
         by_phase = {f[0]: f for f in frames}

@@ -30,7 +30,7 @@ from .files import atomic_path, output_dir, sha256_file, write_json
 from .labels import is_positive
 from .meshes import MeshEntry
 from .meshes import read_manifest as read_mesh_manifest
-from .on_policy import SOURCE_FIELD
+from .on_policy import PHYSICS_COUNTS, physics_counts
 from .progress import progress_bar
 from .shards import (
     FIELDS,
@@ -194,7 +194,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
         pos = int(np.sum(is_positive(fields["robust_ferrari_canny"], fields["collision_free"],
                                      cfg.labels.threshold)))
         objects.append({"id": entry.id, "index": index, "datapoints": n, "positives": pos,
-                        "grasps": unit.grasps})
+                        "grasps": unit.grasps, **physics_counts(fields)})
         flush()
     flush(final=True)
     write_views(out / VIEWS, view_rows)
@@ -208,8 +208,10 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     timings["writing"] += time.perf_counter() - t0
     manifest = base_manifest(cfg_dict, cfg.seed)
     manifest["fields"]["depth_ims_tf_table"]["shape"] = [cfg.projection.out_size] * 2 + [1]
-    if SOURCE_FIELD in names:
-        manifest["fields"][SOURCE_FIELD] = {"shape": [], "dtype": "uint8"}
+    for name, (shape, dtype) in names.items():  # the on-policy rows' fields
+        manifest["fields"].setdefault(name, {"shape": list(shape), "dtype": dtype})
+    if cfg.on_policy.physics:
+        manifest["physics"] = {k: sum(o[k] for o in objects) for k in PHYSICS_COUNTS}
     manifest.update({"meshes_dir": cfg.meshes_dir, "datapoints": total, "positives": positives,
                      "positive_rate": positives / total if total else float("nan"),
                      "grasps": total_grasps, "images": image_offset, "shards": shards,

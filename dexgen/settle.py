@@ -18,12 +18,12 @@ def settle_check_entry(entry: dict, out_dir: str | Path) -> dict:
     """A manifest entry with the stable poses that stand when released in MuJoCo: each pose's
     settling rotation in ``settle_deg``, the others dropped (counted in ``unstable_poses``).
     Raises :class:`NoStandingPose` when none stands."""
-    from .physics import PhysicsConfig, PhysicsScene
+    from .physics import PhysicsConfig, mesh_folder_scene
 
     cfg = PhysicsConfig()
     out = Path(out_dir)
     mesh = trimesh.load(str(out / entry["file"]), force="mesh", process=False)
-    scene = PhysicsScene(mesh, cfg=cfg, cache_dir=out / ".physics", key=entry["sha256"])
+    scene = mesh_folder_scene(out, mesh, entry["sha256"], cfg=cfg)
     poses = np.asarray(entry["stable_poses"], dtype=np.float64).reshape(-1, 4, 4)
     angles = np.array([scene.settle(X, 0.5)[1] for X in poses])
     keep = angles <= cfg.unstable_deg

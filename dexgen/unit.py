@@ -21,7 +21,7 @@ from .config import AT_LEAST_ONE, NON_NEGATIVE, Range, from_dict
 from .labels import LabelConfig
 from .meshes import MeshEntry
 from .noise import ImageNoiseConfig
-from .on_policy import MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig, view_datapoints
+from .on_policy import OnPolicyConfig, mesh_sampled_extras, view_datapoints
 from .project import ProjectionConfig, grasp_crops, project_grasps
 from .shards import FIELDS, MANIFEST, datapoint_rows
 from .state import StateConfig
@@ -52,9 +52,7 @@ class DatasetConfig:
     def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """The shard fields of this dataset: :data:`dexgen.shards.FIELDS`, and the grasp source
         when it has on-policy rows."""
-        if not self.on_policy.per_view:
-            return dict(FIELDS)
-        return {**FIELDS, SOURCE_FIELD: ((), "uint8")}
+        return {**FIELDS, **self.on_policy.fields()}
 
 
 def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:
@@ -103,6 +101,15 @@ def unit_labels(mesh_dir: str, entry: MeshEntry, cfg: DatasetConfig,
     return obj, labels
 
 
+def physics_scene(mesh_dir: str, entry: MeshEntry, obj, cfg: DatasetConfig):
+    """The MuJoCo scene of a unit's object (a loaded :class:`GraspObject`) for the on-policy
+    rows' physical labels, with the labels' gripper and ``cfg.on_policy.physics``."""
+    from .physics import mesh_folder_scene
+
+    return mesh_folder_scene(mesh_dir, obj.mesh, entry.sha256, cfg.labels.gripper,
+                             cfg.on_policy.physics)
+
+
 def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                   cfg: DatasetConfig) -> Unit:
     """All datapoints of one object (Dex-Net field names), from its own random streams."""
@@ -115,6 +122,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
     n_poses = labels.table_parallel.shape[0]
     grasps, robust = labels.grasps, labels.robust
     fields = cfg.fields()
+    scene = physics_scene(mesh_dir, entry, obj, cfg) if cfg.on_policy.physics else None
     records: dict[str, list] = {k: [] for k in fields}
     views = {k: [] for k in ("image_labels", "pose_labels", "X_WO", "X_WC", "mu", "camera_intrs")}
     if cfg.store_views:
@@ -155,8 +163,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                     robust_ferrari_canny_std=robust.robust_epsilon_std[gi],
                     ferrari_canny=robust.epsilon[gi], force_closure=robust.force_closure[gi],
                     collision_free=free[gi])
-                if SOURCE_FIELD in fields:
-                    rows[SOURCE_FIELD] = np.full(n, MESH_SAMPLED)
+                rows.update(mesh_sampled_extras(n, cfg.on_policy))
                 for key, value in rows.items():
                     records[key].append(value)
             t3 = time.perf_counter()
@@ -164,7 +171,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
                 orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
                 rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
-                                       lc, cfg.projection)
+                                       lc, cfg.projection, scene)
                 for key, value in rows.items():
                     records[key].append(value)
                 timings["on_policy"] += time.perf_counter() - t3

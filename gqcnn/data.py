@@ -8,7 +8,9 @@
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
   memory trains with bounded memory.
 * Labels: :func:`dexgen.labels.is_positive` with the threshold of the dataset's own label config
-  (its manifest), collision-free required unless disabled.
+  (its manifest), collision-free required unless disabled; or (``label="physics"``, datasets
+  made with ``on_policy.physics``) the rows' MuJoCo outcomes ``physics_success``, only the rows
+  a trial was run for.
 * Augmentation (Dex-Net 2.0): image and grasp depth multiplied by alpha ~ Gamma(1000, 0.001),
   Gaussian-process noise (sigma 0.005 m, bandwidth sqrt(2) px) on half of the crops, random 180 deg
   rotations and flips (all keep the grasp axis horizontal and centred).
@@ -31,12 +33,15 @@ from scipy.special import ndtr
 from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
-from dexgen.on_policy import SOURCE_FIELD
+from dexgen.on_policy import NOT_EXECUTED, SOURCE_FIELD
 from dexgen.shards import HAND_POSE, read_manifest, verify_shard
 
 from .model import Normalization
 
 SPLITS = ("object", "pose", "image")
+#: What a row's label is: the analytic rule, or its MuJoCo outcome (:data:`PHYSICS_LABEL`).
+LABELS = ("analytic", "physics")
+PHYSICS_LABEL = "physics_success"
 
 
 @dataclass(frozen=True)
@@ -92,13 +97,21 @@ class ShardDataset:
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
                  seed: int = 0, max_shards: int = 2, source: int | None = None,
-                 train_objects: int | None = None, soft_samples: int = 0) -> None:
+                 train_objects: int | None = None, soft_samples: int = 0,
+                 label: str = "analytic") -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
             raise ValueError(f"split kind must be one of {SPLITS}, got {split_kind!r}")
+        if label not in LABELS:
+            raise ValueError(f"label must be one of {LABELS}, got {label!r}")
         self.dir = Path(dataset_dir)
         self.manifest = read_manifest(self.dir)
+        #: "analytic" (the label rule on the stored robust epsilon) or "physics".
+        self.physical = label == "physics"
+        if self.physical and PHYSICS_LABEL not in self.manifest.get("fields", {}):
+            raise ValueError(f"{self.dir}: no {PHYSICS_LABEL} field (a dataset made without "
+                             "on_policy.physics), so it has no physical labels to train on")
         #: The label threshold of the dataset (its label config, recorded in the manifest).
         self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
@@ -118,6 +131,8 @@ class ShardDataset:
             with h5py.File(path, "r") as f:
                 obj = f["obj_labels"][()]
                 keep = f[SOURCE_FIELD][()] == source if source is not None else True
+                if self.physical:
+                    keep = keep & (f[PHYSICS_LABEL][()] != NOT_EXECUTED)
                 if split_kind == "object":
                     val = np.isin(obj, list(val_objects))
                 else:
@@ -140,7 +155,9 @@ class ShardDataset:
             cf = f["collision_free"][()][rows] > 0
             q_std = f["robust_ferrari_canny_std"][()][rows] if self.soft_samples else None
             view = f["image_labels"][()][rows].astype(np.int64) if views else None
-        label = is_positive(q, cf if self.require_cf else None, self.threshold)
+            held = f[PHYSICS_LABEL][()][rows] == 1 if self.physical else None
+        label = (held if held is not None
+                 else is_positive(q, cf if self.require_cf else None, self.threshold))
         out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
         if view is not None:
             out["views"] = view

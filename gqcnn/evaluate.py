@@ -137,10 +137,10 @@ class TrialBench:
     @functools.cache  # noqa: B019 - one bench per process, alive for the whole run
     def scene(self, index: int):
         """The MuJoCo scene of object ``index`` (its decomposition cached next to the meshes)."""
-        from dexgen.physics import PhysicsScene
+        from dexgen.physics import mesh_folder_scene
 
-        return PhysicsScene(self.objects[index].mesh, self.labels.gripper, self.cfg.physics,
-                            self.meshes_dir / ".physics", self.entries[index].sha256)
+        return mesh_folder_scene(self.meshes_dir, self.objects[index].mesh,
+                                 self.entries[index].sha256, self.labels.gripper, self.cfg.physics)
 
     @functools.cache  # noqa: B019
     def mesh_grasps(self, index: int) -> Grasps:

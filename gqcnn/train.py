@@ -37,7 +37,7 @@ from dexgen.shards import dataset_meshes, read_manifest
 
 from .baseline import BASELINE_FILE, fit_baseline
 from .cpu import tune_cpu
-from .data import AugmentConfig, ShardDataset, augment, normalization
+from .data import LABELS, AugmentConfig, ShardDataset, augment, normalization
 from .losses import within_view_pair_loss
 from .model import GraspQualityModel, Normalization, build_model, network_inputs
 
@@ -86,9 +86,19 @@ class TrainConfig:
     pairwise_weight: Annotated[float, Range(ge=0.0, le=1000.0)] = 0.0
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
+    #: "analytic" (the label rule on robust epsilon) or "physics": each row's MuJoCo outcome
+    #: (datasets made with ``on_policy.physics``; only the rows a trial was run for, in
+    #: training and validation).
+    label: str = "analytic"
     #: Train on only this many of the dataset's training objects (a seeded choice, nested across
     #: counts; the validation split is unchanged); None: all of them.
     train_objects: Annotated[int | None, AT_LEAST_ONE] = None
+
+    def __post_init__(self) -> None:
+        if self.label not in LABELS:
+            raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
+        if self.label == "physics" and self.soft_labels:
+            raise ValueError("soft_labels are of the analytic labels; not with label physics")
 
 
 @dataclass(frozen=True)
@@ -124,7 +134,8 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
     """The (train, validation) splits of a dataset as the training config defines them."""
     common = dict(split_kind=cfg.split, require_collision_free=cfg.require_collision_free,
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
-                  max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source)
+                  max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source,
+                  label=cfg.label)
     soft = row_robust_samples(read_manifest(Path(dataset_dir)), cfg.grasp_source,
                               f"{dataset_dir}/manifest.json") if cfg.soft_labels else 0
     return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,

@@ -1,0 +1,18 @@
+# Physical labels (README "Session 14"): the planner's own candidates on 120 training objects,
+# each executed in MuJoCo in its state (dexgen/on_policy.py, extra [physics]) and stored beside
+# its analytic label (physics_success, physics_settle_deg). On the first view of each of the
+# first five stable poses, 40 image-sampler candidates with the planner's sampler settings on
+# the sensor-noised render (noise over the object's window only). About 0.12 CPU-s a trial;
+# CoACD decompositions are cached in data/meshes/train/.physics. Fine-tune on these rows with
+# configs/finetune_physics.yaml:
+#   dexgen generate configs/physics_labels.yaml --out data/datasets/physics --workers 2
+#   gqcnn train configs/finetune_physics.yaml --dataset data/datasets/physics \
+#     --out data/models/physics
+max_objects: 120
+max_stable_poses: 5
+views_per_pose: 1
+on_policy:
+  per_view: 40
+  views_per_pose: 1
+  noise_window: true
+  physics: {}
