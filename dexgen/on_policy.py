@@ -90,6 +90,9 @@ class OnPolicyConfig:
         if self.per_view < 0 or self.views_per_pose < 0:
             raise ValueError(f"per_view and views_per_pose must be >= 0, got {self.per_view}, "
                              f"{self.views_per_pose}")
+        if self.physics is not None and not (self.per_view and self.views_per_pose):
+            raise ValueError("physics labels the image-sampled rows: it needs per_view and "
+                             "views_per_pose > 0")
 
 
 def row_robust_samples(manifest: dict, source: int | None,

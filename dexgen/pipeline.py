@@ -248,6 +248,10 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
             log.info("%s is complete (%d datapoints)", out, manifest["datapoints"])
             return manifest
         raise ValueError(f"{out}: the dataset is complete but damaged: run `dexgen inspect`")
+    if cfg.on_policy.physics:  # the extra before anything is written
+        from .physics import require_physics
+
+        require_physics()
     # the meshes before anything is written: a bad mesh folder leaves no partial output
     entries = read_mesh_manifest(cfg.meshes_dir)[: cfg.max_objects]
     if not entries:

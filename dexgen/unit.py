@@ -51,7 +51,7 @@ class DatasetConfig:
 
     def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """The shard fields of this dataset: :data:`dexgen.shards.FIELDS`, and the grasp source
-        when it has on-policy rows."""
+        (and the physical labels with ``on_policy.physics``) when it has on-policy rows."""
         return {**FIELDS, **self.on_policy.fields()}
 
 

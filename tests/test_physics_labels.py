@@ -108,6 +108,8 @@ def test_training_on_physical_labels(physical, smoke_dataset, tmp_path):
                              grasp_source=IMAGE_SAMPLED, label="physics")
     result = train(tc, root / "w1", tmp_path / "m")
     assert result.train_rows == len(ds["train"])
+    with pytest.raises(ValueError, match="per_view"):
+        OnPolicyConfig(physics=PhysicsConfig())
     with pytest.raises(ValueError, match="label must be"):
         TrainConfig(label="mujoco")
     with pytest.raises(ValueError, match="soft_labels"):
@@ -116,3 +118,13 @@ def test_training_on_physical_labels(physical, smoke_dataset, tmp_path):
     bad.write_text("label: physic\n")
     with pytest.raises(ConfigError, match="bad.yaml"):
         load_config(TrainConfig, bad)
+
+
+def test_without_the_extra_generation_stops_before_writing(physical, monkeypatch, tmp_path):
+    import sys
+
+    _, cfg, _ = physical
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    with pytest.raises(ImportError, match=r"pip install -e '\.\[physics\]'"):
+        generate_dataset(cfg, tmp_path / "none", workers=1)
+    assert not (tmp_path / "none").exists() or not any((tmp_path / "none").iterdir())
