@@ -49,8 +49,9 @@ from .state import State
 SOURCE_FIELD = "grasp_source"
 MESH_SAMPLED, IMAGE_SAMPLED = 0, 1
 #: The physical labels' fields (only in datasets made with ``on_policy.physics``).
+PHYSICS_SUCCESS = "physics_success"
 PHYSICS_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
-    "physics_success": ((), "uint8"), "physics_settle_deg": ((), "float32")}
+    PHYSICS_SUCCESS: ((), "uint8"), "physics_settle_deg": ((), "float32")}
 #: ``physics_success`` of a row no trial was run for.
 NOT_EXECUTED = 255
 
@@ -112,9 +113,9 @@ PHYSICS_COUNTS = ("physics_executed", "physics_held")
 def physics_counts(fields: dict[str, np.ndarray]) -> dict[str, int]:
     """The rows of ``fields`` (a unit's arrays) executed in MuJoCo and those held; {} for a
     dataset without physical labels."""
-    if "physics_success" not in fields:
+    if PHYSICS_SUCCESS not in fields:
         return {}
-    ps = fields["physics_success"]
+    ps = fields[PHYSICS_SUCCESS]
     return dict(zip(PHYSICS_COUNTS, (int(np.sum(ps != NOT_EXECUTED)), int(np.sum(ps == 1)))))
 
 
@@ -122,7 +123,7 @@ def mesh_sampled_extras(n: int, cfg: OnPolicyConfig) -> dict[str, np.ndarray]:
     """The fields of :meth:`OnPolicyConfig.fields` for n mesh-sampled rows (no trial run)."""
     out = {SOURCE_FIELD: np.full(n, MESH_SAMPLED)} if cfg.per_view else {}
     if cfg.per_view and cfg.physics:
-        out["physics_success"] = np.full(n, NOT_EXECUTED)
+        out[PHYSICS_SUCCESS] = np.full(n, NOT_EXECUTED)
         out["physics_settle_deg"] = np.full(n, np.nan)
     return out
 
@@ -134,12 +135,10 @@ def physical_labels(scene, X_WO: np.ndarray, X_WG: np.ndarray, mu: float
     friction ``mu``: ``physics_success`` (n,) (:data:`NOT_EXECUTED` each when the pose turns
     more than the scene's ``unstable_deg`` while settling) and ``physics_settle_deg`` (n,)."""
     n = len(X_WG)
-    settle_deg = scene.settle(X_WO, mu)[1]
-    success = np.full(n, NOT_EXECUTED, dtype=np.uint8)
-    if settle_deg <= scene.cfg.unstable_deg:
-        X_OW = np.linalg.inv(np.asarray(X_WO, dtype=np.float64))
-        success[:] = [scene.trial(X_WO, X_OW @ X, mu).strict for X in X_WG]
-    return {"physics_success": success, "physics_settle_deg": np.full(n, settle_deg)}
+    X_OW = np.linalg.inv(np.asarray(X_WO, dtype=np.float64))
+    held, settle_deg = scene.strict_outcomes(X_WO, [X_OW @ X for X in X_WG], mu)
+    success = np.full(n, NOT_EXECUTED, dtype=np.uint8) if held is None else held.astype(np.uint8)
+    return {PHYSICS_SUCCESS: success, "physics_settle_deg": np.full(n, settle_deg)}
 
 
 def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,

@@ -306,6 +306,16 @@ class PhysicsScene:
                            table_contact=bool(table_contact), settle_deg=float(settle_deg),
                            unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise)
 
+    def strict_outcomes(self, X_WO: np.ndarray, X_OG: np.ndarray, mu: float
+                        ) -> tuple[np.ndarray | None, float]:
+        """The strict outcomes (n,) bool of grasps X_OG (n, 4, 4; object frame) on the object
+        released at X_WO (4, 4) with friction ``mu``, or None when the pose turns more than
+        ``unstable_deg`` while settling (then nothing is executed); and that rotation (deg)."""
+        settle_deg = self.settle(X_WO, mu)[1]
+        if settle_deg > self.cfg.unstable_deg:
+            return None, settle_deg
+        return np.array([self.trial(X_WO, X, mu).strict for X in X_OG], bool), settle_deg
+
 
 def mesh_folder_scene(mesh_dir: str | Path, mesh: trimesh.Trimesh, sha256: str,
                       gripper: GripperConfig | None = None,

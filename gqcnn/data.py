@@ -34,6 +34,7 @@ from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
 from dexgen.on_policy import NOT_EXECUTED, SOURCE_FIELD
+from dexgen.on_policy import PHYSICS_SUCCESS as PHYSICS_LABEL
 from dexgen.shards import HAND_POSE, read_manifest, verify_shard
 
 from .model import Normalization
@@ -41,7 +42,6 @@ from .model import Normalization
 SPLITS = ("object", "pose", "image")
 #: What a row's label is: the analytic rule, or its MuJoCo outcome (:data:`PHYSICS_LABEL`).
 LABELS = ("analytic", "physics")
-PHYSICS_LABEL = "physics_success"
 
 
 @dataclass(frozen=True)

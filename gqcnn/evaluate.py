@@ -160,11 +160,12 @@ class TrialBench:
         n = len(X_C)
         idx = np.sort(np.random.default_rng(seed).choice(
             n, min(self.cfg.physics_candidates, n), replace=False))
-        scene, X_OW = self.scene(state.object_index), invert(state.X_WO)
-        if scene.settle(state.X_WO, state.mu)[1] > self.cfg.physics.unstable_deg:
+        X_OW = invert(state.X_WO)
+        held, _ = self.scene(state.object_index).strict_outcomes(
+            state.X_WO, [X_OW @ state.X_WC @ X_C[i] for i in idx], state.mu)
+        if held is None:
             return dict.fromkeys(PHYSICS_RANKED)  # left out of this ranking, nothing executed
-        results = [scene.trial(state.X_WO, X_OW @ state.X_WC @ X_C[i], state.mu) for i in idx]
-        return {"physics_success": np.array([r.strict for r in results], bool),
+        return {"physics_success": held,
                 "physics_gqcnn": ranked["gqcnn"][idx], "physics_logistic": ranked["logistic"][idx],
                 "physics_analytic": quality[idx]}
 
