@@ -10,17 +10,31 @@ from pathlib import Path
 from . import __version__
 from .files import read_json, sha256_file, write_json
 from .meshes import MANIFEST
+from .physics import CACHE
 
 log = logging.getLogger(__name__)
 
 
-def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
+def _link(src_file: Path, dst_file: Path) -> None:
+    try:
+        os.link(src_file, dst_file)
+    except OSError:
+        shutil.copy2(src_file, dst_file)
+
+
+def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path],
+                 first: int | None = None) -> dict:
     """One mesh folder holding the meshes of several (e.g. procedural and pybullet_data objects
     in one dataset): files hard-linked (copied across file systems) and checked against their
-    manifests, entries sorted by id; returns the manifest. Ids must be unique across folders."""
+    manifests, entries sorted by id; returns the manifest. Ids must be unique across folders.
+    ``first``: only the first this many meshes of each folder (its manifest's order), so that
+    a dataset's ``max_objects`` draws on every folder. Cached convex decompositions of the
+    meshes taken (``.physics``, the physics check's) come along."""
     out = Path(out_dir)
     if not src_dirs:
         raise ValueError("merge needs at least one mesh folder")
+    if first is not None and first < 1:
+        raise ValueError(f"first must be at least 1, got {first}")
     entries: dict[str, dict] = {}
     sources = []
     for src in map(Path, src_dirs):
@@ -30,7 +44,7 @@ def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
         data = read_json(path, "mesh manifest")
         sources.append({"dir": str(src), "meshes": len(data["meshes"]), "config": data.get(
             "config")})
-        for d in data["meshes"]:
+        for d in data["meshes"][:first]:
             if d["id"] in entries:
                 raise ValueError(f"{path}: mesh id {d['id']!r} is also in an earlier folder; "
                                  "ids must be unique to merge")
@@ -42,10 +56,11 @@ def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path]) -> dict:
             raise ValueError(f"{src_file}: checksum mismatch against its manifest")
         if not (dst_file.exists() and sha256_file(dst_file) == d["sha256"]):
             dst_file.unlink(missing_ok=True)
-            try:
-                os.link(src_file, dst_file)
-            except OSError:
-                shutil.copy2(src_file, dst_file)
+            _link(src_file, dst_file)
+        for cached in (d["_src"] / CACHE).glob(f"{d['sha256']}-*"):
+            (out / CACHE).mkdir(exist_ok=True)
+            if not (out / CACHE / cached.name).exists():
+                _link(cached, out / CACHE / cached.name)
     meshes = [{k: v for k, v in d.items() if k != "_src"} for _, d in sorted(entries.items())]
     manifest = {"kind": "dexgen-meshes", "version": __version__, "config": sources[0]["config"],
                 "meshes": meshes, "rejected": [], "merged_from": sources}

@@ -69,7 +69,7 @@ def _cmd_meshes_merge(args: argparse.Namespace) -> int:
     from .mesh_tools import merge_meshes
 
     try:
-        manifest = merge_meshes(args.out_dir, args.src_dirs)
+        manifest = merge_meshes(args.out_dir, args.src_dirs, first=args.first)
     except (FileNotFoundError, ValueError) as exc:
         return fail("dexgen", str(exc))
     return _report_meshes(manifest, args.out_dir)
@@ -98,6 +98,9 @@ def register(sub) -> None:
     mrg = meshes.add_parser("merge", help="one mesh folder from several (ids must be unique)")
     mrg.add_argument("out_dir")
     mrg.add_argument("src_dirs", nargs="+")
+    mrg.add_argument("--first", type=int, default=None, metavar="N",
+                     help="only the first N meshes of each folder (so that a dataset's "
+                          "max_objects draws on all of them)")
     mrg.set_defaults(func=_cmd_meshes_merge)
     for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,

@@ -198,6 +198,24 @@ def test_merged_folders_hold_every_mesh_once(tmp_path):
         merge_meshes(tmp_path / "ab2", [tmp_path / "a", tmp_path / "b"])
 
 
+def test_merging_the_first_meshes_of_each_folder_brings_their_physics_cache(tmp_path):
+    from dexgen.physics import CACHE
+
+    generate_meshes(tmp_path / "a", 3, seed=0)
+    generate_meshes(tmp_path / "b", 2, seed=1)
+    a, b = read_manifest(tmp_path / "a"), read_manifest(tmp_path / "b")
+    (tmp_path / "a" / CACHE).mkdir()
+    for e in a:  # stand-ins for cached decompositions, named by the mesh's hash
+        (tmp_path / "a" / CACHE / f"{e.sha256}-0.npz").write_bytes(e.id.encode())
+    merge_meshes(tmp_path / "ab", [tmp_path / "a", tmp_path / "b"], first=2)
+    merged = read_manifest(tmp_path / "ab")
+    assert sorted(e.id for e in merged) == sorted(e.id for e in a[:2] + b[:2])
+    cached = sorted(p.name for p in (tmp_path / "ab" / CACHE).iterdir())
+    assert cached == sorted(f"{e.sha256}-0.npz" for e in a[:2])
+    with pytest.raises(ValueError, match="first must be at least 1"):
+        merge_meshes(tmp_path / "ab3", [tmp_path / "a"], first=0)
+
+
 def test_a_mesh_above_the_face_limit_is_decimated_and_rests_on_the_table():
     from dexgen.meshes import MeshConfig, process_mesh
 
