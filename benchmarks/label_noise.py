@@ -33,13 +33,15 @@ FIELDS = ("robust_ferrari_canny", "robust_ferrari_canny_std", "collision_free", 
           "grasp_source", "hand_poses")
 
 
-def read_rows(dataset: str) -> tuple[dict, dict[str, np.ndarray]]:
-    """The manifest and the columns of :data:`FIELDS` of every shard (verified)."""
+def read_rows(dataset: str | Path, fields: tuple[str, ...] = FIELDS
+              ) -> tuple[dict, dict[str, np.ndarray]]:
+    """The manifest and the columns ``fields`` (default :data:`FIELDS`) of every shard
+    (verified)."""
     manifest = read_manifest(Path(dataset))
-    cols: dict[str, list] = {k: [] for k in FIELDS}
+    cols: dict[str, list] = {k: [] for k in fields}
     for shard in manifest["shards"]:
         with h5py.File(verify_shard(Path(dataset), shard), "r") as f:
-            for k in FIELDS:
+            for k in fields:
                 cols[k].append(f[k][()])
     return manifest, {k: np.concatenate(v) for k, v in cols.items()}
 

@@ -26,7 +26,6 @@ import logging
 from dataclasses import replace
 from pathlib import Path
 
-import h5py
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
@@ -36,11 +35,13 @@ from dexgen.objects import GraspObject
 from dexgen.on_policy import NOT_EXECUTED, PHYSICS_SUCCESS, SOURCE_FIELD
 from dexgen.physics import require_physics
 from dexgen.progress import progress_bar
-from dexgen.shards import HAND_POSE, read_manifest, read_views, verify_shard
+from dexgen.shards import HAND_POSE, read_manifest, read_views
 from dexgen.state import sample_truncated_normal
 from dexgen.transforms import invert
 from dexgen.unit import dataset_config, physics_scene
 from dexgen.workers import process_pool
+
+from .label_noise import read_rows
 
 log = logging.getLogger(__name__)
 FIELDS = ("hand_poses", "image_labels", "obj_labels", SOURCE_FIELD, PHYSICS_SUCCESS)
@@ -48,13 +49,7 @@ FIELDS = ("hand_poses", "image_labels", "obj_labels", SOURCE_FIELD, PHYSICS_SUCC
 
 def executed_rows(dataset: Path) -> dict[str, np.ndarray]:
     """The columns of :data:`FIELDS` of the image-sampled rows that were executed."""
-    manifest = read_manifest(dataset)
-    cols: dict[str, list] = {k: [] for k in FIELDS}
-    for shard in manifest["shards"]:
-        with h5py.File(verify_shard(dataset, shard), "r") as f:
-            for k in FIELDS:
-                cols[k].append(f[k][()])
-    r = {k: np.concatenate(v) for k, v in cols.items()}
+    r = read_rows(dataset, FIELDS)[1]
     keep = (r[SOURCE_FIELD] == 1) & (r[PHYSICS_SUCCESS] != NOT_EXECUTED)
     return {k: v[keep] for k, v in r.items()}
 
