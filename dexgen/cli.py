@@ -199,6 +199,19 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_concat(args: argparse.Namespace) -> int:
+    from .dataset_tools import concat_datasets
+    from .shards import ShardError
+
+    try:
+        m = concat_datasets(args.out, args.src_dirs, args.meshes)
+    except (ShardError, FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    log.info("%s: %d datapoints, %d objects (%d validation), %d images", args.out,
+             m["datapoints"], len(m["objects"]), len(m["split"]["validation"]), m["images"])
+    return 0
+
+
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .shards import ShardError, read_manifest, verify_dataset
 
@@ -352,6 +365,13 @@ def build_parser() -> argparse.ArgumentParser:
     ins = sub.add_parser("inspect", help="counts, positive rates, and checksum verification")
     ins.add_argument("dir")
     ins.set_defaults(func=_cmd_inspect)
+    cc = sub.add_parser("concat", help="one dataset from several made with the same settings "
+                                       "on different objects (each object keeps its split)")
+    cc.add_argument("out")
+    cc.add_argument("src_dirs", nargs="+")
+    cc.add_argument("--meshes", required=True,
+                    help="a mesh folder holding every object (dexgen meshes merge)")
+    cc.set_defaults(func=_cmd_concat)
     sh = sub.add_parser("show", help="a grid of random datapoints and one view with its grasps")
     sh.add_argument("dir")
     sh.add_argument("--out", required=True)

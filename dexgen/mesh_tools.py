@@ -23,18 +23,22 @@ def _link(src_file: Path, dst_file: Path) -> None:
 
 
 def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path],
-                 first: int | None = None) -> dict:
+                 first: int | None = None, skip: int = 0) -> dict:
     """One mesh folder holding the meshes of several (e.g. procedural and pybullet_data objects
     in one dataset): files hard-linked (copied across file systems) and checked against their
     manifests, entries sorted by id; returns the manifest. Ids must be unique across folders.
     ``first``: only the first this many meshes of each folder (its manifest's order), so that
-    a dataset's ``max_objects`` draws on every folder. Cached convex decompositions of the
-    meshes taken (``.physics``, the physics check's) come along."""
+    a dataset's ``max_objects`` draws on every folder; ``skip``: leave out the first this many
+    of each folder before that (the next ``first`` meshes: objects no earlier merge took).
+    Cached convex decompositions of the meshes taken (``.physics``, the physics check's) come
+    along."""
     out = Path(out_dir)
     if not src_dirs:
         raise ValueError("merge needs at least one mesh folder")
     if first is not None and first < 1:
         raise ValueError(f"first must be at least 1, got {first}")
+    if skip < 0:
+        raise ValueError(f"skip must be at least 0, got {skip}")
     entries: dict[str, dict] = {}
     sources = []
     for src in map(Path, src_dirs):
@@ -44,7 +48,7 @@ def merge_meshes(out_dir: str | Path, src_dirs: list[str | Path],
         data = read_json(path, "mesh manifest")
         sources.append({"dir": str(src), "meshes": len(data["meshes"]), "config": data.get(
             "config")})
-        for d in data["meshes"][:first]:
+        for d in data["meshes"][skip:None if first is None else skip + first]:
             if d["id"] in entries:
                 raise ValueError(f"{path}: mesh id {d['id']!r} is also in an earlier folder; "
                                  "ids must be unique to merge")

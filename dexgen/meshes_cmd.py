@@ -69,7 +69,8 @@ def _cmd_meshes_merge(args: argparse.Namespace) -> int:
     from .mesh_tools import merge_meshes
 
     try:
-        manifest = merge_meshes(args.out_dir, args.src_dirs, first=args.first)
+        manifest = merge_meshes(args.out_dir, args.src_dirs, first=args.first,
+                                skip=args.skip)
     except (FileNotFoundError, ValueError) as exc:
         return fail("dexgen", str(exc))
     return _report_meshes(manifest, args.out_dir)
@@ -101,6 +102,8 @@ def register(sub) -> None:
     mrg.add_argument("--first", type=int, default=None, metavar="N",
                      help="only the first N meshes of each folder (so that a dataset's "
                           "max_objects draws on all of them)")
+    mrg.add_argument("--skip", type=int_in(0), default=0, metavar="K",
+                     help="leave out the first K meshes of each folder (before --first)")
     mrg.set_defaults(func=_cmd_meshes_merge)
     for p in (imp, gen, pyb):
         p.add_argument("--min-extent", type=float, default=0.04,

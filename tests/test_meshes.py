@@ -214,6 +214,11 @@ def test_merging_the_first_meshes_of_each_folder_brings_their_physics_cache(tmp_
     assert cached == sorted(f"{e.sha256}-0.npz" for e in a[:2])
     with pytest.raises(ValueError, match="first must be at least 1"):
         merge_meshes(tmp_path / "ab3", [tmp_path / "a"], first=0)
+    # the next ones: skip what the first merge took, and nothing of it comes twice
+    merge_meshes(tmp_path / "next", [tmp_path / "a", tmp_path / "b"], first=2, skip=2)
+    assert sorted(e.id for e in read_manifest(tmp_path / "next")) == [a[2].id]
+    with pytest.raises(ValueError, match="skip must be at least 0"):
+        merge_meshes(tmp_path / "ab4", [tmp_path / "a"], skip=-1)
 
 
 def test_a_mesh_above_the_face_limit_is_decimated_and_rests_on_the_table():
