@@ -7,7 +7,10 @@ one, so a model trained on the union is still validated on objects it never saw)
 must agree on every setting but the mesh folder and ``max_objects`` (the labels, the sensor, the
 projection, the on-policy stage, the setup): rows made otherwise would mean different things.
 ``meshes_dir`` names one folder holding every object (e.g. ``dexgen meshes merge``), checked
-against each source's own mesh folder by sha256 where that is still there.
+against each source's own mesh folder by sha256 where that is still there. The union's recorded
+config is the first source's with that folder and the object count: it describes the rows, while
+``concatenated_from`` says how they were made (``dexgen generate`` on it would order the objects
+by id instead).
 """
 
 from __future__ import annotations
