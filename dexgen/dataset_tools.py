@@ -26,14 +26,13 @@ from .on_policy import PHYSICS_COUNTS
 from .shards import (
     MANIFEST,
     VIEWS,
+    ShardWriter,
     read_manifest,
     read_shard,
     read_views,
-    shard_name,
     verify_dataset,
     verify_shard,
     write_manifest,
-    write_shard,
     write_views,
 )
 
@@ -41,8 +40,13 @@ log = logging.getLogger(__name__)
 
 #: Config keys that may differ between the sources of a union.
 FREE_KEYS = ("meshes_dir", "max_objects")
-#: Row fields renumbered in the union.
-RENUMBERED = ("obj_labels", "image_labels")
+
+
+def _renumbered(cols: dict, offsets: dict[str, int]) -> dict:
+    """``cols`` (rows or view-table columns) with ``offsets`` added to the named index columns,
+    each keeping its dtype."""
+    return {k: (np.asarray(v).astype(np.int64) + offsets[k]).astype(np.asarray(v).dtype)
+            if k in offsets else v for k, v in cols.items()}
 
 
 def _settings(manifest: dict) -> dict:
@@ -112,50 +116,23 @@ def concat_datasets(out_dir: str | Path, src_dirs: list[str | Path],
     out = output_dir(out, "dataset folder")
     for stale in out.glob("shard_*.h5"):  # of an interrupted union: the manifest comes last
         stale.unlink()
-    size = int(manifests[0]["config"]["shard_size"])
     fields = list(manifests[0]["fields"])
-    objects, shards, views = [], [], {}
-    buffer: dict[str, list[np.ndarray]] = {k: [] for k in fields}
-    buffered = 0
-
-    def flush(final: bool = False) -> None:
-        nonlocal buffered
-        while buffered >= size or (final and buffered > 0):
-            merged = {k: np.concatenate(v) for k, v in buffer.items()}
-            take = min(size, buffered)
-            name = shard_name(len(shards))
-            digest = write_shard(out / name, {k: a[:take] for k, a in merged.items()})
-            ids = sorted({objects[i]["id"] for i in np.unique(merged["obj_labels"][:take])})
-            shards.append({"file": name, "count": int(take), "sha256": digest, "objects": ids})
-            buffer.update({k: [a[take:]] for k, a in merged.items()})
-            buffered -= take
-
+    objects: list[dict] = []
+    views: dict[str, list[np.ndarray]] = {}
+    writer = ShardWriter(out, int(manifests[0]["config"]["shard_size"]),
+                         lambda i: objects[i]["id"])
     image_offset = 0
     for src, m in zip(srcs, manifests):
-        obj_offset = len(objects)
-        objects += [{**o, "index": o["index"] + obj_offset} for o in m["objects"]]
-        v = read_views(src, images=True)
-        for k, col in vars(v).items():
-            if col is None:
-                continue
-            col = np.asarray(col)
-            if k == "obj_labels":
-                col = (col.astype(np.int64) + obj_offset).astype(col.dtype)
-            elif k == "image_labels":
-                col = (col.astype(np.int64) + image_offset).astype(col.dtype)
+        offsets = {"obj_labels": len(objects), "image_labels": image_offset}
+        objects += [{**o, "index": o["index"] + len(objects)} for o in m["objects"]]
+        table = {k: c for k, c in vars(read_views(src, images=True)).items() if c is not None}
+        for k, col in _renumbered(table, offsets).items():
             views.setdefault(k, []).append(col)
         for shard in m["shards"]:
-            rows = read_shard(verify_shard(src, shard))
-            rows["obj_labels"] = (rows["obj_labels"].astype(np.int64) + obj_offset).astype(
-                rows["obj_labels"].dtype)
-            rows["image_labels"] = (rows["image_labels"].astype(np.int64) +
-                                    image_offset).astype(rows["image_labels"].dtype)
-            for k in fields:
-                buffer[k].append(rows[k])
-            buffered += len(rows["hand_poses"])
-            flush()
+            rows = _renumbered(read_shard(verify_shard(src, shard)), offsets)
+            writer.add({k: rows[k] for k in fields})
         image_offset += int(m["images"])
-    flush(final=True)
+    shards = writer.close()
     write_views(out / VIEWS, views)
     first = manifests[0]
     config = {**first["config"], "meshes_dir": str(meshes_dir), "max_objects": len(objects)}

@@ -36,12 +36,11 @@ from .shards import (
     FIELDS,
     MANIFEST,
     VIEWS,
+    ShardWriter,
     base_manifest,
     read_manifest,
-    shard_name,
     verify_dataset,
     write_manifest,
-    write_shard,
     write_views,
 )
 from .unit import STAGES, DatasetConfig, Unit, dataset_config, generate_unit, unit_seed
@@ -146,26 +145,12 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     for stale in out.glob("shard_*.h5"):
         stale.unlink()
     names = cfg.fields()
-    buffers: dict[str, list[np.ndarray]] = {k: [] for k in names}
-    buffered = 0
-    shards, objects = [], []
+    writer = ShardWriter(out, cfg.shard_size, lambda i: entries[i].id)
+    objects = []
     timings = dict.fromkeys(STAGES, 0.0)
     image_offset = 0
     view_rows: dict[str, list[np.ndarray]] = {}
     total_grasps = 0
-
-    def flush(final: bool = False) -> None:
-        nonlocal buffered
-        while buffered >= cfg.shard_size or (final and buffered > 0):
-            merged = {k: np.concatenate(v) for k, v in buffers.items()}
-            take = min(cfg.shard_size, buffered)
-            name = shard_name(len(shards))
-            digest = write_shard(out / name, {k: a[:take] for k, a in merged.items()})
-            objs = sorted({entries[i].id for i in np.unique(merged["obj_labels"][:take])})
-            shards.append({"file": name, "count": int(take), "sha256": digest, "objects": objs})
-            for k, a in merged.items():
-                buffers[k] = [a[take:]]
-            buffered -= take
 
     for index, entry in enumerate(entries):
         unit = load_unit(_unit_path(out, index, entry.id))
@@ -186,8 +171,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
         for k in names:
             if k not in fields:
                 raise RuntimeError(f"unit of {entry.id} lacks the field {k}")
-            buffers[k].append(fields[k])
-        buffered += n
+        writer.add({k: fields[k] for k in names})
         for s in STAGES:
             timings[s] += unit.timings.get(s, 0.0)
         total_grasps += unit.grasps
@@ -195,8 +179,7 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
                                      cfg.labels.threshold)))
         objects.append({"id": entry.id, "index": index, "datapoints": n, "positives": pos,
                         "grasps": unit.grasps, **physics_counts(fields)})
-        flush()
-    flush(final=True)
+    shards = writer.close()
     write_views(out / VIEWS, view_rows)
     views_sha = sha256_file(out / VIEWS)
     split = object_split([e.id for e in entries], cfg.seed, cfg.validation_fraction)

@@ -112,6 +112,41 @@ def write_shard(path: str | Path, data: dict[str, np.ndarray]) -> str:
     return digest
 
 
+class ShardWriter:
+    """Rows added in order, written as shards of ``size`` rows (:func:`write_shard`, named
+    :func:`shard_name`) into ``out_dir``; ``object_id(index)`` names the objects of each shard
+    for its manifest entry. :meth:`close` writes the rest and returns the entries."""
+
+    def __init__(self, out_dir: str | Path, size: int, object_id) -> None:
+        self.out, self.size, self.object_id = Path(out_dir), size, object_id
+        self.shards: list[dict] = []
+        self._parts: dict[str, list[np.ndarray]] = {}
+        self._rows = 0
+
+    def add(self, rows: dict[str, np.ndarray]) -> None:
+        """Append rows (every field, n rows each); full shards are written at once."""
+        for k, v in rows.items():
+            self._parts.setdefault(k, []).append(v)
+        self._rows += len(next(iter(rows.values())))
+        self._flush()
+
+    def close(self) -> list[dict]:
+        self._flush(final=True)
+        return self.shards
+
+    def _flush(self, final: bool = False) -> None:
+        while self._rows >= self.size or (final and self._rows > 0):
+            merged = {k: np.concatenate(v) for k, v in self._parts.items()}
+            take = min(self.size, self._rows)
+            name = shard_name(len(self.shards))
+            digest = write_shard(self.out / name, {k: a[:take] for k, a in merged.items()})
+            ids = sorted({self.object_id(int(i)) for i in np.unique(merged["obj_labels"][:take])})
+            self.shards.append({"file": name, "count": int(take), "sha256": digest,
+                                "objects": ids})
+            self._parts = {k: [a[take:]] for k, a in merged.items()}
+            self._rows -= take
+
+
 _VERIFIED: set[tuple[str, int, int, str]] = set()
 
 
