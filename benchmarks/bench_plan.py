@@ -116,7 +116,7 @@ def build_policies(variants: list[str]) -> dict[str, tuple[CEMPolicy, TimedModel
                                                          bf16=False)
         if variant == "paper":  # bf16 by autocast alone: the fp32 weights cast on every call
             policy = CEMPolicy(model)
-            policy.model = GraspQualityModel(model.model, variant, model.norm, bf16=True)
+            policy.model = model.with_network(bf16=True)
             policies["paper bf16 autocast only"] = policy
     out = {}
     for name, policy in policies.items():

@@ -127,6 +127,7 @@ class TrialBench:
         self.policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
             cfg.policy.sampler, gripper=labels.gripper))
         self.policy = CEMPolicy(GraspQualityModel.load(model_dir), self.policy_cfg)
+        self.policy_cfg = self.policy.cfg  # the model's crops
         self.objects = ObjectCache(meshes_dir, self.entries)
         self.physical = cfg.ground_truth != "analytic"
         if self.physical:

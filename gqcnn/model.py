@@ -14,6 +14,10 @@ Variants (``VARIANTS``):
 * ``small`` — a network for CPUs: conv 5x5x16, pool, conv 3x3x32, pool, fc 128, pose 16, fc 128;
 * ``medium`` — between the two: conv 5x5x32, pool, conv 3x3x32, conv 3x3x64, pool, fc 256,
   pose 16, fc 256 (about 1.2 M parameters).
+
+Every variant takes square crops of any side ``im_size`` (32: Dex-Net's), only fc3 grows with it;
+a saved model records the crops it was trained on (``crops``: the cut ``crop_size`` in image
+pixels and the network's ``out_size``), and the planner cuts exactly those.
 """
 
 from __future__ import annotations
@@ -146,6 +150,7 @@ class GQCNN(nn.Module):
 
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
+        self.im_size = arch.im_size
         layers: list[nn.Module] = []
         channels, size = 1, arch.im_size
         for i, (k, c) in enumerate(arch.convs):
@@ -168,10 +173,15 @@ class GQCNN(nn.Module):
         return self.merge(torch.cat([self.image(im), self.pose(z)], dim=1))
 
 
-def build_model(variant: str) -> GQCNN:
+def build_model(variant: str, im_size: int = 32) -> GQCNN:
+    """The network of ``variant`` for crops of side ``im_size`` px."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown GQ-CNN variant {variant!r}; expected one of {sorted(VARIANTS)}")
-    return GQCNN(VARIANTS[variant])
+    pools = len(VARIANTS[variant].pool_after)
+    if im_size < 2 ** pools or im_size % 2 ** pools:
+        raise ValueError(f"a {variant!r} network needs crops whose side is a multiple of "
+                         f"{2 ** pools} px, got {im_size}")
+    return GQCNN(dataclasses.replace(VARIANTS[variant], im_size=im_size))
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -214,7 +224,8 @@ class GraspQualityModel:
     WEIGHTS, META = "model.pt", "model.json"
 
     def __init__(self, model: GQCNN, variant: str, norm: Normalization,
-                 threshold: float | None = None, bf16: bool = False) -> None:
+                 threshold: float | None = None, bf16: bool = False,
+                 crop_size: int = 96) -> None:
         torch.set_flush_denormal(True)  # subnormals slow CPU kernels down by orders of magnitude
         self.model = model.eval()
         self.variant = variant
@@ -222,9 +233,28 @@ class GraspQualityModel:
         #: The label threshold of the training dataset (recorded; None when unknown).
         self.threshold = threshold
         self.bf16 = bf16
+        #: The crops of the training data: cut ``crop_size`` image px, resized to ``im_size``.
+        self.crop_size = crop_size
+        self.im_size = model.im_size
+
+    def with_network(self, model: GQCNN | None = None, bf16: bool | None = None
+                     ) -> GraspQualityModel:
+        """This model with another copy of its network and/or another precision."""
+        return GraspQualityModel(self.model if model is None else model, self.variant,
+                                 self.norm, self.threshold, self.bf16 if bf16 is None else bf16,
+                                 self.crop_size)
+
+    def projection(self, projection):
+        """``projection`` (a :class:`dexgen.project.ProjectionConfig`) cutting this model's
+        crops."""
+        return dataclasses.replace(projection, crop_size=self.crop_size, out_size=self.im_size)
 
     def inputs(self, crops: np.ndarray, depths: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised network inputs (:func:`network_inputs`) of crops and depths."""
+        side = np.shape(crops)[1:3]
+        if side != (self.im_size, self.im_size):
+            raise ValueError(f"the network takes {self.im_size} x {self.im_size} crops, got "
+                             f"{' x '.join(map(str, side))}")
         return network_inputs(self.norm, crops, depths)
 
     @torch.no_grad()
@@ -248,6 +278,7 @@ class GraspQualityModel:
             torch.save(self.model.state_dict(), tmp)
         meta = {"variant": self.variant, "normalization": asdict(self.norm),
                 "threshold": self.threshold, "bf16": self.bf16,
+                "crops": {"crop_size": self.crop_size, "out_size": self.im_size},
                 "weights_sha256": sha256_file(d / self.WEIGHTS), **(extra or {})}
         write_json(d / self.META, meta)
 
@@ -292,7 +323,13 @@ class GraspQualityModel:
         except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
             raise ValueError(f"{weights}: not readable GQ-CNN weights ({type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
-        model = build_model(variant)
+        crops = meta.get("crops", {"crop_size": 96, "out_size": 32})  # older models: Dex-Net's
+        if not isinstance(crops, dict) or set(crops) != {"crop_size", "out_size"} or not all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 2
+                for v in crops.values()):
+            raise ValueError(f"{meta_path}: 'crops' must hold integers crop_size and out_size "
+                             f">= 2, got {crops!r}")
+        model = build_model(variant, crops["out_size"])
         try:
             model.load_state_dict(state)
         except (RuntimeError, TypeError, AttributeError) as exc:
@@ -304,4 +341,4 @@ class GraspQualityModel:
         model = model.to(memory_format=torch.channels_last)
         return cls(model, variant, Normalization(**{k: float(norm[k]) for k in fields},
                                                  relative=norm["relative"]),
-                   meta.get("threshold"), bool(meta.get("bf16", False)))
+                   meta.get("threshold"), bool(meta.get("bf16", False)), crops["crop_size"])

@@ -109,9 +109,9 @@ class Planner:
             cfg = setup_policy(cfg, self.setup, keep_gripper=own_gripper)
         if opening is not None:
             cfg = with_overrides(cfg, {"sampler": {"gripper": {"max_width": opening}}})
-        self.cfg = cfg
         self.any_setup = any_setup
         self.policy = CEMPolicy(self.model, cfg, bf16=bf16)
+        self.cfg = self.policy.cfg  # the model's crops
 
     def check(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None,
               names: Names = Names()) -> None:

@@ -36,7 +36,7 @@ import json
 import logging
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated
 
 import numpy as np
@@ -237,10 +237,9 @@ def inference_model(model: GraspQualityModel, bf16: bool | None = None) -> Grasp
     if not use_bf16:
         if not model.bf16:
             return model
-        return GraspQualityModel(model.model, model.variant, model.norm, model.threshold, False)
+        return model.with_network(bf16=False)
     net = copy.deepcopy(model.model).eval().to(memory_format=torch.channels_last)
-    return GraspQualityModel(net.to(torch.bfloat16), model.variant, model.norm,
-                             model.threshold, True)
+    return model.with_network(net.to(torch.bfloat16), bf16=True)
 
 
 def _not_found(reason: str, **counts: int) -> PlanResult:
@@ -266,12 +265,13 @@ class CEMPolicy:
     (or ``plan_filled`` on an image already checked and inpainted).
 
     ``model`` scores the crops, in bf16 or fp32 as ``bf16`` says (default: as the model was
-    saved; see :func:`inference_model`).
+    saved; see :func:`inference_model`); the crops are cut as its network was trained
+    (``GraspQualityModel.projection``), whatever ``cfg.projection`` says of their size.
     """
 
     def __init__(self, model: GraspQualityModel, cfg: PolicyConfig = PolicyConfig(),
                  bf16: bool | None = None) -> None:
-        self.cfg = cfg
+        self.cfg = replace(cfg, projection=model.projection(cfg.projection))
         self.model = inference_model(model, bf16)
 
     def score(self, filled: np.ndarray, cands: ImageCandidates,

@@ -34,6 +34,7 @@ from dexgen.on_policy import row_robust_samples
 from dexgen.progress import progress_bar
 from dexgen.setups import dataset_setup
 from dexgen.shards import dataset_meshes, read_manifest
+from dexgen.unit import dataset_config
 
 from .baseline import BASELINE_FILE, fit_baseline
 from .cpu import tune_cpu
@@ -148,7 +149,7 @@ def predict_split(model: GraspQualityModel, ds: ShardDataset, bf16: bool | None 
     """P(success), labels and robust epsilon of every row of a split, in shard order
     (``bf16``: the precision, default the model's)."""
     if bf16 is not None and bf16 != model.bf16:
-        model = GraspQualityModel(model.model, model.variant, model.norm, model.threshold, bf16)
+        model = model.with_network(bf16=bf16)
     model.model.eval()
     probs, labels, quality = [], [], []
     for b in ds.batches(batch_size):
@@ -181,7 +182,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(cfg.seed)
-    model = build_model(cfg.variant).to(memory_format=torch.channels_last)
+    crops = dataset_config(train_ds.manifest, f"{dataset_dir}/manifest.json").projection
+    model = build_model(cfg.variant, crops.out_size).to(memory_format=torch.channels_last)
     # The fused CPU kernel does the momentum and weight-decay update in one pass over the
     # parameters (~15 % faster for the 18 M-parameter paper network).
     opt = torch.optim.SGD(model.parameters(), lr=cfg.base_lr, momentum=cfg.momentum,
@@ -213,6 +215,13 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             raise ValueError(f"init_from {cfg.init_from}: its network sees "
                              f"{'relative' if start_model.norm.relative else 'absolute'} crops, "
                              f"the config sets relative_crops: {str(cfg.relative_crops).lower()}")
+        if start_model.im_size != crops.out_size:
+            raise ValueError(f"init_from {cfg.init_from}: its network takes {start_model.im_size}"
+                             f" px crops, the dataset's are {crops.out_size} px (projection."
+                             "out_size)")
+        if start_model.crop_size != crops.crop_size:
+            log.warning("fine-tuning a network trained on crops cut %d px wide on the dataset's "
+                        "crops cut %d px wide", start_model.crop_size, crops.crop_size)
         model.load_state_dict(start_model.model.state_dict())
         norm = start_model.norm
         log.info("fine-tuning from %s", cfg.init_from)
@@ -278,7 +287,8 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
             bar.set_postfix(loss=f"{loss_sum / seen:.4f}", acc=f"{correct / seen:.3f}")
         bar.close()
         train_time = time.perf_counter() - t0
-        current = GraspQualityModel(model, cfg.variant, norm, labels.threshold, bf16)
+        current = GraspQualityModel(model, cfg.variant, norm, labels.threshold, bf16,
+                                    crops.crop_size)
         p, lab, _ = predict_split(current, val_ds)
         eps = 1e-7
         val_loss = float(-np.mean(lab * np.log(p + eps) + (1 - lab) * np.log(1 - p + eps))) \
