@@ -8,6 +8,8 @@
     dexgen label-stats MESH_DIR               positive rates of the grasp labels, per object
     dexgen generate CONFIG --out DIR          the sharded HDF5 dataset (parallel, resumable)
     dexgen inspect DIR                        counts, positive rates, checksums
+    dexgen concat OUT SRC... --meshes DIR     one dataset from several on different objects
+    dexgen recrop SRC OUT --crop-size N       the same rows with their crops cut again
     dexgen show DIR --out F.png               random datapoints and one view with its grasps
 """
 
@@ -20,7 +22,7 @@ import math
 import sys
 import time
 
-from . import __version__, meshes_cmd, physics_cmd, setup_cmd
+from . import __version__, dataset_cmd, meshes_cmd, physics_cmd, setup_cmd
 from .command import SEED, WORKERS, command_parser, fail, int_in, run_command
 from .workers import process_pool
 
@@ -199,19 +201,6 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_concat(args: argparse.Namespace) -> int:
-    from .dataset_tools import concat_datasets
-    from .shards import ShardError
-
-    try:
-        m = concat_datasets(args.out, args.src_dirs, args.meshes)
-    except (ShardError, FileNotFoundError, ValueError) as exc:
-        return _fail(str(exc))
-    log.info("%s: %d datapoints, %d objects (%d validation), %d images", args.out,
-             m["datapoints"], len(m["objects"]), len(m["split"]["validation"]), m["images"])
-    return 0
-
-
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .shards import ShardError, read_manifest, verify_dataset
 
@@ -365,13 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     ins = sub.add_parser("inspect", help="counts, positive rates, and checksum verification")
     ins.add_argument("dir")
     ins.set_defaults(func=_cmd_inspect)
-    cc = sub.add_parser("concat", help="one dataset from several made with the same settings "
-                                       "on different objects (each object keeps its split)")
-    cc.add_argument("out")
-    cc.add_argument("src_dirs", nargs="+")
-    cc.add_argument("--meshes", required=True,
-                    help="a mesh folder holding every object (dexgen meshes merge)")
-    cc.set_defaults(func=_cmd_concat)
+    dataset_cmd.register(sub)
     sh = sub.add_parser("show", help="a grid of random datapoints and one view with its grasps")
     sh.add_argument("dir")
     sh.add_argument("--out", required=True)

@@ -160,6 +160,17 @@ def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
     return image
 
 
+def sampler_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
+                 rng: np.random.Generator, cfg: OnPolicyConfig, projection: ProjectionConfig
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the observed depth (H, W) m, 0 where missing; the checked mask (H, W); the inpainted
+    image the candidates are found and cropped in) of a clean render ``depth`` through
+    :func:`noised_view`: what the image sampler sees of one view."""
+    d, m = check_depth_image(noised_view(depth, mask, intrinsics, rng, cfg, projection),
+                             intrinsics, mask)
+    return d, m, inpaint_depth(d, cfg.sampler.inpaint_scale)
+
+
 def object_window(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
                   projection: ProjectionConfig) -> tuple[int, int, int, int] | None:
     """(row0, row1, col0, col1), half-open: the bounding box of ``mask`` (H, W) grown by the
@@ -186,9 +197,7 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     intr = state.intrinsics
     sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
                                   gripper=labels.gripper)
-    image = noised_view(depth, mask, intr, rng, cfg, projection)
-    d, m = check_depth_image(image, intr, mask)
-    filled = inpaint_depth(d, sampler.inpaint_scale)
+    d, m, filled = sampler_view(depth, mask, intr, rng, cfg, projection)
     cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection, observed=d > 0)
     n = len(cands)
     if n == 0:

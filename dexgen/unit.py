@@ -110,12 +110,39 @@ def physics_scene(mesh_dir: str, entry: MeshEntry, obj, cfg: DatasetConfig):
                              cfg.on_policy.physics)
 
 
-def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
-                  cfg: DatasetConfig) -> Unit:
-    """All datapoints of one object (Dex-Net field names), from its own random streams."""
+def render_view(obj, entry: MeshEntry, object_index: int, k: int, v: int, cfg: DatasetConfig,
+                timings: dict[str, float] | None = None):
+    """View ``v`` of stable pose ``k`` of a unit's object (a loaded :class:`GraspObject`) from
+    the view's own stream: (its :class:`dexgen.state.State`, the image (H, W) its mesh-sampled
+    crops are cut from (the render through ``view_noise``, holes filled), the clean render (H, W)
+    and the object's mask (H, W)); ``timings`` gains the seconds of "states" and "rendering"."""
     from .image_sampler.depth_image import inpaint_depth
     from .state import sample_view
 
+    t0 = time.perf_counter()
+    vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
+    state = sample_view(vrng, entry, object_index, k, cfg.state)
+    t1 = time.perf_counter()
+    clean, mask = obj.render(state.X_WO, state.X_WC, state.intrinsics)
+    depth = clean
+    if cfg.view_noise.kind != "none":
+        # Holes (the sensor's) are filled as the planner fills them; a render has none.
+        depth = inpaint_depth(cfg.view_noise.apply(clean, state.intrinsics, vrng))
+    if timings is not None:
+        timings["states"] += t1 - t0
+        timings["rendering"] += time.perf_counter() - t1
+    return state, depth, clean, mask
+
+
+def on_policy_stream(cfg: DatasetConfig, entry: MeshEntry, k: int,
+                     v: int) -> np.random.Generator:
+    """The random stream of the on-policy rows of view ``v`` of pose ``k``."""
+    return np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
+
+
+def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
+                  cfg: DatasetConfig) -> Unit:
+    """All datapoints of one object (Dex-Net field names), from its own random streams."""
     timings = dict.fromkeys(STAGES, 0.0)
     lc = cfg.labels
     obj, labels = unit_labels(mesh_dir, entry, cfg, timings)
@@ -131,19 +158,9 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
         free = labels.collision_free[k]
         sel = np.flatnonzero(labels.table_parallel[k])
         for v in range(cfg.views_per_pose):
-            t0 = time.perf_counter()
-            vrng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 1, k, v))
-            state = sample_view(vrng, entry, object_index, k, cfg.state)
+            state, depth, clean, mask = render_view(obj, entry, object_index, k, v, cfg, timings)
             intr = state.intrinsics
-            t1 = time.perf_counter()
-            timings["states"] += t1 - t0
-            depth, mask = obj.render(state.X_WO, state.X_WC, intr)
-            clean = depth
-            if cfg.view_noise.kind != "none":
-                # Holes (the sensor's) are filled as the planner fills them; a render has none.
-                depth = inpaint_depth(cfg.view_noise.apply(depth, intr, vrng))
             t2 = time.perf_counter()
-            timings["rendering"] += t2 - t1
             image = k * cfg.views_per_pose + v
             intrs = [intr.fx, intr.fy, intr.cx, intr.cy]
             for key, value in (("image_labels", image), ("pose_labels", k), ("X_WO", state.X_WO),
@@ -169,7 +186,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             t3 = time.perf_counter()
             timings["crops"] += t3 - t2
             if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
-                orng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
+                orng = on_policy_stream(cfg, entry, k, v)
                 rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
                                        lc, cfg.projection, scene)
                 for key, value in rows.items():

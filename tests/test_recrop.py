@@ -1,0 +1,86 @@
+"""``dexgen recrop``: the same rows with their crops cut again from the views rendered again."""
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from dexgen.config import load_config
+from dexgen.noise import ImageNoiseConfig
+from dexgen.on_policy import IMAGE_SAMPLED, SOURCE_FIELD, OnPolicyConfig
+from dexgen.pipeline import DatasetConfig, generate_dataset
+from dexgen.procedural import generate_meshes
+from dexgen.recrop import recrop_dataset
+from dexgen.shards import read_manifest, read_shard, sha256_file, verify_dataset
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A dataset of a few objects with sensor-noised mesh-sampled crops and on-policy rows (of the
+    first of 2 views a pose), in 30-row shards."""
+    root = tmp_path_factory.mktemp("recrop")
+    generate_meshes(root / "meshes", 4, seed=0)
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                              meshes_dir=str(root / "meshes"), shard_size=30,
+                              view_noise=ImageNoiseConfig(kind="sensor"),
+                              on_policy=OnPolicyConfig(per_view=6, views_per_pose=1))
+    generate_dataset(cfg, root / "data", workers=1)
+    return root
+
+
+def _rows(folder):
+    parts = [read_shard(folder / s["file"]) for s in read_manifest(folder)["shards"]]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def test_the_same_projection_gives_back_the_stored_crops(source):
+    recrop_dataset(source / "data", source / "same")
+    a, b = _rows(source / "data"), _rows(source / "same")
+    assert len(read_manifest(source / "data")["shards"]) > 1
+    assert set(np.unique(a[SOURCE_FIELD])) == {0, IMAGE_SAMPLED}
+    for k in a:
+        if k != "depth_ims_tf_table":
+            assert np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f"), k
+    # Equal up to the float32 rounding of the stored grasp (a fraction of a pixel).
+    n = len(a["hand_poses"])
+    diff = np.abs(a["depth_ims_tf_table"] - b["depth_ims_tf_table"]).reshape(n, -1).max(1)
+    for s in (0, IMAGE_SAMPLED):
+        assert np.median(diff[a[SOURCE_FIELD] == s]) < 1e-4 and diff.max() < 2e-3
+
+
+def test_other_crops_identical_across_worker_counts(source):
+    m1 = recrop_dataset(source / "data", source / "w1", crop_size=64, out_size=16)
+    m2 = recrop_dataset(source / "data", source / "w2", crop_size=64, out_size=16, workers=2)
+    assert [s["sha256"] for s in m1["shards"]] == [s["sha256"] for s in m2["shards"]]
+    assert verify_dataset(source / "w1") == []
+    assert m1["fields"]["depth_ims_tf_table"]["shape"] == [16, 16, 1]
+    assert (m1["config"]["projection"]["crop_size"], m1["config"]["projection"]["out_size"]) \
+        == (64, 16)
+    assert m1["recropped_from"]["projection"]["crop_size"] == 96
+    crops = _rows(source / "w1")["depth_ims_tf_table"]
+    assert crops.shape[1:] == (16, 16, 1) and np.all(crops > 0.3)
+    assert sha256_file(source / "w1" / "views.h5") == sha256_file(source / "data" / "views.h5")
+
+
+def test_refusals_name_what_is_wrong(source, tmp_path):
+    with pytest.raises(ValueError, match="cannot be the source"):
+        recrop_dataset(source / "data", source / "data")
+    recrop_dataset(source / "data", tmp_path / "taken", out_size=16)
+    with pytest.raises(ValueError, match="holds a dataset already"):
+        recrop_dataset(source / "data", tmp_path / "taken", out_size=16)
+    # The same meshes resting 1 cm higher: no view is drawn as it was.
+    moved = tmp_path / "moved"
+    shutil.copytree(source / "meshes", moved)
+    index = json.loads((moved / "manifest.json").read_text())
+    for entry in index["meshes"]:
+        for pose in entry["stable_poses"]:
+            pose[2][3] += 0.01
+    (moved / "manifest.json").write_text(json.dumps(index))
+    with pytest.raises(ValueError, match="view 0 drawn again is not the recorded one"):
+        recrop_dataset(source / "data", tmp_path / "o", out_size=16, meshes_dir=moved)
+    generate_meshes(tmp_path / "others", 2, seed=1)
+    with pytest.raises(ValueError, match="holds no object 'proc-s0-00000-convex'"):
+        recrop_dataset(source / "data", tmp_path / "p", out_size=16,
+                       meshes_dir=tmp_path / "others")
