@@ -22,6 +22,10 @@ from dexgen.files import write_json
 BASELINE_FILE = "baseline_logistic.json"
 
 
+#: The side of the baseline's grid of block-averaged heights (the crop's side a multiple).
+GRID = 8
+
+
 def sigmoid(t: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * t))
 
@@ -36,7 +40,7 @@ def gradient_step(theta: np.ndarray, x: np.ndarray, y: np.ndarray, beta: float) 
     return theta - beta * gradient(theta, x, y)
 
 
-def height_features(images: np.ndarray, depths: np.ndarray, grid: int = 8) -> np.ndarray:
+def height_features(images: np.ndarray, depths: np.ndarray, grid: int = GRID) -> np.ndarray:
     """(N, grid^2 + 2) features: block-averaged heights above the grasp depth, the depth, 1."""
     im = np.asarray(images, dtype=np.float64)
     n, s = im.shape[0], im.shape[1]
@@ -56,7 +60,7 @@ class LogisticBaseline:
     mean: np.ndarray
     std: np.ndarray
     theta: np.ndarray
-    grid: int = 8
+    grid: int = GRID
 
     def features(self, images: np.ndarray, depths: np.ndarray) -> np.ndarray:
         x = height_features(images, depths, self.grid)
@@ -87,7 +91,7 @@ class LogisticBaseline:
             raise ValueError(f"{path}: not a logistic baseline ({exc})") from None
 
 
-def fit_logistic(images: np.ndarray, depths: np.ndarray, labels: np.ndarray, grid: int = 8,
+def fit_logistic(images: np.ndarray, depths: np.ndarray, labels: np.ndarray, grid: int = GRID,
                  iterations: int = 500, beta: float = 1.0) -> LogisticBaseline:
     """Full-batch gradient descent (mean gradient, step ``beta``) on standardised features."""
     x = height_features(images, depths, grid)

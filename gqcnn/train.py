@@ -36,7 +36,7 @@ from dexgen.setups import dataset_setup
 from dexgen.shards import dataset_meshes, read_manifest
 from dexgen.unit import dataset_config
 
-from .baseline import BASELINE_FILE, fit_baseline
+from .baseline import BASELINE_FILE, GRID, fit_baseline
 from .cpu import tune_cpu
 from .data import LABELS, AugmentConfig, ShardDataset, augment, normalization
 from .losses import within_view_pair_loss
@@ -183,6 +183,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     ckpt_path = out / "checkpoint.pt"
     torch.manual_seed(cfg.seed)
     crops = dataset_config(train_ds.manifest, f"{dataset_dir}/manifest.json").projection
+    if crops.out_size % GRID:  # found now, not after the training
+        raise ValueError(f"{dataset_dir}: crops of {crops.out_size} px; the logistic baseline "
+                         f"needs a side that is a multiple of {GRID} px")
     model = build_model(cfg.variant, crops.out_size).to(memory_format=torch.channels_last)
     # The fused CPU kernel does the momentum and weight-decay update in one pass over the
     # parameters (~15 % faster for the 18 M-parameter paper network).

@@ -11,6 +11,7 @@ from box_scene import INTR, box_scene
 from dexgen.config import load_config
 from dexgen.pipeline import DatasetConfig, generate_dataset
 from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
+from dexgen.recrop import recrop_dataset
 from gqcnn.model import GraspQualityModel, build_model
 from gqcnn.policy import CEMPolicy
 from gqcnn.train import TrainConfig, train
@@ -60,6 +61,10 @@ def test_crops_of_another_size_are_refused(small_crops, smoke_model):
                           precision="fp32"), data, data.parent / "tuned")
     with pytest.raises(ValueError, match="multiple of 4 px, got 30"):
         build_model("small", 30)
+    recrop_dataset(data, data.parent / "c20", out_size=20)
+    with pytest.raises(ValueError, match="crops of 20 px; the logistic baseline needs a side "
+                                         "that is a multiple of 8"):
+        train(TrainConfig(variant="small", epochs=1), data.parent / "c20", data.parent / "m20")
     meta = json.loads((model_dir / "model.json").read_text())
     meta["crops"] = {"crop_size": 48}
     (model_dir.parent / "bad").mkdir()
