@@ -50,7 +50,8 @@ def register(sub) -> None:
     rc.add_argument("src")
     rc.add_argument("out")
     rc.add_argument("--crop-size", type=int_in(2, 4096), default=None,
-                    help="image pixels each crop cuts (projection.crop_size; Dex-Net: 96)")
+                    help="image pixels each crop cuts (projection.crop_size; Dex-Net: 96; not "
+                         "for metric crops, whose crop_window sets it)")
     rc.add_argument("--out-size", type=int_in(2, 1024), default=None,
                     help="the crop's side in the dataset, the network's input (Dex-Net: 32)")
     rc.add_argument("--meshes", default=None, help="the objects' mesh folder (default: the "

@@ -12,7 +12,11 @@ other field, the view table, the split and the shard files' boundaries stay.
 The rows are the source's: its grasps were chosen with its own crop margin, so a smaller crop
 keeps them all, while ``dexgen generate`` with the new projection would also keep grasps nearer
 the image border. A crop cut again at the source's own projection equals the stored one up to
-the float32 rounding of the stored grasp (tests/test_recrop.py).
+the float32 rounding of the stored grasp (tests/test_recrop.py); the first row of each view and
+grasp source is so cut and compared before its view's new crops, so a dataset that another
+version made (another render, noise or filling) is refused rather than cut from other images.
+A larger crop is refused where the on-policy noise covered only the old crops' reach
+(``on_policy.noise_window``), and ``crop_size`` of metric crops (``crop_window``) means nothing.
 """
 
 from __future__ import annotations
@@ -56,11 +60,28 @@ def _image_grasps(hand_poses: np.ndarray) -> ImageGrasps:
         "row", "col", "angle", "depth", "width_px")))
 
 
+#: The largest mean difference (m) of a crop cut again at the source's projection from the stored
+#: one: the float32 rounding of the stored grasp moves a few pixels by OpenCV's 1/32 px steps
+#: (under 1e-6 m on average over a crop); a changed render, noise or filling moves every pixel.
+SAME_CROP_TOL = 1e-5
+
+
+def _check_crop(entry, image: int, what: str, cut: np.ndarray, stored: np.ndarray) -> None:
+    diff = float(np.abs(cut - stored).mean())
+    if diff > SAME_CROP_TOL:
+        raise ValueError(f"object {entry.id}: view {image}'s {what} crop cut again differs from "
+                         f"the stored one by {diff * 1e3:.3f} mm on average (the dataset was made "
+                         "by another version: its render, noise or filling)")
+
+
 def unit_crops(mesh_dir: str, entry, object_index: int, cfg, projection: ProjectionConfig,
-               rows: dict[str, np.ndarray], views: dict[str, np.ndarray]) -> np.ndarray:
+               rows: dict[str, np.ndarray], views: dict[str, np.ndarray],
+               checks: dict[int, np.ndarray]) -> np.ndarray:
     """The new crops (n, out, out, 1) float32 of one object's ``rows`` (its n rows' columns
     :data:`ROW_KEYS`) from its ``views`` (its rows of the view table), under the source's
-    dataset config ``cfg``; a ValueError when a view drawn again is not the recorded one."""
+    dataset config ``cfg``. ``checks`` maps a row (of ``rows``) to its stored crop: each is cut
+    again at the source's projection first. A ValueError when a view drawn again is not the
+    recorded one or a checked crop differs (:data:`SAME_CROP_TOL`)."""
     from .objects import GraspObject
     from .unit import on_policy_stream, render_view
 
@@ -77,17 +98,19 @@ def unit_crops(mesh_dir: str, entry, object_index: int, cfg, projection: Project
             raise ValueError(f"object {entry.id}: view {int(image)} drawn again is not the "
                              "recorded one (the dataset was made by another version or config)")
         at = rows["image_labels"] == image
-        mine = np.flatnonzero(at & (rows[SOURCE_FIELD] != IMAGE_SAMPLED))
-        if len(mine):
-            out[mine] = grasp_crops(depth, _image_grasps(rows["hand_poses"][mine]), projection,
-                                    state.intrinsics.fx)
-        sampled = np.flatnonzero(at & (rows[SOURCE_FIELD] == IMAGE_SAMPLED))
-        if len(sampled):
-            _, _, filled = sampler_view(clean, mask, state.intrinsics,
-                                        on_policy_stream(cfg, entry, k, v), cfg.on_policy,
-                                        cfg.projection)
-            out[sampled] = grasp_crops(filled, _image_grasps(rows["hand_poses"][sampled]),
-                                       projection, state.intrinsics.fx)
+        for sampled in (False, True):
+            sel = np.flatnonzero(at & ((rows[SOURCE_FIELD] == IMAGE_SAMPLED) == sampled))
+            if not len(sel):
+                continue
+            img = depth if not sampled else sampler_view(
+                clean, mask, state.intrinsics, on_policy_stream(cfg, entry, k, v),
+                cfg.on_policy, cfg.projection)[2]
+            fx = state.intrinsics.fx
+            for r in sel[np.isin(sel, list(checks))]:
+                _check_crop(entry, int(image), "image-sampled" if sampled else "mesh-sampled",
+                            grasp_crops(img, _image_grasps(rows["hand_poses"][[r]]),
+                                        cfg.projection, fx)[0], checks[r])
+            out[sel] = grasp_crops(img, _image_grasps(rows["hand_poses"][sel]), projection, fx)
     return out
 
 
@@ -107,6 +130,16 @@ def _jobs(src: Path, manifest: dict, cfg, projection: ProjectionConfig, mesh_dir
     obj = rows["obj_labels"].astype(np.int64)
     if np.any(np.diff(obj) < 0):
         raise ValueError(f"{src}: the rows are not in object order")
+    # The first row of each view and grasp source, whose stored crop each unit checks.
+    key = np.stack([obj, rows["image_labels"].astype(np.int64),
+                    rows[SOURCE_FIELD].astype(np.int64)], axis=1)
+    first = np.flatnonzero(np.r_[True, np.any(key[1:] != key[:-1], axis=1)])
+    stored, start = {}, 0
+    for shard in manifest["shards"]:
+        mine = first[(first >= start) & (first < start + shard["count"])]
+        crops = read_shard(verify_shard(src, shard), ["depth_ims_tf_table"])["depth_ims_tf_table"]
+        stored.update(zip(mine.tolist(), crops[mine - start]))
+        start += shard["count"]
     table = vars(read_views(src))
     entries = {e.id: e for e in read_meshes(mesh_dir)}
     jobs = []
@@ -114,11 +147,13 @@ def _jobs(src: Path, manifest: dict, cfg, projection: ProjectionConfig, mesh_dir
         entry = entries.get(o["id"])
         if entry is None:
             raise ValueError(f"{mesh_dir}: holds no object {o['id']!r} of {src}")
-        lo, hi = np.searchsorted(obj, [o["index"], o["index"] + 1])
+        lo, hi = (int(i) for i in np.searchsorted(obj, [o["index"], o["index"] + 1]))
         at = table["obj_labels"] == o["index"]
+        checks = {r - lo: stored[r] for r in range(lo, hi) if r in stored}
         jobs.append((mesh_dir, entry, o["index"], cfg, projection,
                      {k: v[lo:hi] for k, v in rows.items()},
-                     {k: table[k][at] for k in ("image_labels", "pose_labels", "X_WO", "X_WC")}))
+                     {k: table[k][at] for k in ("image_labels", "pose_labels", "X_WO", "X_WC")},
+                     checks))
     return jobs
 
 
@@ -141,6 +176,16 @@ def recrop_dataset(src_dir: str | Path, out_dir: str | Path, crop_size: int | No
         raise ValueError(f"{src}: " + "; ".join(problems))
     cfg = dataset_config(manifest, str(src / MANIFEST))
     old = cfg.projection
+    if crop_size is not None and old.crop_window is not None:
+        raise ValueError(f"{src}: its crops are metric (projection.crop_window "
+                         f"{old.crop_window} m): their window, not crop_size, sets what they cut")
+    if crop_size is not None and crop_size > old.crop_size:
+        if cfg.on_policy.per_view and cfg.on_policy.noise_window:
+            raise ValueError(f"{src}: its on-policy rows were noised only within the "
+                             f"{old.crop_size} px crops' reach (on_policy.noise_window); "
+                             f"crops of {crop_size} px would show clean pixels")
+        log.warning("crops of %d px from grasps kept within the %d px crops' image margin: "
+                    "those near the border repeat the edge pixels", crop_size, old.crop_size)
     projection = dataclasses.replace(
         old, crop_size=old.crop_size if crop_size is None else crop_size,
         out_size=old.out_size if out_size is None else out_size)

@@ -193,7 +193,7 @@ class TrialBench:
                         "q": plan.q if plan.found else None}
         t0 = time.perf_counter()
         cands = sample_antipodal_filled(filled, intr, r_cand, m, policy_cfg.sampler,
-                                        observed=d > 0)
+                                        policy_cfg.projection, observed=d > 0)
         t_cand = t_fill + time.perf_counter() - t0
         n = len(cands)
         row["candidates"] = n

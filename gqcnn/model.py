@@ -15,9 +15,10 @@ Variants (``VARIANTS``):
 * ``medium`` — between the two: conv 5x5x32, pool, conv 3x3x32, conv 3x3x64, pool, fc 256,
   pose 16, fc 256 (about 1.2 M parameters).
 
-Every variant takes square crops of any side ``im_size`` (32: Dex-Net's), only fc3 grows with it;
-a saved model records the crops it was trained on (``crops``: the cut ``crop_size`` in image
-pixels and the network's ``out_size``), and the planner cuts exactly those.
+Every variant takes square crops of side ``im_size`` (32: Dex-Net's; a multiple of 2 to the
+number of its pools), only fc3 grows with it; a saved model records the crops it was trained on
+(``crops``: the cut ``crop_size`` in image pixels and the network's ``out_size``), and the
+planner cuts exactly those.
 """
 
 from __future__ import annotations
@@ -325,11 +326,14 @@ class GraspQualityModel:
                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
         crops = meta.get("crops", {"crop_size": 96, "out_size": 32})  # older models: Dex-Net's
         if not isinstance(crops, dict) or set(crops) != {"crop_size", "out_size"} or not all(
-                isinstance(v, int) and not isinstance(v, bool) and v >= 2
+                isinstance(v, int) and not isinstance(v, bool) and 2 <= v <= 4096
                 for v in crops.values()):
             raise ValueError(f"{meta_path}: 'crops' must hold integers crop_size and out_size "
-                             f">= 2, got {crops!r}")
-        model = build_model(variant, crops["out_size"])
+                             f"in [2, 4096], got {crops!r}")
+        try:
+            model = build_model(variant, crops["out_size"])
+        except ValueError as exc:
+            raise ValueError(f"{meta_path}: {exc}") from None
         try:
             model.load_state_dict(state)
         except (RuntimeError, TypeError, AttributeError) as exc:

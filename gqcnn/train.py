@@ -179,14 +179,14 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     labels = dataset_labels(train_ds.manifest, str(Path(dataset_dir) / "manifest.json"))
     if len(train_ds) == 0:
         raise ValueError(f"{dataset_dir}: the training split is empty")
-    out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / "checkpoint.pt"
-    torch.manual_seed(cfg.seed)
     crops = dataset_config(train_ds.manifest, f"{dataset_dir}/manifest.json").projection
     if crops.out_size % GRID:  # found now, not after the training
         raise ValueError(f"{dataset_dir}: crops of {crops.out_size} px; the logistic baseline "
                          f"needs a side that is a multiple of {GRID} px")
+    torch.manual_seed(cfg.seed)
     model = build_model(cfg.variant, crops.out_size).to(memory_format=torch.channels_last)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / "checkpoint.pt"
     # The fused CPU kernel does the momentum and weight-decay update in one pass over the
     # parameters (~15 % faster for the 18 M-parameter paper network).
     opt = torch.optim.SGD(model.parameters(), lr=cfg.base_lr, momentum=cfg.momentum,

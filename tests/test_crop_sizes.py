@@ -72,3 +72,19 @@ def test_crops_of_another_size_are_refused(small_crops, smoke_model):
     (model_dir.parent / "bad" / "model.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="'crops' must hold integers crop_size and out_size"):
         GraspQualityModel.load(model_dir.parent / "bad")
+
+
+def test_a_model_saved_before_crops_were_recorded_reads_as_dex_nets(smoke_model, tmp_path):
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "model.pt").write_bytes((smoke_model / "model.pt").read_bytes())
+    meta = json.loads((smoke_model / "model.json").read_text())
+    assert meta.pop("crops") == {"crop_size": 96, "out_size": 32}
+    (old / "model.json").write_text(json.dumps(meta))
+    model = GraspQualityModel.load(old)
+    assert (model.crop_size, model.im_size) == (96, 32)
+    meta["crops"] = {"crop_size": 96, "out_size": 30}
+    (old / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="model.json: a 'small' network needs crops whose side "
+                                         "is a multiple of 4 px, got 30"):
+        GraspQualityModel.load(old)

@@ -84,3 +84,28 @@ def test_refusals_name_what_is_wrong(source, tmp_path):
     with pytest.raises(ValueError, match="holds no object 'proc-s0-00000-convex'"):
         recrop_dataset(source / "data", tmp_path / "p", out_size=16,
                        meshes_dir=tmp_path / "others")
+
+
+def _edited_copy(source, folder, edit):
+    """A copy of the source dataset whose manifest ``edit`` changed."""
+    shutil.copytree(source / "data", folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    edit(manifest["config"])
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return folder
+
+
+def test_a_dataset_another_version_made_is_refused(source, tmp_path):
+    # Another sensor than the one the crops were cut through: the mesh-sampled crops differ.
+    other = _edited_copy(source, tmp_path / "louder", lambda c: c["view_noise"]["sensor"].update(
+        axial_a=3 * c["view_noise"]["sensor"]["axial_a"]))
+    with pytest.raises(ValueError, match="mesh-sampled crop cut again differs from the stored"):
+        recrop_dataset(other, tmp_path / "o", out_size=16)
+    windowed = _edited_copy(source, tmp_path / "windowed",
+                            lambda c: c["on_policy"].update(noise_window=True))
+    with pytest.raises(ValueError, match="noised only within the 96 px crops' reach"):
+        recrop_dataset(windowed, tmp_path / "w", crop_size=128)
+    metric = _edited_copy(source, tmp_path / "metric",
+                          lambda c: c["projection"].update(crop_window=0.12))
+    with pytest.raises(ValueError, match="crops are metric"):
+        recrop_dataset(metric, tmp_path / "m", crop_size=64)
