@@ -119,27 +119,27 @@ def _run_unit(job: tuple) -> np.ndarray:
 
 
 def _jobs(src: Path, manifest: dict, cfg, projection: ProjectionConfig, mesh_dir: str):
-    """The units' arguments, in object order."""
+    """The units' arguments, in object order; one read of each shard's index columns and
+    crops, keeping the stored crop of the first row of each view and grasp source (a unit
+    checks those)."""
+    keys = list(ROW_KEYS if SOURCE_FIELD in manifest["fields"] else ROW_KEYS[:-1])
     cols: dict[str, list] = {k: [] for k in ROW_KEYS}
+    stored, start, last = {}, 0, np.full((1, 3), -1)  # (object, image, source) of the row before
     for shard in manifest["shards"]:
-        part = read_shard(verify_shard(src, shard), list(ROW_KEYS) if SOURCE_FIELD in
-                          manifest["fields"] else list(ROW_KEYS[:-1]))
+        part = read_shard(verify_shard(src, shard), keys + ["depth_ims_tf_table"])
+        n = len(part["obj_labels"])
+        part.setdefault(SOURCE_FIELD, np.zeros(n, np.uint8))  # older datasets: mesh rows only
         for k in ROW_KEYS:
-            cols[k].append(part.get(k, np.zeros(len(part["obj_labels"]), np.uint8)))
+            cols[k].append(part[k])
+        key = np.stack([part[k].astype(np.int64) for k in ROW_KEYS[1:]], axis=1)
+        first = np.flatnonzero(np.any(key != np.vstack([last, key[:-1]])[:n], axis=1))
+        stored.update(zip((first + start).tolist(), part["depth_ims_tf_table"][first]))
+        last = key[-1:] if n else last
+        start += n
     rows = {k: np.concatenate(v) for k, v in cols.items()}
     obj = rows["obj_labels"].astype(np.int64)
     if np.any(np.diff(obj) < 0):
         raise ValueError(f"{src}: the rows are not in object order")
-    # The first row of each view and grasp source, whose stored crop each unit checks.
-    key = np.stack([obj, rows["image_labels"].astype(np.int64),
-                    rows[SOURCE_FIELD].astype(np.int64)], axis=1)
-    first = np.flatnonzero(np.r_[True, np.any(key[1:] != key[:-1], axis=1)])
-    stored, start = {}, 0
-    for shard in manifest["shards"]:
-        mine = first[(first >= start) & (first < start + shard["count"])]
-        crops = read_shard(verify_shard(src, shard), ["depth_ims_tf_table"])["depth_ims_tf_table"]
-        stored.update(zip(mine.tolist(), crops[mine - start]))
-        start += shard["count"]
     table = vars(read_views(src))
     entries = {e.id: e for e in read_meshes(mesh_dir)}
     jobs = []
