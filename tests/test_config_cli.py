@@ -58,9 +58,12 @@ def test_shipped_configs_hold_only_overrides():
     from gqcnn.train import TrainConfig
 
     default = load_config(DatasetConfig, "configs/default.yaml")
-    # Dex-Net 2.0's settings, plus the planner's own candidates (on_policy) and nothing else.
-    assert dataclasses.replace(default, on_policy=DatasetConfig().on_policy) == DatasetConfig()
+    # Dex-Net 2.0's settings, plus the planner's own candidates (on_policy) and finer crops
+    # (projection.crop_size), and nothing else.
+    assert dataclasses.replace(default, on_policy=DatasetConfig().on_policy,
+                               projection=DatasetConfig().projection) == DatasetConfig()
     assert default.on_policy.per_view > 0
+    assert default.projection == dataclasses.replace(DatasetConfig().projection, crop_size=64)
     smoke = load_config(DatasetConfig, "configs/smoke.yaml")
     assert smoke.labels.robust.num_samples == 10 and smoke.labels.gripper == default.labels.gripper
     shipped = (("configs/default.yaml", DatasetConfig), ("configs/smoke.yaml", DatasetConfig),
