@@ -51,7 +51,8 @@ def test_relative_crops_survive_saving_and_old_models_load_as_absolute(model_dir
     ("model.json a list", r"model.json: must hold a JSON object"),
     ("model.json {}", r"model.json: 'variant' must be one of"),
     ("unknown variant",
-     r"'variant' must be one of \['gqcnn', 'medium', 'paper', 'small'\], got 'huge'"),
+     r"'variant' must be one of \['gqcnn', 'medium', 'paper', 'small', 'small_two_scale'\], "
+     r"got 'huge'"),
     ("no normalization", r"model.json: 'normalization' must hold finite numbers"),
     ("NaN normalization", r"model.json: 'normalization' must hold finite numbers"),
     ("zero std", r"positive standard deviations"),
