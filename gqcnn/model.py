@@ -54,8 +54,8 @@ class Architecture:
     pose: int
     fc4: int
     im_size: int = 32
-    #: 2: the crop enters as two channels of half its side (:func:`two_scale_channels`).
-    scales: int = 1
+    #: The crop enters as two channels of half its side (:func:`two_scale_channels`).
+    two_scale: bool = False
 
 
 VARIANTS = {
@@ -64,7 +64,7 @@ VARIANTS = {
     "small": Architecture(((5, 16), (3, 32)), (), (0, 1), 128, 16, 128),
     "medium": Architecture(((5, 32), (3, 32), (3, 64)), (), (0, 2), 256, 16, 256),
 }
-VARIANTS["small_two_scale"] = dataclasses.replace(VARIANTS["small"], scales=2)
+VARIANTS["small_two_scale"] = dataclasses.replace(VARIANTS["small"], two_scale=True)
 
 
 def two_scale_channels(im: torch.Tensor) -> torch.Tensor:
@@ -169,7 +169,7 @@ class GQCNN(nn.Module):
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
         self.im_size = arch.im_size
-        self.two_scale = arch.scales == 2
+        self.two_scale = arch.two_scale
         layers: list[nn.Module] = []
         channels, size = (2, arch.im_size // 2) if self.two_scale else (1, arch.im_size)
         for i, (k, c) in enumerate(arch.convs):
@@ -199,7 +199,7 @@ def build_model(variant: str, im_size: int = 32) -> GQCNN:
     if variant not in VARIANTS:
         raise ValueError(f"unknown GQ-CNN variant {variant!r}; expected one of {sorted(VARIANTS)}")
     arch = VARIANTS[variant]
-    pools = len(arch.pool_after) + (arch.scales == 2)
+    pools = len(arch.pool_after) + arch.two_scale
     if im_size < 2 ** pools or im_size % 2 ** pools:
         raise ValueError(f"a {variant!r} network needs crops whose side is a multiple of "
                          f"{2 ** pools} px, got {im_size}")

@@ -13,7 +13,13 @@ from dexgen.config import load_config
 from dexgen.pipeline import DatasetConfig, generate_dataset
 from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
 from dexgen.recrop import recrop_dataset
-from gqcnn.model import GraspQualityModel, build_model
+from gqcnn.model import (
+    GraspQualityModel,
+    Normalization,
+    build_model,
+    count_parameters,
+    two_scale_channels,
+)
 from gqcnn.policy import CEMPolicy
 from gqcnn.train import TrainConfig, train
 
@@ -92,7 +98,6 @@ def test_a_model_saved_before_crops_were_recorded_reads_as_dex_nets(smoke_model,
 
 
 def test_the_two_scale_network_sees_the_middle_and_the_whole_crop(tmp_path):
-    from gqcnn.model import Normalization, two_scale_channels
     im = torch.arange(64, dtype=torch.float32).reshape(1, 1, 8, 8)
     two = two_scale_channels(im)
     assert two.shape == (1, 2, 4, 4)
@@ -102,8 +107,8 @@ def test_the_two_scale_network_sees_the_middle_and_the_whole_crop(tmp_path):
         build_model("small_two_scale", 36)
     # Its layers are small's on half the side: a 64 px two-scale network has the parameters of
     # a 32 px small one but for conv1's second input channel (5 x 5 x 16 weights).
-    n = sum(p.numel() for p in build_model("small_two_scale", 64).parameters())
-    assert n - sum(p.numel() for p in build_model("small", 32).parameters()) == 5 * 5 * 16
+    n = count_parameters(build_model("small_two_scale", 64))
+    assert n - count_parameters(build_model("small", 32)) == 5 * 5 * 16
     torch.manual_seed(0)
     saved = GraspQualityModel(build_model("small_two_scale", 64), "small_two_scale",
                               Normalization(0.6, 0.02, 0.6, 0.02), crop_size=128)
