@@ -15,3 +15,4 @@ on_policy:
   views_per_pose: 1
   noise_window: true
   physics: {}
+projection: {crop_size: 64}  # as make dataset (README "Session 20"); 96 remakes the tables of sessions 13-17

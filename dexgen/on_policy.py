@@ -22,7 +22,11 @@ shaken) and its strict outcome stored in ``physics_success`` (1 held with nothin
 the way in, 0 not; :data:`NOT_EXECUTED` where the pose does not stand in MuJoCo, and on the
 mesh-sampled rows), with the pose's settling rotation in ``physics_settle_deg``. ~0.12 CPU-s a
 row (CoACD decompositions cached next to the meshes, by mesh hash): a recipe of its own
-(configs/physics_labels.yaml), not ``make dataset``.
+(configs/physics_labels.yaml), not ``make dataset``. With ``physics_draws`` d > 1 each row is
+executed d times, first at the view's friction (``physics_success``, as with one draw), then
+at d - 1 frictions drawn again from the state sampler's distribution (the friction is what the
+image does not show), and ``physics_held_fraction`` stores the share of the executed draws
+that held (NaN where none ran): a soft physical label at d times the cost.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ MESH_SAMPLED, IMAGE_SAMPLED = 0, 1
 PHYSICS_SUCCESS = "physics_success"
 PHYSICS_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
     PHYSICS_SUCCESS: ((), "uint8"), "physics_settle_deg": ((), "float32")}
+#: The share of a row's executions that held (only with ``on_policy.physics_draws`` > 1).
+PHYSICS_FRACTION = "physics_held_fraction"
 #: ``physics_success`` of a row no trial was run for.
 NOT_EXECUTED = 255
 
@@ -80,12 +86,16 @@ class OnPolicyConfig:
     #: Execute every image-sampled row in MuJoCo with these settings and store its outcome
     #: (the module docstring); None (the default): no physical labels.
     physics: PhysicsConfig | None = None
+    #: Executions of each image-sampled row with ``physics``: the first at the view's friction,
+    #: the others at frictions drawn again (``physics_held_fraction``; module docstring).
+    physics_draws: Annotated[int, Range(ge=1, le=100)] = 1
 
     def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """The shard fields these rows add to :data:`dexgen.shards.FIELDS`."""
         if not self.per_view:
             return {}
-        return {SOURCE_FIELD: ((), "uint8"), **(PHYSICS_FIELDS if self.physics else {})}
+        soft = {PHYSICS_FRACTION: ((), "float32")} if self.physics_draws > 1 else {}
+        return {SOURCE_FIELD: ((), "uint8"), **(PHYSICS_FIELDS if self.physics else {}), **soft}
 
     def __post_init__(self) -> None:
         if self.per_view < 0 or self.views_per_pose < 0:
@@ -94,6 +104,9 @@ class OnPolicyConfig:
         if self.physics is not None and not (self.per_view and self.views_per_pose):
             raise ValueError("physics labels the image-sampled rows: it needs per_view and "
                              "views_per_pose > 0")
+        if self.physics_draws > 1 and self.physics is None:
+            raise ValueError(f"physics_draws {self.physics_draws} executes the rows in MuJoCo: "
+                             "it needs on_policy.physics")
 
 
 def row_robust_samples(manifest: dict, source: int | None,
@@ -125,20 +138,35 @@ def mesh_sampled_extras(n: int, cfg: OnPolicyConfig) -> dict[str, np.ndarray]:
     if cfg.per_view and cfg.physics:
         out[PHYSICS_SUCCESS] = np.full(n, NOT_EXECUTED)
         out["physics_settle_deg"] = np.full(n, np.nan)
+        if cfg.physics_draws > 1:
+            out[PHYSICS_FRACTION] = np.full(n, np.nan)
     return out
 
 
-def physical_labels(scene, X_WO: np.ndarray, X_WG: np.ndarray, mu: float
-                    ) -> dict[str, np.ndarray]:
+def physical_labels(scene, X_WO: np.ndarray, X_WG: np.ndarray, mu: float,
+                    extra_mu: tuple[float, ...] = ()) -> dict[str, np.ndarray]:
     """The physical-label fields of grasps X_WG (n, 4, 4; x_G closing, z_G approach) on the
     object of ``scene`` (a :class:`dexgen.physics.PhysicsScene`) released at X_WO (4, 4) with
     friction ``mu``: ``physics_success`` (n,) (:data:`NOT_EXECUTED` each when the pose turns
-    more than the scene's ``unstable_deg`` while settling) and ``physics_settle_deg`` (n,)."""
+    more than the scene's ``unstable_deg`` while settling) and ``physics_settle_deg`` (n,);
+    with frictions ``extra_mu`` (d - 1,), each grasp is executed again at each of them and
+    :data:`PHYSICS_FRACTION` (n,) is the share of the executed draws that held (a draw whose
+    pose does not stand is left out; NaN when the first did not stand)."""
     n = len(X_WG)
     X_OW = np.linalg.inv(np.asarray(X_WO, dtype=np.float64))
-    held, settle_deg = scene.strict_outcomes(X_WO, [X_OW @ X for X in X_WG], mu)
+    X_OG = [X_OW @ X for X in X_WG]
+    held, settle_deg = scene.strict_outcomes(X_WO, X_OG, mu)
     success = np.full(n, NOT_EXECUTED, dtype=np.uint8) if held is None else held.astype(np.uint8)
-    return {PHYSICS_SUCCESS: success, "physics_settle_deg": np.full(n, settle_deg)}
+    out = {PHYSICS_SUCCESS: success, "physics_settle_deg": np.full(n, settle_deg)}
+    if len(extra_mu):
+        runs = [held] if held is not None else []
+        if held is not None:
+            for m in extra_mu:
+                again = scene.strict_outcomes(X_WO, X_OG, float(m))[0]
+                if again is not None:
+                    runs.append(again)
+        out[PHYSICS_FRACTION] = (np.mean(runs, axis=0) if runs else np.full(n, np.nan))
+    return out
 
 
 def noised_view(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
@@ -190,10 +218,12 @@ def object_window(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
 def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.ndarray,
                     pose_label: int, image_label: int, rng: np.random.Generator,
                     cfg: OnPolicyConfig, labels: LabelConfig,
-                    projection: ProjectionConfig, scene=None) -> dict[str, np.ndarray]:
+                    projection: ProjectionConfig, scene=None,
+                    extra_mu: tuple[float, ...] = ()) -> dict[str, np.ndarray]:
     """The image-sampled datapoints of one clean rendered view (depth (H, W), mask (H, W)) of
     ``obj`` in ``state``: a dict of the dataset's fields (n rows each; n may be 0); with
-    ``cfg.physics``, ``scene`` is the object's :class:`dexgen.physics.PhysicsScene`."""
+    ``cfg.physics``, ``scene`` is the object's :class:`dexgen.physics.PhysicsScene` and
+    ``extra_mu`` the ``physics_draws - 1`` frictions of the further executions."""
     intr = state.intrinsics
     sampler = dataclasses.replace(cfg.sampler, num_samples=max(cfg.per_view, 1),
                                   gripper=labels.gripper)
@@ -218,5 +248,8 @@ def view_datapoints(obj: GraspObject, state: State, depth: np.ndarray, mask: np.
     if cfg.physics:
         if scene is None:
             raise ValueError("on_policy.physics is set but no physics scene was given")
-        rows.update(physical_labels(scene, state.X_WO, X_WG, state.mu))
+        if len(extra_mu) != cfg.physics_draws - 1:
+            raise ValueError(f"physics_draws {cfg.physics_draws} needs {cfg.physics_draws - 1} "
+                             f"further frictions, got {len(extra_mu)}")
+        rows.update(physical_labels(scene, state.X_WO, X_WG, state.mu, extra_mu))
     return rows

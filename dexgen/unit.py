@@ -140,6 +140,19 @@ def on_policy_stream(cfg: DatasetConfig, entry: MeshEntry, k: int,
     return np.random.default_rng(unit_seed(cfg.seed, entry.id, 2, k, v))
 
 
+def redrawn_frictions(cfg: DatasetConfig, entry: MeshEntry, k: int, v: int) -> tuple[float, ...]:
+    """The ``on_policy.physics_draws - 1`` frictions (from the state sampler's distribution)
+    that view ``v`` of pose ``k`` executes its image-sampled rows at again, from the view's own
+    stream (so the other fields do not depend on the number of draws)."""
+    from .state import sample_truncated_normal
+
+    s = cfg.state
+    frng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 3, k, v))
+    return tuple(sample_truncated_normal(frng, s.friction_mean, s.friction_std, s.friction_min,
+                                         s.friction_max)
+                 for _ in range(cfg.on_policy.physics_draws - 1))
+
+
 def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                   cfg: DatasetConfig) -> Unit:
     """All datapoints of one object (Dex-Net field names), from its own random streams."""
@@ -188,7 +201,8 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
             if cfg.on_policy.per_view and v < cfg.on_policy.views_per_pose:
                 orng = on_policy_stream(cfg, entry, k, v)
                 rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
-                                       lc, cfg.projection, scene)
+                                       lc, cfg.projection, scene,
+                                       redrawn_frictions(cfg, entry, k, v) if scene else ())
                 for key, value in rows.items():
                     records[key].append(value)
                 timings["on_policy"] += time.perf_counter() - t3

@@ -33,7 +33,7 @@ from scipy.special import ndtr
 from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
 from dexgen.labels import dataset_labels, is_positive
 from dexgen.noise import gaussian_process_noise
-from dexgen.on_policy import NOT_EXECUTED, SOURCE_FIELD
+from dexgen.on_policy import NOT_EXECUTED, PHYSICS_FRACTION, SOURCE_FIELD
 from dexgen.on_policy import PHYSICS_SUCCESS as PHYSICS_LABEL
 from dexgen.shards import HAND_POSE, read_manifest, verify_shard
 
@@ -98,7 +98,7 @@ class ShardDataset:
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
                  seed: int = 0, max_shards: int = 2, source: int | None = None,
                  train_objects: int | None = None, soft_samples: int = 0,
-                 label: str = "analytic") -> None:
+                 label: str = "analytic", soft_physics: bool = False) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -112,6 +112,13 @@ class ShardDataset:
         if self.physical and PHYSICS_LABEL not in self.manifest.get("fields", {}):
             raise ValueError(f"{self.dir}: no {PHYSICS_LABEL} field (a dataset made without "
                              "on_policy.physics), so it has no physical labels to train on")
+        #: Batches carry the share of each row's MuJoCo executions that held as the target.
+        self.soft_physics = soft_physics
+        if soft_physics and not (self.physical and PHYSICS_FRACTION in self.manifest.get(
+                "fields", {})):
+            raise ValueError(f"{self.dir}: soft physical labels need label 'physics' and the "
+                             f"{PHYSICS_FRACTION} field (a dataset made with "
+                             "on_policy.physics_draws > 1)")
         #: The label threshold of the dataset (its label config, recorded in the manifest).
         self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
@@ -156,11 +163,14 @@ class ShardDataset:
             q_std = f["robust_ferrari_canny_std"][()][rows] if self.soft_samples else None
             view = f["image_labels"][()][rows].astype(np.int64) if views else None
             held = f[PHYSICS_LABEL][()][rows] == 1 if self.physical else None
+            frac = f[PHYSICS_FRACTION][()][rows] if self.soft_physics else None
         label = (held if held is not None
                  else is_positive(q, cf if self.require_cf else None, self.threshold))
         out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
         if view is not None:
             out["views"] = view
+        if frac is not None:
+            out["targets"] = frac.astype(np.float32)
         if q_std is not None:
             out["targets"] = soft_targets(q, q_std, cf if self.require_cf else np.ones_like(cf),
                                           self.threshold, self.soft_samples)

@@ -76,7 +76,9 @@ class TrainConfig:
     grasp_source: Annotated[int | None, Range(ge=0, le=1)] = None
     #: Train on soft labels: each row's target is the chance that another estimate of its
     #: robust epsilon (as many samples) passes the threshold (:func:`gqcnn.data.soft_targets`),
-    #: not the 0/1 label of this one; validation is on the 0/1 labels either way.
+    #: not the 0/1 label of this one; validation is on the 0/1 labels either way. With label
+    #: "physics": the share of the row's MuJoCo executions that held (datasets made with
+    #: ``on_policy.physics_draws`` > 1).
     soft_labels: bool = False
     #: The network sees each crop minus its grasp depth (``Normalization.relative``) instead of
     #: absolute depths; a fine-tuning run must match its starting model.
@@ -98,8 +100,6 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
-        if self.label == "physics" and self.soft_labels:
-            raise ValueError("soft_labels are of the analytic labels; not with label physics")
 
 
 @dataclass(frozen=True)
@@ -137,10 +137,12 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source,
                   label=cfg.label)
+    physical = cfg.label == "physics"
     soft = row_robust_samples(read_manifest(Path(dataset_dir)), cfg.grasp_source,
-                              f"{dataset_dir}/manifest.json") if cfg.soft_labels else 0
+                              f"{dataset_dir}/manifest.json") if cfg.soft_labels and not \
+        physical else 0
     return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,
-                         soft_samples=soft, **common),
+                         soft_samples=soft, soft_physics=cfg.soft_labels and physical, **common),
             ShardDataset(dataset_dir, "validation", **common))
 
 

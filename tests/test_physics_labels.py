@@ -10,6 +10,7 @@ from dexgen.on_policy import (
     IMAGE_SAMPLED,
     NOT_EXECUTED,
     PHYSICS_FIELDS,
+    PHYSICS_FRACTION,
     SOURCE_FIELD,
     OnPolicyConfig,
     physical_labels,
@@ -112,12 +113,43 @@ def test_training_on_physical_labels(physical, smoke_dataset, tmp_path):
         OnPolicyConfig(physics=PhysicsConfig())
     with pytest.raises(ValueError, match="label must be"):
         TrainConfig(label="mujoco")
-    with pytest.raises(ValueError, match="soft_labels"):
-        TrainConfig(label="physics", soft_labels=True)
+    with pytest.raises(ValueError, match="physics_held_fraction"):  # one draw: no soft labels
+        ShardDataset(root / "w1", "train", label="physics", soft_physics=True)
     bad = tmp_path / "bad.yaml"
     bad.write_text("label: physic\n")
     with pytest.raises(ConfigError, match="bad.yaml"):
         load_config(TrainConfig, bad)
+
+
+def test_redrawn_frictions_give_soft_physical_labels(physical, tmp_path):
+    """physics_draws 3: the same rows and first outcomes as one draw, plus the share held over
+    the view's friction and two redrawn ones; a fine-tuning trains on that share."""
+    root, cfg, m1 = physical
+    on_policy = dataclasses.replace(cfg.on_policy, physics_draws=3)
+    m3 = generate_dataset(dataclasses.replace(cfg, on_policy=on_policy), tmp_path / "d3",
+                          workers=2)
+    assert m3["fields"][PHYSICS_FRACTION] == {"shape": [], "dtype": "float32"}
+    assert PHYSICS_FRACTION not in m1["fields"]
+    d1, d3 = _rows(root / "w1", m1), _rows(tmp_path / "d3", m3)
+    for name in d1:  # every field of one draw, to the bit
+        np.testing.assert_array_equal(d3[name], d1[name], err_msg=name)
+    run = d3["physics_success"] != NOT_EXECUTED
+    frac = d3[PHYSICS_FRACTION]
+    assert np.all(np.isnan(frac[~run])) and np.all((frac[run] >= 0) & (frac[run] <= 1))
+    # a share of 2 or 3 executions that includes the first
+    assert np.all(np.isclose(frac[run] * 3, np.round(frac[run] * 3))
+                  | np.isclose(frac[run] * 2, np.round(frac[run] * 2)))
+    first = d3["physics_success"][run] == 1
+    assert np.all(frac[run][first] > 0) and np.all(frac[run][~first] < 1)
+    assert np.any((frac[run] > 0) & (frac[run] < 1))  # the friction changes some outcomes
+    ds = ShardDataset(tmp_path / "d3", "train", label="physics", soft_physics=True)
+    targets = np.concatenate([b.targets for b in ds.batches(1000)])
+    assert len(targets) == len(ds) and set(np.unique(targets)) <= set(np.unique(frac[run]))
+    tc = dataclasses.replace(load_config(TrainConfig, "configs/train_smoke.yaml"), epochs=1,
+                             grasp_source=IMAGE_SAMPLED, label="physics", soft_labels=True)
+    assert train(tc, tmp_path / "d3", tmp_path / "m").train_rows == len(ds)
+    with pytest.raises(ValueError, match="needs on_policy.physics"):
+        OnPolicyConfig(per_view=4, physics_draws=2)
 
 
 def test_without_the_extra_generation_stops_before_writing(physical, monkeypatch, tmp_path):
