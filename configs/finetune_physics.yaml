@@ -1,7 +1,10 @@
 # Fine-tune the default model (`make train`) on physical labels: the image-sampled rows of a
 # dataset made with on_policy.physics (configs/physics_labels.yaml), each row's target its MuJoCo
-# outcome (physics_success) instead of the analytic label; rows whose pose tipped in MuJoCo are
-# left out. README "Session 14" gives what it changes, against MuJoCo and the analytic ground truth.
+# outcome instead of the analytic label; rows whose pose tipped in MuJoCo are left out. The target
+# is the share of the row's executions that held (soft_labels; the dataset's
+# on_policy.physics_draws > 1, README "Session 20"); validation is on the first execution's
+# outcome (physics_success). For a dataset of one draw set soft_labels: false. README
+# "Session 14" gives what the fine-tuning changes, against MuJoCo and the analytic ground truth.
 #   gqcnn train configs/finetune_physics.yaml --dataset data/datasets/physics \
 #     --out data/models/physics
 init_from: data/models/default
@@ -11,3 +14,4 @@ epochs: 8
 base_lr: 0.003
 threads: 2
 relative_crops: true  # as the default model (a mismatch is refused)
+soft_labels: true  # the share held over the physics_draws executions

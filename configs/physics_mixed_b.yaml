@@ -16,4 +16,5 @@ on_policy:
   views_per_pose: 1
   noise_window: true
   physics: {}
+  physics_draws: 3  # soft labels (Session 20); sessions 15-16 ran 1 draw, ~2.5x faster
 projection: {crop_size: 64}  # as make dataset (README "Session 20"); 96 remakes the tables of sessions 13-17
