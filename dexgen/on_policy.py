@@ -159,13 +159,10 @@ def physical_labels(scene, X_WO: np.ndarray, X_WG: np.ndarray, mu: float,
     success = np.full(n, NOT_EXECUTED, dtype=np.uint8) if held is None else held.astype(np.uint8)
     out = {PHYSICS_SUCCESS: success, "physics_settle_deg": np.full(n, settle_deg)}
     if len(extra_mu):
-        runs = [held] if held is not None else []
-        if held is not None:
-            for m in extra_mu:
-                again = scene.strict_outcomes(X_WO, X_OG, float(m))[0]
-                if again is not None:
-                    runs.append(again)
-        out[PHYSICS_FRACTION] = (np.mean(runs, axis=0) if runs else np.full(n, np.nan))
+        runs = [] if held is None else [held] + [
+            r for r in (scene.strict_outcomes(X_WO, X_OG, float(m))[0] for m in extra_mu)
+            if r is not None]
+        out[PHYSICS_FRACTION] = np.mean(runs, axis=0) if runs else np.full(n, np.nan)
     return out
 
 

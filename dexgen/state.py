@@ -97,6 +97,12 @@ def sample_truncated_normal(rng: np.random.Generator, mean: float, std: float, l
     return float(np.clip(mean, lo, hi))
 
 
+def sample_friction(rng: np.random.Generator, cfg: StateConfig) -> float:
+    """One friction coefficient of the state distribution (``friction_*`` of ``cfg``)."""
+    return sample_truncated_normal(rng, cfg.friction_mean, cfg.friction_std, cfg.friction_min,
+                                   cfg.friction_max)
+
+
 def camera_pose(radius: float, azimuth: float, polar: float) -> np.ndarray:
     """X_WC of a camera on the sphere of ``radius`` about the table origin, looking at it."""
     eye = radius * np.array([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth),
@@ -107,8 +113,7 @@ def camera_pose(radius: float, azimuth: float, polar: float) -> np.ndarray:
 def sample_view(rng: np.random.Generator, entry: MeshEntry, object_index: int, pose: int,
                 cfg: StateConfig) -> State:
     """Draw the friction, planar pose and camera of a state whose object and pose are given."""
-    mu = sample_truncated_normal(rng, cfg.friction_mean, cfg.friction_std, cfg.friction_min,
-                                 cfg.friction_max)
+    mu = sample_friction(rng, cfg)
     t = cfg.planar_translation
     x, y = rng.uniform(-t, t, size=2)
     theta = rng.uniform(0.0, 2.0 * np.pi)

@@ -144,13 +144,13 @@ def redrawn_frictions(cfg: DatasetConfig, entry: MeshEntry, k: int, v: int) -> t
     """The ``on_policy.physics_draws - 1`` frictions (from the state sampler's distribution)
     that view ``v`` of pose ``k`` executes its image-sampled rows at again, from the view's own
     stream (so the other fields do not depend on the number of draws)."""
-    from .state import sample_truncated_normal
+    from .state import sample_friction
 
-    s = cfg.state
+    draws = cfg.on_policy.physics_draws
+    if draws == 1:
+        return ()
     frng = np.random.default_rng(unit_seed(cfg.seed, entry.id, 3, k, v))
-    return tuple(sample_truncated_normal(frng, s.friction_mean, s.friction_std, s.friction_min,
-                                         s.friction_max)
-                 for _ in range(cfg.on_policy.physics_draws - 1))
+    return tuple(sample_friction(frng, cfg.state) for _ in range(draws - 1))
 
 
 def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
@@ -202,7 +202,7 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                 orng = on_policy_stream(cfg, entry, k, v)
                 rows = view_datapoints(obj, state, clean, mask, k, image, orng, cfg.on_policy,
                                        lc, cfg.projection, scene,
-                                       redrawn_frictions(cfg, entry, k, v) if scene else ())
+                                       redrawn_frictions(cfg, entry, k, v))
                 for key, value in rows.items():
                     records[key].append(value)
                 timings["on_policy"] += time.perf_counter() - t3
