@@ -185,8 +185,10 @@ class ShardDataset:
 
     def batches(self, batch_size: int, rng: np.random.Generator | None = None,
                 drop_last: bool = False, by_view: bool = False) -> Iterator[Batch]:
-        """Batches over the split: shards in a random order (or in order without ``rng``), a
-        window of at most ``max_shards`` shards in memory, shuffled within it. ``by_view``:
+        """Batches over the split: shards in a random order, a window of at most ``max_shards``
+        shards in memory, shuffled within it; without ``rng`` (and ``by_view``) the rows in shard
+        order, those of ``files[0]`` at ``rows[0]`` first (what ``predict_split`` and tables
+        read row by row from the shards rely on). ``by_view``:
         shuffled view by view instead (the rows of one rendered view side by side, the views
         in a random order; a view splits only at a batch boundary), each batch with its
         ``views``."""
@@ -202,7 +204,9 @@ class ShardDataset:
                     ShardDataset.loaded_max = max(ShardDataset.loaded_max,
                                                   ShardDataset.loaded_now)
                     parts.append(self._load(k, by_view))
-                if carry is not None:
+                if carry is not None and rng is None:  # the window before's last rows first
+                    parts.insert(0, carry)
+                elif carry is not None:
                     parts.append(carry)
                 data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
                 del parts

@@ -247,3 +247,18 @@ def test_relative_crops_see_the_surface_relative_to_the_grasp_depth(smoke_datase
     with pytest.raises(ValueError, match="relative crops, the config sets relative_crops"):
         train(dataclasses.replace(cfg, relative_crops=False, init_from=str(tmp_path / "rel")),
               data, tmp_path / "ft")
+
+
+def test_unshuffled_batches_keep_shard_order_across_windows(smoke_dataset):
+    """Without a generator the batches follow the shards' rows, also when a window of
+    ``max_shards`` ends with a partial batch (carried into the next window)."""
+    data, _ = smoke_dataset
+    ds = ShardDataset(data, "train", max_shards=2)
+    assert len(ds.files) >= 3 and len(ds) % 7
+    want = []
+    for path, rows in zip(ds.files, ds.rows):
+        with h5py.File(path, "r") as f:
+            want.append(f["robust_ferrari_canny"][()][rows])
+    want = np.concatenate(want)
+    got = np.concatenate([b.quality for b in ds.batches(7)])
+    assert np.array_equal(got, want)
