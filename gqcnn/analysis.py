@@ -4,7 +4,10 @@ Accuracy and error rate at P > 0.5, precision-recall (average precision) and ROC
 calibration (reliability diagram, expected calibration error over 10 equal-width bins), training
 curves, and example crops of true/false positives/negatives; PNGs and ``analysis.json`` in the
 model directory, for the GQ-CNN and for the logistic-regression baseline that training fitted on
-the same training split (:mod:`gqcnn.baseline`, ``baseline_logistic.json``).
+the same training split (:mod:`gqcnn.baseline`, ``baseline_logistic.json``). Where the split holds
+the planner's own candidates (``grasp_source`` 1), also how each score ranks them within their
+rendered view (:func:`within_image_metrics`: the mean within-image ROC AUC with its bootstrap
+interval and the top-1 success, as ``gqcnn evaluate`` reports for the planner's candidates).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import h5py  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from sklearn.metrics import (  # noqa: E402
@@ -29,10 +33,12 @@ from sklearn.metrics import (  # noqa: E402
 
 from dexgen.config import from_dict  # noqa: E402
 from dexgen.files import write_json  # noqa: E402
+from dexgen.on_policy import IMAGE_SAMPLED, SOURCE_FIELD  # noqa: E402
 
 from .baseline import LogisticBaseline  # noqa: E402
-from .data import collect  # noqa: E402
+from .data import ShardDataset, collect  # noqa: E402
 from .model import GraspQualityModel  # noqa: E402
+from .ranking import score_metrics  # noqa: E402
 from .train import TrainConfig, cpu_has_bf16, predict_split, split_datasets  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -63,6 +69,38 @@ def classification_metrics(p: np.ndarray, y: np.ndarray) -> dict:
             "average_precision": float(average_precision_score(y, p)) if both else float("nan"),
             "roc_auc": float(roc_auc_score(y, p)) if both else float("nan"), "ece": ece,
             "positive_rate": float(y.mean()), "count": int(len(y))}
+
+
+def split_views(ds: ShardDataset) -> tuple[np.ndarray, np.ndarray]:
+    """Each row of a split in shard order (that of ``predict_split`` and ``collect``): its
+    rendered view (``image_labels``, (n,) int64) and grasp source ((n,) int64; 0, mesh-sampled,
+    for a dataset without the field)."""
+    views, sources = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for path, rows in zip(ds.files, ds.rows):
+        with h5py.File(path, "r") as f:
+            views.append(f["image_labels"][()][rows].astype(np.int64))
+            sources.append(f[SOURCE_FIELD][()][rows].astype(np.int64) if SOURCE_FIELD in f
+                           else np.zeros(len(rows), np.int64))
+    return np.concatenate(views), np.concatenate(sources)
+
+
+def within_image_metrics(p: np.ndarray, y: np.ndarray, views: np.ndarray, sources: np.ndarray,
+                         seed: int = 0) -> dict | None:
+    """How the scores ``p`` (n,) rank the image-sampled rows (``sources`` == 1) of each
+    rendered view (``views`` (n,)) by their labels ``y`` (n,): :func:`gqcnn.ranking.score_metrics`
+    over those views (mean within-image AUC over the views with both outcomes, its interval,
+    top-1 success); None without image-sampled rows."""
+    on = np.flatnonzero(np.asarray(sources) == IMAGE_SAMPLED)
+    if not len(on):
+        return None
+    order = on[np.argsort(np.asarray(views)[on], kind="stable")]
+    _, starts = np.unique(np.asarray(views)[order], return_index=True)
+    groups = np.split(order, starts[1:])
+    y, p = np.asarray(y).astype(bool), np.asarray(p, np.float64)
+    m = score_metrics([y[g] for g in groups], [p[g] for g in groups], seed)
+    keep = ("mean_image_auc", "mean_image_auc_ci95", "images_with_both_outcomes",
+            "top1_success", "top1_ci95")
+    return {"views": len(groups), "rows": int(len(on)), **{k: m[k] for k in keep}}
 
 
 def training_config(model_dir: str | Path) -> TrainConfig:
@@ -96,6 +134,14 @@ def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8) -
     im_v, z_v, y_v = collect(val_ds)
     pb = base.predict(im_v, z_v)
     summary["logistic_baseline"] = classification_metrics(pb, y_v)
+    views, sources = split_views(val_ds)
+    for key, score in (("gqcnn", p32), ("logistic_baseline", pb)):
+        w = within_image_metrics(score, y, views, sources)
+        if w is not None:
+            summary[key]["within_image"] = w
+            log.info("%s: mean within-image AUC %.3f (%.3f-%.3f) over %d of %d views", key,
+                     w["mean_image_auc"], *w["mean_image_auc_ci95"],
+                     w["images_with_both_outcomes"], w["views"])
     summary["logistic_baseline"]["train_rows"] = min(tc.baseline_rows, len(train_ds))
     _plots(out, {"GQ-CNN": (p32, y), "logistic regression": (pb, y_v)})
     _training_curves(out)

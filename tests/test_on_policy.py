@@ -160,3 +160,36 @@ def test_training_on_one_grasp_source_and_fine_tuning(on_policy, smoke_dataset, 
         assert torch.equal(v, w), k
     with pytest.raises(ValueError, match="variant|network"):
         train(dataclasses.replace(frozen, variant="gqcnn"), data, tmp_path / "c")
+
+
+def test_within_image_metrics_against_a_hand_computed_case():
+    from gqcnn.analysis import within_image_metrics
+
+    views = np.array([4, 4, 7, 4, 7, 9, 7])
+    sources = np.array([1, 1, 1, 1, 1, 1, 0])  # the last row, mesh-sampled, is left out
+    y = np.array([1, 0, 1, 0, 0, 1, 1])
+    p = np.array([0.9, 0.2, 0.1, 0.5, 0.8, 0.3, 0.99])
+    w = within_image_metrics(p, y, views, sources)
+    # view 4: the positive above both negatives (AUC 1, top-1 holds); view 7: below (AUC 0,
+    # top-1 fails); view 9: one outcome only (no AUC, top-1 holds).
+    assert w["views"] == 3 and w["rows"] == 6 and w["images_with_both_outcomes"] == 2
+    assert w["mean_image_auc"] == pytest.approx(0.5)
+    assert w["top1_success"] == pytest.approx(2 / 3)
+    assert within_image_metrics(p, y, views, np.zeros(7)) is None
+
+
+def test_split_views_line_up_with_the_split_rows(on_policy):
+    from gqcnn.analysis import split_views
+
+    root, cfg = on_policy
+    generate_dataset(cfg, root / "w1", workers=1)  # made by the first test, or now
+    ds = ShardDataset(root / "w1", "validation", max_shards=1)
+    views, sources = split_views(ds)
+    assert len(views) == len(sources) == len(ds)
+    assert set(np.unique(sources)) == {MESH_SAMPLED, IMAGE_SAMPLED}
+    quality = np.concatenate([b.quality for b in ds.batches(5)])
+    _, per_view = np.unique(views[sources == IMAGE_SAMPLED], return_counts=True)
+    assert per_view.max() <= 6
+    rows = [read_shard(f) for f in ds.files]
+    want = np.concatenate([r["robust_ferrari_canny"][k] for r, k in zip(rows, ds.rows)])
+    assert np.array_equal(quality, want)  # the rows the views were read for, in that order

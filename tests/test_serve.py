@@ -235,8 +235,11 @@ def test_batch_planning_of_a_folder(model, image, tmp_path, capsys):
     assert {k: v for k, v in lines[1].items() if k != "file"} == single
 
 
-def test_ray_serve_replicas_answer_the_same_plans(model, image):
+def test_ray_serve_replicas_answer_the_same_plans(model, image, monkeypatch):
     """`gqcnn serve --ray`: two Ray Serve replicas of the same app on a local Ray."""
+    # Serve gives its HTTP proxy 5 s to report ready; on a machine whose cores are busy (a
+    # dataset run beside the tests) it can take longer, and Serve then kills it: more time here.
+    monkeypatch.setenv("RAY_SERVE_PROXY_READY_CHECK_TIMEOUT_S", "60")
     import ray
     from ray import serve
 
