@@ -7,7 +7,10 @@ model directory, for the GQ-CNN and for the logistic-regression baseline that tr
 the same training split (:mod:`gqcnn.baseline`, ``baseline_logistic.json``). Where the split holds
 the planner's own candidates (``grasp_source`` 1), also how each score ranks them within their
 rendered view (:func:`within_image_metrics`: the mean within-image ROC AUC with its bootstrap
-interval and the top-1 success, as ``gqcnn evaluate`` reports for the planner's candidates).
+interval and the top-1 success, as ``gqcnn evaluate`` reports for the planner's candidates),
+for a dataset joined by ``dexgen concat`` also per source dataset (``within_image_by_part``), and
+with ``against`` a second model compared on the same rows (:func:`paired_comparison`: the
+difference of the two within-image AUCs with a paired bootstrap interval over the shared views).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from dexgen.on_policy import IMAGE_SAMPLED, SOURCE_FIELD  # noqa: E402
 from .baseline import LogisticBaseline  # noqa: E402
 from .data import ShardDataset, collect  # noqa: E402
 from .model import GraspQualityModel  # noqa: E402
-from .ranking import score_metrics  # noqa: E402
+from .ranking import paired_image_auc, score_metrics  # noqa: E402
 from .train import TrainConfig, cpu_has_bf16, predict_split, split_datasets  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -71,17 +74,37 @@ def classification_metrics(p: np.ndarray, y: np.ndarray) -> dict:
             "positive_rate": float(y.mean()), "count": int(len(y))}
 
 
-def split_views(ds: ShardDataset) -> tuple[np.ndarray, np.ndarray]:
+def split_views(ds: ShardDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each row of a split in shard order (that of ``predict_split`` and ``collect``): its
-    rendered view (``image_labels``, (n,) int64) and grasp source ((n,) int64; 0, mesh-sampled,
-    for a dataset without the field)."""
-    views, sources = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    rendered view (``image_labels``, (n,) int64), grasp source ((n,) int64; 0, mesh-sampled,
+    for a dataset without the field) and object index (``obj_labels``, (n,) int64)."""
+    views, sources, objects = ([np.zeros(0, np.int64)] for _ in range(3))
     for path, rows in zip(ds.files, ds.rows):
         with h5py.File(path, "r") as f:
             views.append(f["image_labels"][()][rows].astype(np.int64))
             sources.append(f[SOURCE_FIELD][()][rows].astype(np.int64) if SOURCE_FIELD in f
                            else np.zeros(len(rows), np.int64))
-    return np.concatenate(views), np.concatenate(sources)
+            objects.append(f["obj_labels"][()][rows].astype(np.int64))
+    return np.concatenate(views), np.concatenate(sources), np.concatenate(objects)
+
+
+def dataset_parts(manifest: dict) -> list[tuple[str, int, int]]:
+    """The source datasets of a ``dexgen concat`` union as (dir, first object index, end):
+    the union numbers each source's objects after those of the sources before it; [] for a
+    dataset made by ``dexgen generate``."""
+    parts, start = [], 0
+    for src in manifest.get("concatenated_from", []):
+        parts.append((str(src["dir"]), start, start + int(src["objects"])))
+        start += int(src["objects"])
+    return parts
+
+
+def _view_groups(views: np.ndarray, sources: np.ndarray) -> list[np.ndarray]:
+    """Row indices of the image-sampled rows, one array per rendered view (views ascending)."""
+    on = np.flatnonzero(np.asarray(sources) == IMAGE_SAMPLED)
+    order = on[np.argsort(np.asarray(views)[on], kind="stable")]
+    _, starts = np.unique(np.asarray(views)[order], return_index=True)
+    return np.split(order, starts[1:]) if len(order) else []
 
 
 def within_image_metrics(p: np.ndarray, y: np.ndarray, views: np.ndarray, sources: np.ndarray,
@@ -90,17 +113,30 @@ def within_image_metrics(p: np.ndarray, y: np.ndarray, views: np.ndarray, source
     rendered view (``views`` (n,)) by their labels ``y`` (n,): :func:`gqcnn.ranking.score_metrics`
     over those views (mean within-image AUC over the views with both outcomes, its interval,
     top-1 success); None without image-sampled rows."""
-    on = np.flatnonzero(np.asarray(sources) == IMAGE_SAMPLED)
-    if not len(on):
+    groups = _view_groups(views, sources)
+    if not groups:
         return None
-    order = on[np.argsort(np.asarray(views)[on], kind="stable")]
-    _, starts = np.unique(np.asarray(views)[order], return_index=True)
-    groups = np.split(order, starts[1:])
     y, p = np.asarray(y).astype(bool), np.asarray(p, np.float64)
     m = score_metrics([y[g] for g in groups], [p[g] for g in groups], seed)
     keep = ("mean_image_auc", "mean_image_auc_ci95", "images_with_both_outcomes",
             "top1_success", "top1_ci95")
-    return {"views": len(groups), "rows": int(len(on)), **{k: m[k] for k in keep}}
+    return {"views": len(groups), "rows": int(sum(len(g) for g in groups)),
+            **{k: m[k] for k in keep}}
+
+
+def paired_comparison(p_a: np.ndarray, p_b: np.ndarray, y: np.ndarray, views: np.ndarray,
+                      sources: np.ndarray, seed: int = 0) -> dict:
+    """Model b against model a on the same rows (scores (n,) each, labels ``y`` (n,)):
+    the accuracy at P > 0.5 and ROC AUC over all rows of each, and over the image-sampled
+    rows of each view :func:`gqcnn.ranking.paired_image_auc` (b − a with its paired interval)."""
+    y = np.asarray(y).astype(int)
+    out = {"a": classification_metrics(p_a, y), "b": classification_metrics(p_b, y)}
+    groups = _view_groups(views, sources)
+    if groups:
+        yb = y.astype(bool)
+        out["within_image"] = paired_image_auc([yb[g] for g in groups], [p_a[g] for g in groups],
+                                               [p_b[g] for g in groups], seed)
+    return out
 
 
 def training_config(model_dir: str | Path) -> TrainConfig:
@@ -115,8 +151,11 @@ def training_config(model_dir: str | Path) -> TrainConfig:
     return from_dict(TrainConfig, meta["config"], f"{path}: config")
 
 
-def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8) -> dict:
-    """Write the plots and ``analysis.json`` into ``model_dir``; returns the summary."""
+def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8,
+            against: str | Path | None = None) -> dict:
+    """Write the plots and ``analysis.json`` into ``model_dir``; returns the summary.
+    ``against``: a second model scored on the same validation rows (``summary["against"]``,
+    :func:`paired_comparison` with this model as a and it as b)."""
     out = Path(model_dir)
     qm = GraspQualityModel.load(out)
     tc = training_config(out)
@@ -134,7 +173,7 @@ def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8) -
     im_v, z_v, y_v = collect(val_ds)
     pb = base.predict(im_v, z_v)
     summary["logistic_baseline"] = classification_metrics(pb, y_v)
-    views, sources = split_views(val_ds)
+    views, sources, objects = split_views(val_ds)
     for key, score in (("gqcnn", p32), ("logistic_baseline", pb)):
         w = within_image_metrics(score, y, views, sources)
         if w is not None:
@@ -142,12 +181,64 @@ def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8) -
             log.info("%s: mean within-image AUC %.3f (%.3f-%.3f) over %d of %d views", key,
                      w["mean_image_auc"], *w["mean_image_auc_ci95"],
                      w["images_with_both_outcomes"], w["views"])
+    by_part = {}
+    for part, lo, hi in dataset_parts(val_ds.manifest):
+        mine = (objects >= lo) & (objects < hi)
+        w = within_image_metrics(p32[mine], y[mine], views[mine], sources[mine])
+        if mine.any():
+            by_part[part] = {**classification_metrics(p32[mine], y[mine]), "within_image": w}
+    if by_part:
+        summary["gqcnn"]["by_part"] = by_part
+    if against is not None:
+        summary["against"] = _against(qm, against, val_ds, p32, y, views, sources)
     summary["logistic_baseline"]["train_rows"] = min(tc.baseline_rows, len(train_ds))
     _plots(out, {"GQ-CNN": (p32, y), "logistic regression": (pb, y_v)})
     _training_curves(out)
     _examples(out, im_v, z_v, y_v, p32, examples)
     write_json(out / "analysis.json", summary)
     return summary
+
+
+def _against(qm: GraspQualityModel, other_dir: str | Path, val_ds: ShardDataset,
+             p_a: np.ndarray, y: np.ndarray, views: np.ndarray, sources: np.ndarray) -> dict:
+    other = GraspQualityModel.load(other_dir)
+    if (other.crop_size, other.im_size) != (qm.crop_size, qm.im_size):
+        raise ValueError(f"{other_dir}: crops of {other.crop_size} px at {other.im_size} px; the "
+                         f"model analysed ({qm.crop_size} px at {qm.im_size} px) cannot be "
+                         "compared with it on the same rows")
+    seen = _trained_on(other_dir, val_ds)
+    if seen:
+        log.warning("%s trained on %d of these %d validation objects: its figures here are "
+                    "not held out", other_dir, len(seen), len(_validation_ids(val_ds)))
+    p_b, _, _ = predict_split(other, val_ds, bf16=False)
+    out = {"model": str(other_dir), "trained_on_validation_objects": sorted(seen),
+           **paired_comparison(p_a, p_b, y, views, sources)}
+    w = out.get("within_image")
+    if w:
+        log.info("against %s: mean within-image AUC %.3f -> %.3f, %+.4f (%+.4f to %+.4f) over "
+                 "%d views", other_dir, w["mean_image_auc_a"], w["mean_image_auc_b"],
+                 w["difference"], *w["difference_ci95"], w["images_with_both_outcomes"])
+    return out
+
+
+def _validation_ids(ds: ShardDataset) -> set[str]:
+    return {o["id"] for o in ds.manifest["objects"] if o["split"] == "validation"}
+
+
+def _trained_on(model_dir: str | Path, val_ds: ShardDataset) -> set[str]:
+    """The validation objects of ``val_ds`` in the training split of the dataset the model at
+    ``model_dir`` records (its ``model.json`` ``dataset``; a split is drawn per dataset, so
+    another dataset of the same objects may split them otherwise); empty where that dataset
+    is gone."""
+    meta = json.loads((Path(model_dir) / GraspQualityModel.META).read_text())
+    try:
+        manifest = json.loads((Path(meta.get("dataset", "")) / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError, TypeError):
+        log.warning("%s: its training dataset %s cannot be read; not checked for overlap with "
+                    "the validation objects", model_dir, meta.get("dataset"))
+        return set()
+    trained = {o["id"] for o in manifest.get("objects", []) if o.get("split") == "train"}
+    return trained & _validation_ids(val_ds)
 
 
 def _plots(out: Path, models: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:

@@ -25,7 +25,8 @@ from sklearn.metrics import average_precision_score, roc_auc_score
 
 from dexgen.stats import wilson_interval
 
-__all__ = ["ranking_markdown", "ranking_metrics", "score_metrics", "wilson_interval"]
+__all__ = ["paired_image_auc", "ranking_markdown", "ranking_metrics", "score_metrics",
+           "wilson_interval"]
 
 
 def _auc(y: np.ndarray, s: np.ndarray) -> float:
@@ -88,6 +89,31 @@ def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
         "top1_ci95": list(wilson_interval(top1, n)),
         "top1_successes": top1,
     }
+
+
+def paired_image_auc(success: list[np.ndarray], scores_a: list[np.ndarray],
+                     scores_b: list[np.ndarray], seed: int = 0, n: int = 2000) -> dict:
+    """Two scores of the same candidates compared image by image: per image ``success``
+    (n_i,) bool and each score (n_i,). Over the images with both outcomes, each score's mean
+    within-image AUC, their difference b − a and its 95 % interval from a seeded bootstrap of
+    the per-image differences (the images shared, so the interval is far tighter than the two
+    scores' own intervals side by side), and the share of images where b ranks better."""
+    both = [i for i, y in enumerate(success) if 0 < np.sum(y) < len(y)]
+    a = np.array([_auc(np.asarray(success[i], bool), np.asarray(scores_a[i])) for i in both])
+    b = np.array([_auc(np.asarray(success[i], bool), np.asarray(scores_b[i])) for i in both])
+    d = b - a
+    out = {"images_with_both_outcomes": len(both),
+           "mean_image_auc_a": float(a.mean()) if len(a) else float("nan"),
+           "mean_image_auc_b": float(b.mean()) if len(b) else float("nan"),
+           "difference": float(d.mean()) if len(d) else float("nan"),
+           "difference_ci95": [float("nan"), float("nan")],
+           "b_better_share": float(np.mean(d > 0)) if len(d) else float("nan"),
+           "a_better_share": float(np.mean(d < 0)) if len(d) else float("nan")}
+    if len(d) >= 2:
+        rng = np.random.default_rng(seed)
+        means = d[rng.integers(len(d), size=(n, len(d)))].mean(axis=1)
+        out["difference_ci95"] = [float(v) for v in np.percentile(means, [2.5, 97.5])]
+    return out
 
 
 def ranking_metrics(success: list[np.ndarray], scores: dict[str, list[np.ndarray]],

@@ -50,7 +50,7 @@ def _analyze(args: argparse.Namespace) -> int:
     from .analysis import analyze
 
     try:
-        summary = analyze(args.model, args.dataset)
+        summary = analyze(args.model, args.dataset, against=args.against)
     except (ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
     sys.stdout.write(json.dumps(summary, indent=1) + "\n")
@@ -108,6 +108,9 @@ def register(sub) -> None:
     a = sub.add_parser("analyze", help="validation metrics and plots of a model and its baseline")
     a.add_argument("model")
     a.add_argument("dataset")
+    a.add_argument("--against", metavar="MODEL", default=None,
+                   help="a second model scored on the same validation rows: the paired "
+                   "difference of their within-image AUCs (b − a, bootstrap over the views)")
     a.set_defaults(func=_analyze)
     e = sub.add_parser("evaluate", help="evaluate the policy and baselines on held-out meshes")
     e.add_argument("model")

@@ -184,8 +184,11 @@ def test_split_views_line_up_with_the_split_rows(on_policy):
     root, cfg = on_policy
     generate_dataset(cfg, root / "w1", workers=1)  # made by the first test, or now
     ds = ShardDataset(root / "w1", "validation", max_shards=1)
-    views, sources = split_views(ds)
-    assert len(views) == len(sources) == len(ds)
+    views, sources, objects = split_views(ds)
+    assert len(views) == len(sources) == len(objects) == len(ds)
+    val_objects = {o["index"] for o in read_manifest(root / "w1")["objects"]
+                   if o["split"] == "validation"}
+    assert set(np.unique(objects)) <= val_objects
     assert set(np.unique(sources)) == {MESH_SAMPLED, IMAGE_SAMPLED}
     quality = np.concatenate([b.quality for b in ds.batches(5)])
     _, per_view = np.unique(views[sources == IMAGE_SAMPLED], return_counts=True)
@@ -193,3 +196,68 @@ def test_split_views_line_up_with_the_split_rows(on_policy):
     rows = [read_shard(f) for f in ds.files]
     want = np.concatenate([r["robust_ferrari_canny"][k] for r, k in zip(rows, ds.rows)])
     assert np.array_equal(quality, want)  # the rows the views were read for, in that order
+
+
+def test_paired_image_auc_against_a_hand_computed_case():
+    from gqcnn.ranking import paired_image_auc
+
+    success = [np.array([1, 0, 0], bool), np.array([1, 0], bool), np.array([1, 1], bool)]
+    a = [np.array([0.9, 0.5, 0.1]), np.array([0.1, 0.9]), np.array([0.3, 0.2])]
+    # b: image 0 ranks the positive between the negatives (AUC 0.5), image 1 above (AUC 1);
+    # image 2 has one outcome only and counts in neither mean.
+    b = [np.array([0.4, 0.5, 0.1]), np.array([0.8, 0.7]), np.array([0.0, 0.0])]
+    r = paired_image_auc(success, a, b)
+    assert r["images_with_both_outcomes"] == 2
+    assert r["mean_image_auc_a"] == pytest.approx(0.5)  # (1 + 0) / 2
+    assert r["mean_image_auc_b"] == pytest.approx(0.75)  # (0.5 + 1) / 2
+    assert r["difference"] == pytest.approx(0.25)
+    assert r["b_better_share"] == pytest.approx(0.5) and r["a_better_share"] == pytest.approx(0.5)
+    lo, hi = r["difference_ci95"]
+    assert -0.5 <= lo <= 0.25 <= hi <= 1.0  # the per-image differences are -0.5 and +1
+    same = paired_image_auc(success, a, a)
+    assert same["difference"] == 0.0 and same["difference_ci95"] == [0.0, 0.0]
+
+
+def test_dataset_parts_number_the_sources_objects_in_order():
+    from gqcnn.analysis import dataset_parts
+
+    manifest = {"concatenated_from": [{"dir": "a", "objects": 3}, {"dir": "b", "objects": 2}]}
+    assert dataset_parts(manifest) == [("a", 0, 3), ("b", 3, 5)]
+    assert dataset_parts({"objects": []}) == []
+
+
+def test_analyze_against_a_second_model_on_the_same_rows(on_policy, tmp_path):
+    """``analyze(..., against=b)``: b's own within-image AUC on the same validation rows as its
+    own analysis gives, a copy of a model differs from it by exactly 0, and a model cut for
+    other crops is refused."""
+    import json
+    import shutil
+
+    from gqcnn.analysis import analyze
+    from gqcnn.train import TrainConfig, train
+
+    root, cfg = on_policy
+    generate_dataset(cfg, root / "w1", workers=1)
+    tc = TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=200,
+                     precision="fp32", threads=1, baseline_rows=200)
+    train(tc, root / "w1", tmp_path / "a")
+    train(dataclasses.replace(tc, base_lr=0.03), root / "w1", tmp_path / "b")
+    shutil.copytree(tmp_path / "a", tmp_path / "a_copy")
+    own_b = analyze(tmp_path / "b", root / "w1", examples=2)["gqcnn"]
+    s = analyze(tmp_path / "a", root / "w1", examples=2, against=tmp_path / "b")
+    w = s["against"]["within_image"]
+    assert s["against"]["trained_on_validation_objects"] == []  # b's training split is a's
+    assert w["mean_image_auc_a"] == pytest.approx(s["gqcnn"]["within_image"]["mean_image_auc"])
+    assert w["mean_image_auc_b"] == pytest.approx(own_b["within_image"]["mean_image_auc"])
+    assert s["against"]["b"]["accuracy"] == pytest.approx(own_b["accuracy"])
+    assert s["against"]["a"]["roc_auc"] == pytest.approx(s["gqcnn"]["roc_auc"])
+    assert w["difference"] == pytest.approx(w["mean_image_auc_b"] - w["mean_image_auc_a"])
+    assert json.loads((tmp_path / "a" / "analysis.json").read_text())["against"]["model"] == \
+        str(tmp_path / "b")
+    same = analyze(tmp_path / "a", root / "w1", examples=2, against=tmp_path / "a_copy")
+    assert same["against"]["within_image"]["difference"] == 0.0
+    meta = json.loads((tmp_path / "a_copy" / "model.json").read_text())
+    meta["crops"]["crop_size"] += 32
+    (tmp_path / "a_copy" / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="crops"):
+        analyze(tmp_path / "a", root / "w1", examples=2, against=tmp_path / "a_copy")
