@@ -190,7 +190,8 @@ def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8,
     if by_part:
         summary["gqcnn"]["by_part"] = by_part
     if against is not None:
-        summary["against"] = _against(qm, against, val_ds, p32, y, views, sources)
+        summary["against"] = _against(qm, against, val_ds, p32, y, views, sources,
+                                      objects)
     summary["logistic_baseline"]["train_rows"] = min(tc.baseline_rows, len(train_ds))
     _plots(out, {"GQ-CNN": (p32, y), "logistic regression": (pb, y_v)})
     _training_curves(out)
@@ -200,7 +201,8 @@ def analyze(model_dir: str | Path, dataset_dir: str | Path, examples: int = 8,
 
 
 def _against(qm: GraspQualityModel, other_dir: str | Path, val_ds: ShardDataset,
-             p_a: np.ndarray, y: np.ndarray, views: np.ndarray, sources: np.ndarray) -> dict:
+             p_a: np.ndarray, y: np.ndarray, views: np.ndarray, sources: np.ndarray,
+             objects: np.ndarray) -> dict:
     other = GraspQualityModel.load(other_dir)
     if (other.crop_size, other.im_size) != (qm.crop_size, qm.im_size):
         raise ValueError(f"{other_dir}: crops of {other.crop_size} px at {other.im_size} px; the "
@@ -213,6 +215,11 @@ def _against(qm: GraspQualityModel, other_dir: str | Path, val_ds: ShardDataset,
     p_b, _, _ = predict_split(other, val_ds, bf16=False)
     out = {"model": str(other_dir), "trained_on_validation_objects": sorted(seen),
            **paired_comparison(p_a, p_b, y, views, sources)}
+    by_part = {part: paired_comparison(p_a[k], p_b[k], y[k], views[k], sources[k])
+               for part, lo, hi in dataset_parts(val_ds.manifest)
+               if (k := (objects >= lo) & (objects < hi)).any()}
+    if by_part:
+        out["by_part"] = by_part
     w = out.get("within_image")
     if w:
         log.info("against %s: mean within-image AUC %.3f -> %.3f, %+.4f (%+.4f to %+.4f) over "

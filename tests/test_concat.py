@@ -86,3 +86,30 @@ def test_a_union_is_refused_for_other_settings_shared_objects_or_missing_meshes(
     with pytest.raises(ValueError, match="config labels"):
         concat_datasets(tmp_path / "ao", [a, other], second[1])
     assert not (tmp_path / "ao").exists()
+
+
+def test_analyze_reports_each_source_dataset_of_a_union(smoke_dataset, second, tmp_path):
+    """``gqcnn analyze`` on a union: the figures per source dataset (their rows partition the
+    validation split, their accuracies average to the whole one's), for the model and, with
+    ``against``, for the pair."""
+    import shutil
+
+    from gqcnn.analysis import analyze
+    from gqcnn.train import TrainConfig, train
+
+    out = tmp_path / "ab"
+    concat_datasets(out, [smoke_dataset[0], second[0]], meshes_dir=second[1])
+    train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=200,
+                      precision="fp32", threads=1, baseline_rows=200), out, tmp_path / "m")
+    shutil.copytree(tmp_path / "m", tmp_path / "m_copy")
+    s = analyze(tmp_path / "m", out, examples=2, against=tmp_path / "m_copy")
+    parts = s["gqcnn"]["by_part"]
+    assert list(parts) == [str(smoke_dataset[0]), str(second[0])]
+    counts = [p["count"] for p in parts.values()]
+    assert sum(counts) == s["gqcnn"]["count"]
+    mean = sum(p["accuracy"] * c for p, c in zip(parts.values(), counts)) / sum(counts)
+    assert mean == pytest.approx(s["gqcnn"]["accuracy"])
+    pair = s["against"]["by_part"]
+    assert list(pair) == list(parts)
+    for name, p in pair.items():
+        assert p["a"]["accuracy"] == p["b"]["accuracy"] == pytest.approx(parts[name]["accuracy"])
