@@ -1,7 +1,7 @@
 """How much of a physical label can an image predict? The hidden friction's share of it.
 
     python -m benchmarks.physics_label_noise [--dataset data/datasets/physics240] \
-        [--objects 12] [--draws 2] [--workers 2]
+        [--objects 12] [--draws 2] [--workers 2] [--jitter MM DEG]
 
 A dataset made with ``on_policy.physics`` stores, per image-sampled row, the strict MuJoCo
 outcome of its grasp in its state, at the state's friction mu (drawn per view from the state
@@ -17,12 +17,20 @@ split's objects, each executed row is run again from the shards alone (the grasp
   The mean of the fresh outcomes, a score that knows each row's p up to ``draws`` samples,
   ranked against the stored outcome gives a lower estimate of the ranking ceiling (mean
   within-image and overall ROC AUC).
+
+With ``--jitter MM DEG`` the fresh draws keep the stored mu and move the grasp instead: its
+centre by N(0, MM) millimetres along each axis of the grasp frame (in the image plane and in
+depth) and its angle by N(0, DEG) degrees about the approach. That is the share of the label a
+predictor cannot know if it cannot tell the grasp's pose to better than that (a crop pixel is
+2.7 mm at 0.7 m, the sensor's axial noise 1.2-2 mm): the ceiling of an image-based score at that
+resolution, as the fresh frictions give it for the hidden friction.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -54,10 +62,20 @@ def executed_rows(dataset: Path) -> dict[str, np.ndarray]:
     return {k: v[keep] for k, v in r.items()}
 
 
+def grasp_jitter(rng: np.random.Generator, sigma_mm: float, sigma_deg: float) -> np.ndarray:
+    """X_GG' (4, 4): a rotation about the approach z_G by N(0, sigma_deg) degrees and a
+    translation by N(0, sigma_mm) millimetres along each grasp axis."""
+    a = math.radians(rng.normal(0.0, sigma_deg))
+    X = np.eye(4)
+    X[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    X[:3, 3] = rng.normal(0.0, sigma_mm * 1e-3, 3)
+    return X
+
+
 def rerun_object(args) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per view of one object: the replayed outcomes (n,) and the fresh ones (draws, n), both
     int8 (1 held, 0 not, -1 the pose did not stand)."""
-    dataset, obj_index, views, rows, draws, seed = args
+    dataset, obj_index, views, rows, draws, seed, jitter = args
     manifest = read_manifest(dataset)
     cfg = dataset_config(manifest, str(dataset / "manifest.json"))
     entry = {e.id: e for e in read_meshes(cfg.meshes_dir)}[manifest["objects"][obj_index]["id"]]
@@ -70,12 +88,13 @@ def rerun_object(args) -> list[tuple[np.ndarray, np.ndarray]]:
         X_OC = invert(X_WO) @ X_WC
         X_OG = [X_OC @ grasp_pose(h[HAND_POSE["row"]], h[HAND_POSE["col"]],
                                   h[HAND_POSE["angle"]], h[HAND_POSE["depth"]], intr) for h in hp]
-        mus = [mu] + [sample_truncated_normal(rng, st.friction_mean, st.friction_std,
-                                              st.friction_min, st.friction_max)
-                      for _ in range(draws)]
+        runs = [(mu, X_OG)] + [
+            (mu, [X @ grasp_jitter(rng, *jitter) for X in X_OG]) if jitter else
+            (sample_truncated_normal(rng, st.friction_mean, st.friction_std, st.friction_min,
+                                     st.friction_max), X_OG) for _ in range(draws)]
         res = []
-        for m in mus:
-            held, _ = scene.strict_outcomes(X_WO, X_OG, m)
+        for m, grasps in runs:
+            held, _ = scene.strict_outcomes(X_WO, grasps, m)
             res.append(np.full(len(hp), -1, np.int8) if held is None else held.astype(np.int8))
         out.append((res[0], np.stack(res[1:])))
     return out
@@ -88,6 +107,9 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=2, help="fresh friction draws per row")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jitter", type=float, nargs=2, metavar=("MM", "DEG"), default=None,
+                    help="fresh draws move the grasp (N(0, MM) mm, N(0, DEG) deg) at the stored "
+                    "mu instead of drawing mu again")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     require_physics()
@@ -110,9 +132,11 @@ def main() -> None:
             hs.append(r["hand_poses"][sel].astype(np.float64))
             stored.append(r[PHYSICS_SUCCESS][sel].astype(np.int8))
             image.append(np.full(sel.sum(), im))
-        jobs.append((dataset, o, vs, hs, args.draws, args.seed))
-    log.info("%d validation objects, %d executed rows, %d fresh draws each", len(chosen),
-             sum(map(len, stored)), args.draws)
+        jobs.append((dataset, o, vs, hs, args.draws, args.seed, args.jitter))
+    log.info("%d validation objects, %d executed rows, %d fresh draws each (%s)", len(chosen),
+             sum(map(len, stored)), args.draws,
+             f"grasp moved by {args.jitter[0]} mm, {args.jitter[1]} deg" if args.jitter
+             else "friction drawn again")
     results = []
     with process_pool(args.workers) as pool, progress_bar(len(jobs), "objects", "obj") as bar:
         for res in pool.map(rerun_object, jobs):
@@ -132,9 +156,9 @@ def report(y: np.ndarray, image: np.ndarray, replay: np.ndarray, fresh: np.ndarr
     print(f"{len(y)} rows ({(~stood).sum()} left out: a rerun pose did not stand), "
           f"{y.mean():.1%} held")
     print(f"replay at the stored mu: {np.mean(replay == y):.1%} repeat")
-    print(f"fresh mu: {A:.1%} agree with the stored outcome (draws agree with each other "
+    print(f"fresh draws: {A:.1%} agree with the stored outcome (draws agree with each other "
           f"{np.mean(fresh[0] == fresh[-1]) if len(fresh) > 1 else float('nan'):.1%})")
-    print(f"accuracy a mu-blind predictor can reach: between {A:.1%} and "
+    print(f"accuracy a predictor blind to the draw can reach: between {A:.1%} and "
           f"{(1 + np.sqrt(max(2 * A - 1, 0))) / 2:.1%}")
     score = fresh.mean(axis=0)
     aucs = [roc_auc_score(y[k], score[k]) for k in (image == i for i in np.unique(image))
