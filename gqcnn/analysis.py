@@ -239,7 +239,9 @@ def _trained_on(model_dir: str | Path, val_ds: ShardDataset) -> set[str]:
     is gone."""
     meta = json.loads((Path(model_dir) / GraspQualityModel.META).read_text())
     try:
-        manifest = json.loads((Path(meta.get("dataset", "")) / "manifest.json").read_text())
+        if not isinstance(meta.get("dataset"), str):
+            raise TypeError("no dataset recorded")
+        manifest = json.loads((Path(meta["dataset"]) / "manifest.json").read_text())
     except (OSError, json.JSONDecodeError, TypeError):
         log.warning("%s: its training dataset %s cannot be read; not checked for overlap with "
                     "the validation objects", model_dir, meta.get("dataset"))
