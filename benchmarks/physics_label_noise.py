@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -126,8 +125,7 @@ def main() -> None:
         for im in np.unique(r["image_labels"][r["obj_labels"] == o]):
             sel = r["image_labels"] == im
             v = views.index(int(im))
-            fx, fy, cx, cy = map(float, views.camera_intrs[v])
-            intr = replace(cfg.state.intrinsics, fx=fx, fy=fy, cx=cx, cy=cy)
+            intr = views.intrinsics(v, cfg.state.intrinsics)
             vs.append((views.X_WO[v], views.X_WC[v], float(views.mu[v]), intr))
             hs.append(r["hand_poses"][sel].astype(np.float64))
             stored.append(r[PHYSICS_SUCCESS][sel].astype(np.int8))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import h5py
@@ -318,6 +318,12 @@ class Views:
         if not len(rows):
             raise KeyError(f"no view with image label {image}")
         return int(rows[0])
+
+    def intrinsics(self, v: int, base):
+        """The camera of view row ``v``: ``base`` (an :class:`dexgen.camera.Intrinsics`, which
+        gives the image size) with the view's fx, fy, cx, cy."""
+        fx, fy, cx, cy = map(float, self.camera_intrs[v])
+        return replace(base, fx=fx, fy=fy, cx=cx, cy=cy)
 
 
 def read_views(dataset_dir: str | Path, images: bool = False) -> Views:
