@@ -158,6 +158,7 @@ def main() -> None:
                     help="a level of pose noise (repeatable; default 0 0, 1 1, 2 2, 3 3)")
     ap.add_argument("--robust-samples", type=int, default=0,
                     help="label from this many robust samples; a first replay is the reference")
+    ap.add_argument("--out", help="save the labels (npz) for a later look")
     ap.add_argument("--model", help="a model trained on this dataset: its figures on these rows")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
@@ -203,6 +204,9 @@ def main() -> None:
         y = replays[0]
     replay = replays[-1]
     jit = np.concatenate([b for _, b in results], axis=3)
+    if args.out:
+        np.savez_compressed(args.out, y=y, image=image, source=source, replay=replay, jit=jit,
+                            levels=np.array(levels), rows=np.concatenate(rows))
     for name, keep in (("mesh-sampled", source == MESH), ("image-sampled", source == IMAGE),
                        ("all rows", np.ones(len(y), bool))):
         if keep.any():
@@ -253,25 +257,52 @@ def report(name: str, y: np.ndarray, image: np.ndarray, replay: np.ndarray, jit:
            levels: list[tuple[float, float]], ranking: bool) -> None:
     """Print the replay's agreement and, per level (``jit`` (levels, draws, 2, n): labels and
     robust epsilon), the accuracy bounds, the accuracy of the majority of the draws and the
-    ranking by their share of positive labels (see the module)."""
+    ranking by their share of positive labels (see the module); with 3 or more draws also
+    both figures from the first k draws and their limit as k grows (a fit of a + b / k: the
+    figures of a score that knew p exactly)."""
     print(f"{name}: {len(y)} rows, {y.mean():.1%} positive; replay: {np.mean(replay == y):.1%} "
           f"repeat the stored label")
+    groups = [k for k in (image == i for i in np.unique(image)) if 0 < y[k].sum() < k.sum()]
     for (mm, deg), level in zip(levels, jit):
         draws = level[:, 0] > 0
         A = float(np.mean(draws == y[None]))
-        share = draws.mean(axis=0)
-        score = share + 1e-3 * np.clip(level[:, 1], 0.0, 1.0).mean(axis=0)
-        acc = np.mean(np.where(share == 0.5, replay, share > 0.5) == y)
+        acc, auc, img = zip(*(plug_in(y, replay, level[:k], groups if ranking else [])
+                              for k in range(1, len(level) + 1)))
         line = (f"  moved {mm:g} mm, {deg:g} deg: a draw agrees {A:.1%}; a pose-blind score's "
                 f"accuracy between {A:.1%} and {(1 + np.sqrt(max(2 * A - 1, 0))) / 2:.1%} "
-                f"(the draws' majority: {acc:.1%}); their share of positives' ")
+                f"(the draws' majority: {acc[-1]:.1%}); their share of positives' ")
         if ranking:
-            aucs = [roc_auc_score(y[k], score[k]) for k in (image == i for i in np.unique(image))
-                    if 0 < y[k].sum() < k.sum()]
-            line += f"mean within-image AUC {np.mean(aucs):.3f} ({len(aucs)} images), "
-        auc = roc_auc_score(y, score) if 0 < y.sum() < len(y) else float("nan")
-        print(f"{line}overall AUC {auc:.3f}")
+            line += f"mean within-image AUC {img[-1]:.3f} ({len(groups)} images), "
+        print(f"{line}overall AUC {auc[-1]:.3f}")
+        if len(level) >= 3:
+            odd = np.arange(1, len(level) + 1, 2)
+            limit = (f"    as the draws grow: accuracy (odd k) "
+                     f"{' '.join(f'{acc[k - 1]:.1%}' for k in odd)} -> {limit_of(odd, acc):.1%}")
+            if ranking:
+                ks = np.arange(1, len(level) + 1)
+                limit += (f"; within-image AUC {' '.join(f'{a:.3f}' for a in img)} -> "
+                          f"{limit_of(ks, img):.3f}")
+            print(limit)
 
+
+def plug_in(y: np.ndarray, replay: np.ndarray, level: np.ndarray,
+            groups: list[np.ndarray]) -> tuple[float, float, float]:
+    """Accuracy of the majority of the draws ``level`` (k, 2, n) (ties: the replay), the overall
+    ROC AUC of their share of positives (ties broken by the mean robust epsilon), and its mean
+    AUC within the row groups ``groups`` (nan without groups)."""
+    share = (level[:, 0] > 0).mean(axis=0)
+    score = share + 1e-3 * np.clip(level[:, 1], 0.0, 1.0).mean(axis=0)
+    acc = float(np.mean(np.where(share == 0.5, replay, share > 0.5) == y))
+    auc = roc_auc_score(y, score) if 0 < y.sum() < len(y) else float("nan")
+    img = float(np.mean([roc_auc_score(y[g], score[g]) for g in groups])) if groups else \
+        float("nan")
+    return acc, auc, img
+
+
+def limit_of(k: np.ndarray, values) -> float:
+    """a of the least-squares fit values ~ a + b / k (k (m,) draws, m >= 2)."""
+    A = np.c_[np.ones(len(k)), 1.0 / np.asarray(k, float)]
+    return float(np.linalg.lstsq(A, np.asarray(values, float)[np.asarray(k) - 1], rcond=None)[0][0])
 
 if __name__ == "__main__":
     main()

@@ -158,3 +158,21 @@ def test_model_figures_score_the_chosen_validation_rows(smoke_dataset, smoke_mod
     with pytest.raises(SystemExit, match="not in its validation split"):
         model_figures(str(smoke_model), dataset, train_rows[:5], refs, r["image_labels"],
                       r["grasp_source"])
+
+
+def test_plug_in_figures_and_their_limit_by_hand():
+    from benchmarks.label_jitter import limit_of, plug_in
+
+    k = np.array([1, 2, 3, 5])
+    assert abs(limit_of(k, 0.9 - 0.2 / np.arange(1, 6)) - 0.9) < 1e-12
+    y = np.array([True, True, False, False])
+    replay = np.array([True, False, False, True])
+    # Two draws per row: labels (rows 1, 1), (1, 0), (0, 0), (1, 0); robust epsilon below.
+    level = np.array([[[1, 1, 0, 1], [0.004, 0.003, -1.0, 0.002]],
+                      [[1, 0, 0, 0], [0.005, 0.001, 0.001, 0.001]]], float)
+    acc, auc, img = plug_in(y, replay, level, [np.array([0, 1, 2, 3])])
+    # Majorities 1, tie -> replay 0, 0, tie -> replay 1: right on rows 0 and 2.
+    assert acc == 0.5
+    # Scores 1 + 4.5e-6, 0.5 + 2e-6, 0 + 0.5e-6, 0.5 + 1.5e-6: positives above negatives.
+    assert auc == 1.0 and img == 1.0
+    assert np.isnan(plug_in(y, replay, level, [])[2])
