@@ -44,7 +44,7 @@ from sklearn.metrics import roc_auc_score
 
 from dexgen.collision import collision_free
 from dexgen.image_sampler.candidates import grasp_pose
-from dexgen.labels import dataset_labels, grasp_outcomes, is_positive, with_robust_samples
+from dexgen.labels import grasp_outcomes, is_positive, with_robust_samples
 from dexgen.meshes import read_manifest as read_meshes
 from dexgen.objects import GraspObject
 from dexgen.on_policy import SOURCE_FIELD, row_robust_samples
@@ -166,13 +166,13 @@ def main() -> None:
     dataset = Path(args.dataset)
     manifest = read_manifest(dataset)
     cfg = dataset_config(manifest, str(dataset / "manifest.json"))
-    threshold = dataset_labels(manifest, str(dataset / "manifest.json")).threshold
     val = [o["index"] for o in manifest["objects"] if o["split"] == "validation"]
     chosen = sorted(np.random.default_rng(args.seed).choice(
         val, min(args.objects, len(val)), replace=False).tolist())
     r, views = dataset_rows(dataset), read_views(dataset)
-    stored_all = is_positive(r["robust_ferrari_canny"], r["collision_free"], threshold)
-    jobs, stored, image, source, rows = [], [], [], [], []
+    stored_all = is_positive(r["robust_ferrari_canny"], r["collision_free"],
+                             cfg.labels.threshold)
+    jobs, rows = [], []
     for o in chosen:
         groups = []
         for im in np.unique(r["image_labels"][r["obj_labels"] == o]):
@@ -184,19 +184,17 @@ def main() -> None:
                     continue
                 groups.append((views.X_WO[v], views.X_WC[v], float(views.mu[v]), intr, s,
                                r["hand_poses"][sel].astype(np.float64)))
-                stored.append(stored_all[sel])
                 rows.append(np.flatnonzero(sel))
-                image.append(np.full(sel.sum(), im))
-                source.append(np.full(sel.sum(), s))
         jobs.append((dataset, o, groups, levels, args.draws, args.seed, args.robust_samples))
-    log.info("%d validation objects, %d rows, %d levels x %d draws", len(chosen),
-             sum(map(len, stored)), len(levels), args.draws)
+    rows = np.concatenate(rows)
+    log.info("%d validation objects, %d rows, %d levels x %d draws", len(chosen), len(rows),
+             len(levels), args.draws)
     results = []
     with process_pool(args.workers) as pool, progress_bar(len(jobs), "objects", "obj") as bar:
         for res in pool.map(relabel_object, jobs):
             results.extend(res)
             bar.update(1)
-    y, image, source = np.concatenate(stored), np.concatenate(image), np.concatenate(source)
+    y, image, source = stored_all[rows], r["image_labels"][rows], r[SOURCE_FIELD][rows]
     replays = np.concatenate([a for a, _ in results], axis=1)
     if args.robust_samples:
         log.info("labels of %d robust samples; the first replay is the reference",
@@ -206,7 +204,7 @@ def main() -> None:
     jit = np.concatenate([b for _, b in results], axis=3)
     if args.out:
         np.savez_compressed(args.out, y=y, image=image, source=source, replay=replay, jit=jit,
-                            levels=np.array(levels), rows=np.concatenate(rows))
+                            levels=np.array(levels), rows=rows)
     for name, keep in (("mesh-sampled", source == MESH), ("image-sampled", source == IMAGE),
                        ("all rows", np.ones(len(y), bool))):
         if keep.any():
@@ -216,8 +214,8 @@ def main() -> None:
         refs = {"the stored labels": stored_all}
         if args.robust_samples:
             refs[f"the {args.robust_samples}-sample reference"] = np.zeros(len(stored_all), bool)
-            refs[f"the {args.robust_samples}-sample reference"][np.concatenate(rows)] = y
-        model_figures(args.model, dataset, np.concatenate(rows), refs, r["image_labels"],
+            refs[f"the {args.robust_samples}-sample reference"][rows] = y
+        model_figures(args.model, dataset, rows, refs, r["image_labels"],
                       r[SOURCE_FIELD])
 
 
