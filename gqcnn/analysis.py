@@ -34,15 +34,14 @@ from sklearn.metrics import (  # noqa: E402
     roc_curve,
 )
 
-from dexgen.config import from_dict  # noqa: E402
-from dexgen.files import write_json  # noqa: E402
-from dexgen.on_policy import IMAGE_SAMPLED, SOURCE_FIELD  # noqa: E402
-
-from .baseline import LogisticBaseline  # noqa: E402
-from .data import ShardDataset, collect  # noqa: E402
-from .model import GraspQualityModel  # noqa: E402
-from .ranking import paired_image_auc, score_metrics  # noqa: E402
-from .train import TrainConfig, cpu_has_bf16, predict_split, split_datasets  # noqa: E402
+from dexgen.common.config import from_dict  # noqa: E402
+from dexgen.common.files import write_json  # noqa: E402
+from dexgen.dataset.on_policy import IMAGE_SAMPLED, SOURCE_FIELD  # noqa: E402
+from gqcnn.baseline import LogisticBaseline  # noqa: E402
+from gqcnn.data import ShardDataset, collect  # noqa: E402
+from gqcnn.model import GraspQualityModel  # noqa: E402
+from gqcnn.ranking import paired_image_auc, score_metrics  # noqa: E402
+from gqcnn.train import TrainConfig, cpu_has_bf16, predict_split, split_datasets  # noqa: E402
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgen.files import write_json
+from dexgen.common.files import write_json
 
 #: The baseline's file in a model directory, written by training (or ``gqcnn baseline``).
 BASELINE_FILE = "baseline_logistic.json"
@@ -107,7 +107,7 @@ def fit_logistic(images: np.ndarray, depths: np.ndarray, labels: np.ndarray, gri
 def fit_baseline(ds, rows: int = 100_000) -> LogisticBaseline:
     """The baseline fitted on the first ``rows`` rows (shard order) of a training split
     (a :class:`gqcnn.data.ShardDataset`)."""
-    from .data import collect
+    from gqcnn.data import collect
 
     images, depths, labels = collect(ds, rows)
     return fit_logistic(images, depths, labels)

@@ -13,19 +13,21 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dexgen.command import command_parser, run_command
+from dexgen.cli.command import command_parser, run_command
 
 from . import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser, sub = command_parser("gqcnn", __doc__, __version__)
-    from . import plan_cmd, serve_cmd, train_cmd
+    from . import analyze_cmd, evaluate_cmd, plan_cmd, serve_cmd, train_cmd
 
     plan = sub.add_parser("plan", help="plan a parallel-jaw grasp on a depth image")
     plan_cmd.add_arguments(plan)
     plan.set_defaults(func=plan_cmd.run)
     train_cmd.register(sub)
+    analyze_cmd.register(sub)
+    evaluate_cmd.register(sub)
     serve_cmd.register(sub)
     return parser
 

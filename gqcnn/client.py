@@ -4,7 +4,8 @@
     client = PlanClient("http://127.0.0.1:8000")
     result = client.plan(depth, intrinsics, mask=None, seed=0)   # a PlanResult
 
-``depth`` is (H, W) or (H, W, 1) metres, ``intrinsics`` a :class:`dexgen.camera.Intrinsics` (or
+``depth`` is (H, W) or (H, W, 1) metres, ``intrinsics`` a :class:`dexgen.hardware.camera.Intrinsics`
+(or
 our JSON as a dict), ``mask`` (H, W) bool. A 422 answer (bad input) raises
 :class:`gqcnn.planner.InputError` naming the field, a 503 (the server's queue is full, or it is
 still warming up) :class:`ServerBusy`; other failures raise ``ValueError``. httpx (the ``serve``
@@ -20,10 +21,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dexgen.camera import Intrinsics
-
-from .planner import InputError
-from .policy import PlanResult
+from dexgen.hardware.camera import Intrinsics
+from gqcnn.planner import InputError
+from gqcnn.policy import PlanResult
 
 
 class ServerBusy(RuntimeError):

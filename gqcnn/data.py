@@ -7,10 +7,11 @@
 * Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
   memory trains with bounded memory.
-* Labels: :func:`dexgen.labels.is_positive` with the threshold of the dataset's own label config
-  (its manifest), collision-free required unless disabled; or (``label="physics"``, datasets
+* Labels: :func:`dexgen.grasps.labels.is_positive` with the threshold of the dataset's own label
+  config (its manifest), collision-free required unless disabled; or (``label="physics"``, datasets
   made with ``on_policy.physics``) the rows' MuJoCo outcomes ``physics_success``, only the rows
-  a trial was run for.
+  a trial was run for, optionally with the share of each row's executions that held as a soft
+  target (``soft_physics``).
 * Augmentation (Dex-Net 2.0): image and grasp depth multiplied by alpha ~ Gamma(1000, 0.001),
   Gaussian-process noise (sigma 0.005 m, bandwidth sqrt(2) px) on half of the crops, random 180 deg
   rotations and flips (all keep the grasp axis horizontal and centred).
@@ -19,7 +20,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -28,16 +28,14 @@ from typing import Annotated
 
 import h5py
 import numpy as np
-from scipy.special import ndtr
 
-from dexgen.config import FRACTION, NON_NEGATIVE, POSITIVE
-from dexgen.labels import dataset_labels, is_positive
-from dexgen.noise import gaussian_process_noise
-from dexgen.on_policy import NOT_EXECUTED, PHYSICS_FRACTION, SOURCE_FIELD
-from dexgen.on_policy import PHYSICS_SUCCESS as PHYSICS_LABEL
-from dexgen.shards import HAND_POSE, read_manifest, verify_shard
-
-from .model import Normalization
+from dexgen.common.config import FRACTION, NON_NEGATIVE, POSITIVE
+from dexgen.dataset.on_policy import NOT_EXECUTED, PHYSICS_FRACTION, SOURCE_FIELD
+from dexgen.dataset.on_policy import PHYSICS_SUCCESS as PHYSICS_LABEL
+from dexgen.dataset.shards import HAND_POSE, read_manifest, verify_shard
+from dexgen.grasps.labels import dataset_labels, is_positive
+from dexgen.scene.noise import gaussian_process_noise
+from gqcnn.model import Normalization
 
 SPLITS = ("object", "pose", "image")
 #: What a row's label is: the analytic rule, or its MuJoCo outcome (:data:`PHYSICS_LABEL`).
@@ -47,32 +45,14 @@ LABELS = ("analytic", "physics")
 @dataclass(frozen=True)
 class Batch:
     """images (B, S, S) float32 metres, depths (B,) float32 metres, labels (B,) int64, the
-    rows' robust epsilon (B,) float32 and, for soft labels, targets (B,) float32: the
-    probability that a fresh estimate of the row's label is positive (see
-    :func:`soft_targets`)."""
+    rows' robust epsilon (B,) float32 and, for soft physical labels, targets (B,) float32: the
+    share of each row's MuJoCo executions that held."""
 
     images: np.ndarray
     depths: np.ndarray
     labels: np.ndarray
     quality: np.ndarray
     targets: np.ndarray | None = None
-    #: (B,) int64 the rows' rendered views (``image_labels``), in batches drawn ``by_view``.
-    views: np.ndarray | None = None
-
-
-def soft_targets(quality: np.ndarray, quality_std: np.ndarray, collision_free: np.ndarray,
-                 threshold: float, samples: int) -> np.ndarray:
-    """P(positive) (n,) of rows whose robust epsilon (n,) is a Monte Carlo mean of ``samples``
-    perturbations with standard deviation ``quality_std`` (n,): the chance that another
-    ``samples``-sample estimate exceeds ``threshold``, ``Phi((q - delta) / (s sqrt(2 / S)))``
-    (the difference of two independent estimates has variance ``2 s^2 / S``); 0 where not
-    collision-free, a step where the spread is 0."""
-    q = np.asarray(quality, dtype=np.float64)
-    se = np.asarray(quality_std, dtype=np.float64) * math.sqrt(2.0 / samples)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = np.where(se > 0, ndtr((q - threshold) / np.where(se > 0, se, 1.0)),
-                     (q > threshold).astype(np.float64))
-    return (p * (np.asarray(collision_free) > 0)).astype(np.float32)
 
 
 def training_subset(manifest: dict, count: int, seed: int, source: str = "dataset") -> np.ndarray:
@@ -97,8 +77,8 @@ class ShardDataset:
     def __init__(self, dataset_dir: str | Path, split: str = "train", split_kind: str = "object",
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
                  seed: int = 0, max_shards: int = 2, source: int | None = None,
-                 train_objects: int | None = None, soft_samples: int = 0,
-                 label: str = "analytic", soft_physics: bool = False) -> None:
+                 train_objects: int | None = None, label: str = "analytic",
+                 soft_physics: bool = False) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -122,8 +102,6 @@ class ShardDataset:
         #: The label threshold of the dataset (its label config, recorded in the manifest).
         self.threshold = dataset_labels(self.manifest, str(self.dir / "manifest.json")).threshold
         self.require_cf = require_collision_free
-        #: > 0: batches carry soft targets for labels of this many robust samples.
-        self.soft_samples = soft_samples
         self.max_shards = max(1, max_shards)
         self.files = [verify_shard(self.dir, s) for s in self.manifest["shards"]]
         val_objects = {o["index"] for o in self.manifest["objects"] if o["split"] == "validation"}
@@ -153,27 +131,20 @@ class ShardDataset:
     def __len__(self) -> int:
         return self.size
 
-    def _load(self, k: int, views: bool = False) -> dict[str, np.ndarray]:
+    def _load(self, k: int) -> dict[str, np.ndarray]:
         rows = self.rows[k]
         with h5py.File(self.files[k], "r") as f:
             im = f["depth_ims_tf_table"][()][rows, :, :, 0]
             z = f["hand_poses"][()][rows, HAND_POSE["depth"]]
             q = f["robust_ferrari_canny"][()][rows]
             cf = f["collision_free"][()][rows] > 0
-            q_std = f["robust_ferrari_canny_std"][()][rows] if self.soft_samples else None
-            view = f["image_labels"][()][rows].astype(np.int64) if views else None
             held = f[PHYSICS_LABEL][()][rows] == 1 if self.physical else None
             frac = f[PHYSICS_FRACTION][()][rows] if self.soft_physics else None
         label = (held if held is not None
                  else is_positive(q, cf if self.require_cf else None, self.threshold))
         out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
-        if view is not None:
-            out["views"] = view
         if frac is not None:
             out["targets"] = frac.astype(np.float32)
-        if q_std is not None:
-            out["targets"] = soft_targets(q, q_std, cf if self.require_cf else np.ones_like(cf),
-                                          self.threshold, self.soft_samples)
         return out
 
     def label_balance(self) -> float:
@@ -184,14 +155,11 @@ class ShardDataset:
         return pos / self.size if self.size else float("nan")
 
     def batches(self, batch_size: int, rng: np.random.Generator | None = None,
-                drop_last: bool = False, by_view: bool = False) -> Iterator[Batch]:
+                drop_last: bool = False) -> Iterator[Batch]:
         """Batches over the split: shards in a random order, a window of at most ``max_shards``
-        shards in memory, shuffled within it; without ``rng`` (and ``by_view``) the rows in shard
-        order, those of ``files[0]`` at ``rows[0]`` first (what ``predict_split`` and tables
-        read row by row from the shards rely on). ``by_view``:
-        shuffled view by view instead (the rows of one rendered view side by side, the views
-        in a random order; a view splits only at a batch boundary), each batch with its
-        ``views``."""
+        shards in memory, shuffled within it; without ``rng`` the rows in shard order, those of
+        ``files[0]`` at ``rows[0]`` first (what ``predict_split`` and tables read row by row
+        from the shards rely on)."""
         order = rng.permutation(len(self.files)) if rng is not None else range(len(self.files))
         order = [k for k in order if len(self.rows[k])]
         carry: dict[str, np.ndarray] | None = None
@@ -203,7 +171,7 @@ class ShardDataset:
                     ShardDataset.loaded_now += 1
                     ShardDataset.loaded_max = max(ShardDataset.loaded_max,
                                                   ShardDataset.loaded_now)
-                    parts.append(self._load(k, by_view))
+                    parts.append(self._load(k))
                 if carry is not None and rng is None:  # the window before's last rows first
                     parts.insert(0, carry)
                 elif carry is not None:
@@ -212,11 +180,6 @@ class ShardDataset:
                 del parts
                 n = len(data["labels"])
                 perm = rng.permutation(n) if rng is not None else np.arange(n)
-                if by_view:  # the rows in a random order of their views
-                    _, view = np.unique(data["views"][perm], return_inverse=True)
-                    place = rng.permutation(view.max() + 1) if rng is not None else \
-                        np.arange(view.max() + 1)
-                    perm = perm[np.argsort(place[view], kind="stable")]
                 full = (n // batch_size) * batch_size
                 for s in range(0, full, batch_size):
                     idx = perm[s:s + batch_size]

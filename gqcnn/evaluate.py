@@ -1,22 +1,28 @@
-"""Policy evaluation on held-out meshes: ground-truth success, baselines, a report.
+"""Policy evaluation on held-out meshes: success in MuJoCo and analytically, baselines, a report.
 
-Each trial samples a state with a held-out mesh (:func:`dexgen.state.sample_state`), renders its
-depth image, adds the image noise (the structured-light sensor model by default), and plans
+Each trial samples a state with a held-out mesh (:func:`dexgen.scene.state.sample_state`), renders
+its depth image, adds the image noise (the structured-light sensor model by default), and plans
 with every policy on that same image:
 
 * ``gqcnn`` — the CEM policy (:mod:`gqcnn.policy`) with the trained GQ-CNN;
 * ``random`` — a uniformly random antipodal candidate of the image sampler;
 * ``logistic`` — the candidate with the best logistic-regression baseline score;
-* ``oracle`` — the candidate with the best ground-truth quality (an upper bound for any ranking
-  of the sampled candidates).
+* ``oracle`` — the analytic oracle: the candidate with the best analytic ground truth.
 
-Ground truth (:func:`dexgen.labels.grasp_outcomes`, the rule the dataset's labels follow): the
-planned image grasp becomes a 3-D grasp (``X_WG = X_WC X_CG``, approach along the camera's z),
-its jaws close on the true mesh, its robust epsilon is computed at the state's friction, and the
-opened gripper is checked against the object and the table at the grasp and along the approach
-(python-fcl). Success = robust epsilon > delta and collision-free. The label settings (threshold,
-gripper, robust epsilon, approach) are those of the model's training dataset unless the config
-names its own; the image sampler uses the same gripper.
+The physical ruler (``ground_truth`` "physics" or "both", extra [physics]): every policy's grasp
+is executed in MuJoCo (:mod:`dexgen.physics.trials`: settle, approach, close, lift, shake;
+success = held with a clean approach), and so are up to ``physics_candidates`` of the first
+round's candidates (a seeded random subset, ranked against what holds). The ``physical_oracle``
+succeeds on a trial when any executed first-round candidate holds (that subset and the
+candidates the logistic, random and analytic-oracle policies picked): what the sampler offered.
+
+The analytic ground truth (:func:`dexgen.grasps.labels.grasp_outcomes`, the rule the dataset's
+labels follow): the planned image grasp becomes a 3-D grasp (``X_WG = X_WC X_CG``, approach
+along the camera's z), its jaws close on the true mesh, its robust epsilon is computed at the
+state's friction, and the opened gripper is checked against the object and the table at the
+grasp and along the approach (python-fcl). Success = robust epsilon > delta and collision-free.
+The label settings are those of the model's training dataset unless the config names its own;
+the image sampler uses the same gripper.
 """
 
 from __future__ import annotations
@@ -31,41 +37,35 @@ from typing import Annotated
 
 import numpy as np
 
-from dexgen.antipodal import Grasps, sample_antipodal
-from dexgen.config import NON_NEGATIVE, Range
-from dexgen.files import output_dir, write_json, write_text
+from dexgen.common.config import NON_NEGATIVE, Range
+from dexgen.common.files import output_dir, write_json, write_text
+from dexgen.common.progress import progress_bar
+from dexgen.common.transforms import invert
+from dexgen.common.workers import process_pool
+from dexgen.grasps.antipodal import Grasps, sample_antipodal
+from dexgen.grasps.labels import LabelConfig, grasp_outcomes, graspable, with_robust_samples
+from dexgen.grasps.objects import ObjectCache
+from dexgen.grasps.project import grasp_crops
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import sample_antipodal_filled
-from dexgen.labels import LabelConfig, grasp_outcomes, graspable, with_robust_samples
-from dexgen.meshes import read_manifest as read_meshes
-from dexgen.noise import ImageNoiseConfig
-from dexgen.objects import ObjectCache
-from dexgen.physics import PhysicsConfig
-from dexgen.progress import progress_bar
-from dexgen.project import grasp_crops
-from dexgen.setups import (
-    load_setup,
-    setup_labels,
-    setup_noise,
-    setup_policy,
-    setup_projection,
-    setup_state,
-)
-from dexgen.state import StateConfig, sample_state
-from dexgen.transforms import invert
-from dexgen.workers import process_pool
-
-from .baseline import LogisticBaseline
-from .cpu import tune_cpu
-from .eval_report import POLICIES, markdown, save_plots, summarize
-from .held_out import check_held_out, model_labels, model_setup
-from .model import GraspQualityModel
-from .policy import CEMPolicy, PolicyConfig
-from .ranking import ranking_metrics
+from dexgen.meshes.intake import read_manifest as read_meshes
+from dexgen.physics.trials import PhysicsConfig
+from dexgen.scene.noise import ImageNoiseConfig
+from dexgen.scene.state import StateConfig, sample_state
+from gqcnn.baseline import LogisticBaseline
+from gqcnn.cpu import tune_cpu
+from gqcnn.eval_report import POLICIES, markdown, save_plots, summarize
+from gqcnn.held_out import check_held_out, model_labels, with_setup
+from gqcnn.model import GraspQualityModel
+from gqcnn.policy import CEMPolicy, PolicyConfig
+from gqcnn.ranking import ranking_metrics
 
 log = logging.getLogger(__name__)
 GROUND_TRUTHS = ("analytic", "physics", "both")
 REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
+#: First-round candidates executed per trial under a physical ground truth unless the config
+#: says otherwise (``make evaluate``'s count; see EvalConfig.physics_candidates).
+PHYSICS_CANDIDATES = 16
 
 
 @dataclass(frozen=True)
@@ -75,9 +75,9 @@ class EvalConfig:
     trials: Annotated[int, Range(ge=1, le=1_000_000)] = 100
     seed: Annotated[int, NON_NEGATIVE] = 0
     #: The planning images' noise: kind "sensor" (the structured-light camera of
-    #: :mod:`dexgen.sensor`: what one real depth image suffers), "none", or "dexnet" (Dex-Net's
-    #: training augmentation, whose whole-image depth scale of +/- 3 % leaves no successful
-    #: candidate in about half of the trials).
+    #: :mod:`dexgen.scene.sensor`: what one real depth image suffers), "none", or "dexnet"
+    #: (Dex-Net's training augmentation, whose whole-image depth scale of +/- 3 % leaves no
+    #: successful candidate in about half of the trials).
     noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
     state: StateConfig = field(default_factory=StateConfig)
     #: The ground truth; None takes the label config of the model's training dataset.
@@ -89,18 +89,21 @@ class EvalConfig:
     robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
     #: The policy; its image sampler's gripper is always the ground truth's.
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    #: "analytic" (the label rule), or "physics" / "both": every policy's grasp is also executed
-    #: in MuJoCo (:mod:`dexgen.physics`, extra [physics]) and both outcomes are reported, the
-    #: physical one first with "physics".
+    #: "analytic" (the label rule), or "physics" / "both" (the same runs): every policy's grasp
+    #: and up to ``physics_candidates`` first-round candidates are also executed in MuJoCo
+    #: (:mod:`dexgen.physics.trials`, extra [physics]); the report opens with what holds there,
+    #: beside the physical oracle, and gives the analytic outcome beside it.
     ground_truth: str = "analytic"
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    #: With a physical ground truth: also execute up to this many of each trial's first-round
-    #: candidates (a seeded random subset) in MuJoCo and rank them against what holds
+    #: With a physical ground truth: execute up to this many of each trial's first-round
+    #: candidates (a seeded random subset) in MuJoCo, rank them against what holds
     #: (``report["ranking_physics"]``: the GQ-CNN, the logistic baseline and the analytic ground
-    #: truth itself as scores; images whose pose does not stand are left out). 0: none.
-    physics_candidates: Annotated[int, Range(ge=0, le=100_000)] = 0
-    #: The setup (a shipped name or a file, :mod:`dexgen.setups`) whose camera takes the trial
-    #: images and whose gripper the ground truth and the sampler use; None: the model's own.
+    #: truth itself as scores; images whose pose does not stand are left out) and judge the
+    #: physical oracle by them. None: ``PHYSICS_CANDIDATES`` with a physical ground truth, else 0;
+    #: 0: only the policies' grasps are executed (no physical oracle, no ranking).
+    physics_candidates: Annotated[int | None, Range(ge=0, le=100_000)] = None
+    #: The setup (a shipped name or a file, :mod:`dexgen.dataset.setups`) whose camera takes the
+    #: trial images and whose gripper the ground truth and the sampler use; None: the model's own.
     #: Its values replace the state's camera, the sensor constants and the labels' gripper.
     setup: str | None = None
 
@@ -112,6 +115,14 @@ class EvalConfig:
         if self.ground_truth not in GROUND_TRUTHS:
             raise ValueError(f"ground_truth must be one of {GROUND_TRUTHS}, got "
                              f"{self.ground_truth!r}")
+
+    @property
+    def executed_candidates(self) -> int:
+        """The first-round candidates per trial executed in MuJoCo (``physics_candidates``
+        resolved)."""
+        if self.ground_truth == "analytic":
+            return 0
+        return PHYSICS_CANDIDATES if self.physics_candidates is None else self.physics_candidates
 
 
 class TrialBench:
@@ -131,14 +142,14 @@ class TrialBench:
         self.objects = ObjectCache(meshes_dir, self.entries)
         self.physical = cfg.ground_truth != "analytic"
         if self.physical:
-            from dexgen.physics import require_physics
+            from dexgen.physics.trials import require_physics
 
             require_physics()
 
     @functools.cache  # noqa: B019 - one bench per process, alive for the whole run
     def scene(self, index: int):
         """The MuJoCo scene of object ``index`` (its decomposition cached next to the meshes)."""
-        from dexgen.physics import mesh_folder_scene
+        from dexgen.physics.trials import mesh_folder_scene
 
         return mesh_folder_scene(self.meshes_dir, self.objects[index].mesh,
                                  self.entries[index].sha256, self.labels.gripper, self.cfg.physics)
@@ -151,24 +162,51 @@ class TrialBench:
         return sample_antipodal(obj.mesh, rng, self.labels.gripper.max_width,
                                 self.labels.antipodal, obj.caster)
 
-    def physical_candidates(self, state, X_C: np.ndarray, seed: np.random.SeedSequence,
-                            ranked: dict[str, np.ndarray], quality: np.ndarray
-                            ) -> dict[str, np.ndarray]:
-        """Up to ``physics_candidates`` of the n candidates X_C (n, 4, 4), a random subset
-        from ``seed``, executed in MuJoCo: their strict outcomes and scores (the GQ-CNN's, the
-        logistic baseline's, the analytic ground truth's ``quality`` (n,)); None each when the
-        pose does not stand."""
-        n = len(X_C)
-        idx = np.sort(np.random.default_rng(seed).choice(
-            n, min(self.cfg.physics_candidates, n), replace=False))
-        X_OW = invert(state.X_WO)
-        held, _ = self.scene(state.object_index).strict_outcomes(
-            state.X_WO, [X_OW @ state.X_WC @ X_C[i] for i in idx], state.mu)
-        if held is None:
-            return dict.fromkeys(PHYSICS_RANKED)  # left out of this ranking, nothing executed
-        return {"physics_success": held,
-                "physics_gqcnn": ranked["gqcnn"][idx], "physics_logistic": ranked["logistic"][idx],
-                "physics_analytic": quality[idx]}
+    def execute(self, state, row: dict, plan, X_C: np.ndarray | None, truth,
+                seed: np.random.SeedSequence) -> tuple[np.ndarray, np.ndarray | None]:
+        """The trial in MuJoCo: every policy's grasp (``row[name]["physics"]``), up to
+        ``executed_candidates`` of the first round's candidates X_C (n, 4, 4) (a random subset
+        from ``seed``) and ``row["physical_oracle"]``: a success when any executed first-round
+        candidate holds (the subset and the picks of the other policies), its pick the held one
+        the analytic ``truth`` rates best (else the best executed one). Returns the subset's
+        indices and strict outcomes for the ranking (None when the pose does not stand)."""
+        scene, K = self.scene(state.object_index), self.cfg.executed_candidates
+        X_OW, n = invert(state.X_WO), 0 if X_C is None else len(X_C)
+        done: dict[int, object] = {}  # candidate index -> its trial (each executed once)
+
+        def execute(X_CG: np.ndarray):
+            return scene.trial(state.X_WO, X_OW @ state.X_WC @ X_CG, state.mu)
+
+        for name in POLICIES:
+            e = row[name]
+            if not e["found"]:
+                e["physics_success"] = False
+                continue
+            k = e.get("index")  # gqcnn's plan is no first-round candidate
+            if k is not None and k not in done:
+                done[k] = execute(X_C[k])
+            res = execute(plan.X_CG) if k is None else done[k]
+            e["physics"], e["physics_success"] = res.to_json(), res.strict
+        if not K:
+            return np.zeros(0, int), None
+        subset = np.sort(np.random.default_rng(seed).choice(n, min(K, n), replace=False)) \
+            if n else np.zeros(0, int)
+        for i in subset.tolist():
+            if i not in done:
+                done[i] = execute(X_C[i])
+        held = [i for i in sorted(done) if done[i].strict]
+        oracle = {"found": bool(n), "seconds": row["random"]["seconds"], "executed": sorted(
+            done), "held": held, "success": False, "physics_success": bool(held)}
+        if done:
+            quality = np.where(truth.success, 1.0, 0.0) + truth.robust_epsilon
+            k = max(held or sorted(done), key=lambda i: quality[i])
+            oracle.update(index=k, robust_epsilon=float(truth.robust_epsilon[k]),
+                          collision_free=bool(truth.collision_free[k]),
+                          success=bool(truth.success[k]), physics=done[k].to_json())
+        row["physical_oracle"] = oracle
+        if n and scene.settle(state.X_WO, state.mu)[1] > scene.cfg.unstable_deg:
+            return subset, None  # left out of the ranking
+        return subset, np.array([done[i].strict for i in subset.tolist()], bool)
 
     def run(self, t: int) -> tuple[dict, dict[str, np.ndarray], tuple | None]:
         """Trial ``t`` from its own random streams: (its report row, the first round's
@@ -197,8 +235,9 @@ class TrialBench:
         t_cand = t_fill + time.perf_counter() - t0
         n = len(cands)
         row["candidates"] = n
-        ranked = dict.fromkeys(RANKED + (PHYSICS_RANKED if cfg.physics_candidates else ()),
+        ranked = dict.fromkeys(RANKED + (PHYSICS_RANKED if cfg.executed_candidates else ()),
                                np.zeros(0))
+        X_C = truth = None
         if n:
             X_C = cands.poses(intr)
             truth = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ X_C, r_gt,
@@ -225,9 +264,6 @@ class TrialBench:
             q_gq = policy.score(filled, cands, intr)[0]  # the GQ-CNN on the same candidates
             ranked = {"success": np.asarray(succ_all), "gqcnn": np.asarray(q_gq),
                       "logistic": np.asarray(q_lr)}
-            if cfg.physics_candidates:
-                ranked.update(self.physical_candidates(
-                    state, X_C, ss.spawn(1)[0], ranked, quality))
         else:
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
@@ -240,17 +276,12 @@ class TrialBench:
         else:
             row["gqcnn"].update(success=False, reason=plan.reason)
         if self.physical:
-            X_OW = invert(state.X_WO)
-            for name in POLICIES:
-                X_G = (plan.X_CG if name == "gqcnn" else X_C[row[name]["index"]]) if row[
-                    name]["found"] else None
-                if X_G is None:
-                    row[name]["physics_success"] = False
-                    continue
-                res = self.scene(state.object_index).trial(state.X_WO,
-                                                           X_OW @ state.X_WC @ X_G, state.mu)
-                row[name]["physics"] = res.to_json()
-                row[name]["physics_success"] = res.strict
+            sub, held = self.execute(state, row, plan, X_C, truth, ss.spawn(1)[0])
+            if cfg.executed_candidates and n:  # None: left out of the ranking
+                ranked.update(dict.fromkeys(PHYSICS_RANKED) if held is None else {
+                    "physics_success": held, "physics_gqcnn": ranked["gqcnn"][sub],
+                    "physics_logistic": ranked["logistic"][sub],
+                    "physics_analytic": quality[sub]})
         # Graspable: a sampled candidate succeeds, or else one of the mesh's own grasps would.
         row["graspable"] = bool(row["oracle"]["success"]) or graspable(
             obj, self.mesh_grasps(state.object_index), state.X_WO, state.X_WC, state.mu, r_ref,
@@ -294,33 +325,16 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     tune_cpu()
     entries = read_meshes(meshes_dir)
     near_duplicates = check_held_out(model_dir, entries, meshes_dir)
-    own = model_setup(model_dir)
-    setup = load_setup(cfg.setup) if cfg.setup else own
-    if setup is not None:
-        # The images and the gripper are the setup's; the crops stay the model's own (what its
-        # network was trained on), so another setup shows what the mismatch costs. With the
-        # model's own setup, what the config sets itself (a camera, sensor constants, labels)
-        # is kept; --setup replaces them.
-        given = cfg.setup is not None
-        default = EvalConfig()
-        policy = setup_policy(cfg.policy, setup)
-        policy = dataclasses.replace(policy, projection=setup_projection(
-            policy.projection, own) if own is not None else cfg.policy.projection)
-        state = setup_state(cfg.state, setup) if given or cfg.state == default.state \
-            else cfg.state
-        noise = setup_noise(cfg.noise, setup) if given or \
-            cfg.noise.sensor == default.noise.sensor else cfg.noise
-        labels = cfg.labels if cfg.labels is not None and not given else setup_labels(
-            cfg.labels or model_labels(model_dir), setup)
-        cfg = dataclasses.replace(cfg, state=state, noise=noise, policy=policy, labels=labels)
+    cfg, setup = with_setup(cfg, model_dir)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
     bench = TrialBench(model_dir, meshes_dir, cfg)  # loads and checks everything up front
     labels = bench.labels
     trials, gallery = [], []
     ranked: dict[str, list[np.ndarray]] = {k: [] for k in RANKED + (
-        PHYSICS_RANKED if cfg.physics_candidates else ())}
+        PHYSICS_RANKED if cfg.executed_candidates else ())}
     bar = progress_bar(cfg.trials, "trials", "trial")
+    shown = "physics_success" if bench.physical else "success"
     pool = None
     if workers > 1:
         pool = process_pool(workers, _start_worker, (str(model_dir), str(meshes_dir), cfg))
@@ -335,17 +349,17 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
                     ranked[key].append(cands[key])
             if picture is not None:
                 gallery.append((picture[0], picture[1], row))
-            bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn']['success'] for r in trials]):.0%}")
+            bar.set_postfix(gqcnn=f"{np.mean([r['gqcnn'][shown] for r in trials]):.0%}")
             bar.update()
     finally:
         torch.set_num_threads(threads)
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     bar.close()
-    report = summarize(trials, cfg, labels.threshold)
+    report = summarize(trials, cfg, labels.threshold, labels.robust.num_samples)
     report["ranking"] = ranking_metrics([y.astype(bool) for y in ranked["success"]],
                                         {k: ranked[k] for k in ("gqcnn", "logistic")}, cfg.seed)
-    if cfg.physics_candidates:
+    if cfg.executed_candidates:
         report["ranking_physics"] = ranking_metrics(
             ranked["physics_success"], {k: ranked[f"physics_{k}"] for k in (
                 "gqcnn", "logistic", "analytic")}, cfg.seed)

@@ -2,30 +2,33 @@
 
 By name and bytes: a mesh whose id or sha256 is among the training meshes (recorded in the
 model, or read from its training dataset) is refused. By geometry
-(:mod:`dexgen.shape_signature`): the training meshes are found again in their folders (the
+(:mod:`dexgen.meshes.signature`): the training meshes are found again in their folders (the
 training dataset's mesh folder, and those of the model a fine-tuned model started from), and a
 held-out mesh whose shape signature lies within ``SAME_SHAPE`` of a training mesh's (a copy under
 another name, re-exported, rescaled or turned) is refused too; those within ``NEAR_DUPLICATE``
 are reported as near-duplicates (warned and returned) but allowed.
+
+Also what the model was trained for: its label config (:func:`model_labels`) and setup
+(:func:`model_setup`), and an evaluation config made to a setup (:func:`with_setup`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
 
 import numpy as np
 
-from dexgen.config import from_dict
-from dexgen.labels import LabelConfig, dataset_labels
-from dexgen.meshes import MeshEntry
-from dexgen.meshes import read_manifest as read_meshes
-from dexgen.shape_signature import NEAR_DUPLICATE, folder_signatures, signature_distance
-from dexgen.shards import dataset_meshes
-from dexgen.shards import read_manifest as read_dataset
-
-from .model import GraspQualityModel
+from dexgen.common.config import from_dict
+from dexgen.dataset.shards import dataset_meshes
+from dexgen.dataset.shards import read_manifest as read_dataset
+from dexgen.grasps.labels import LabelConfig, dataset_labels
+from dexgen.meshes.intake import MeshEntry
+from dexgen.meshes.intake import read_manifest as read_meshes
+from dexgen.meshes.signature import NEAR_DUPLICATE, folder_signatures, signature_distance
+from gqcnn.model import GraspQualityModel
 
 log = logging.getLogger(__name__)
 
@@ -57,10 +60,10 @@ def model_labels(model_dir: str | Path) -> LabelConfig:
 
 
 def model_setup(model_dir: str | Path):
-    """The setup (:class:`dexgen.setups.SetupConfig`) the model was trained for: recorded with
-    the model, or the one its training dataset holds; None for a model that records neither
-    (its dataset gone)."""
-    from dexgen.setups import dataset_setup, setup_from_json
+    """The setup (:class:`dexgen.dataset.setups.SetupConfig`) the model was trained for:
+    recorded with the model, or the one its training dataset holds; None for a model that records
+    neither (its dataset gone)."""
+    from dexgen.dataset.setups import dataset_setup, setup_from_json
 
     meta = _model_record(model_dir)
     source = f"{model_dir}/model.json"
@@ -71,6 +74,39 @@ def model_setup(model_dir: str | Path):
     except (KeyError, OSError, ValueError):
         return None
     return setup_from_json(dataset_setup(manifest, f"{meta['dataset']}/manifest.json"), source)
+
+
+def with_setup(cfg, model_dir: str | Path):
+    """(the evaluation config ``cfg`` (:class:`gqcnn.evaluate.EvalConfig`) with its setup's
+    camera, sensor, gripper and the model's crops, that setup or None): the setup is
+    ``cfg.setup`` or else the model's own. The images and the gripper are the setup's; the crops
+    stay the model's own (what its network was trained on), so another setup shows what the
+    mismatch costs. With the model's own setup, what the config sets itself (a camera, sensor
+    constants, labels) is kept; ``cfg.setup`` replaces them."""
+    from dexgen.dataset.setups import (
+        load_setup,
+        setup_labels,
+        setup_noise,
+        setup_policy,
+        setup_projection,
+        setup_state,
+    )
+
+    own = model_setup(model_dir)
+    setup = load_setup(cfg.setup) if cfg.setup else own
+    if setup is None:
+        return cfg, None
+    given, default = cfg.setup is not None, type(cfg)()
+    policy = setup_policy(cfg.policy, setup)
+    policy = dataclasses.replace(policy, projection=setup_projection(
+        policy.projection, own) if own is not None else cfg.policy.projection)
+    state = setup_state(cfg.state, setup) if given or cfg.state == default.state else cfg.state
+    noise = setup_noise(cfg.noise, setup) if given or \
+        cfg.noise.sensor == default.noise.sensor else cfg.noise
+    labels = cfg.labels if cfg.labels is not None and not given else setup_labels(
+        cfg.labels or model_labels(model_dir), setup)
+    return dataclasses.replace(cfg, state=state, noise=noise, policy=policy,
+                               labels=labels), setup
 
 
 def training_meshes(model_dir: str | Path) -> tuple[set[str], set[str]]:

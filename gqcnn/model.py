@@ -13,11 +13,7 @@ Variants (``VARIANTS``):
   8 x 8 x 64, about 5.4 M parameters);
 * ``small`` — a network for CPUs: conv 5x5x16, pool, conv 3x3x32, pool, fc 128, pose 16, fc 128;
 * ``medium`` — between the two: conv 5x5x32, pool, conv 3x3x32, conv 3x3x64, pool, fc 256,
-  pose 16, fc 256 (about 1.2 M parameters);
-* ``small_two_scale`` — ``small`` on two views of one crop of side S, as two channels of side
-  S/2 (:func:`two_scale_channels`): its middle half at full resolution and the whole crop
-  averaged 2 x 2, i.e. the contact as finely as a crop cut half as wide and the context of the
-  whole window, for about the cost of ``small`` on S/2 crops.
+  pose 16, fc 256 (about 1.2 M parameters).
 
 Every variant takes square crops of side ``im_size`` (32: Dex-Net's; a multiple of 2 to the
 number of its pools), only fc3 grows with it; a saved model records the crops it was trained on
@@ -38,7 +34,7 @@ import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from dexgen.files import atomic_path, read_json, sha256_file, write_json
+from dexgen.common.files import atomic_path, read_json, sha256_file, write_json
 
 log = logging.getLogger(__name__)
 
@@ -54,8 +50,6 @@ class Architecture:
     pose: int
     fc4: int
     im_size: int = 32
-    #: The crop enters as two channels of half its side (:func:`two_scale_channels`).
-    two_scale: bool = False
 
 
 VARIANTS = {
@@ -64,17 +58,6 @@ VARIANTS = {
     "small": Architecture(((5, 16), (3, 32)), (), (0, 1), 128, 16, 128),
     "medium": Architecture(((5, 32), (3, 32), (3, 64)), (), (0, 2), 256, 16, 256),
 }
-VARIANTS["small_two_scale"] = dataclasses.replace(VARIANTS["small"], two_scale=True)
-
-
-def two_scale_channels(im: torch.Tensor) -> torch.Tensor:
-    """im (N, 1, S, S) -> (N, 2, S/2, S/2): channel 0 the middle S/2 x S/2 pixels, channel 1
-    the whole crop averaged over 2 x 2 pixels (both centred on the grasp)."""
-    s = im.shape[-1]
-    q = s // 4
-    fine = im[:, :, q:q + s // 2, q:q + s // 2]
-    coarse = nn.functional.avg_pool2d(im, 2)
-    return torch.cat([fine, coarse], dim=1).contiguous(memory_format=torch.channels_last)
 
 
 class _LRNFunction(torch.autograd.Function):
@@ -169,9 +152,8 @@ class GQCNN(nn.Module):
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
         self.im_size = arch.im_size
-        self.two_scale = arch.two_scale
         layers: list[nn.Module] = []
-        channels, size = (2, arch.im_size // 2) if self.two_scale else (1, arch.im_size)
+        channels, size = 1, arch.im_size
         for i, (k, c) in enumerate(arch.convs):
             layers += [nn.Conv2d(channels, c, k, padding=k // 2), nn.ReLU(inplace=True)]
             channels = c
@@ -189,8 +171,6 @@ class GQCNN(nn.Module):
                                    nn.ReLU(inplace=True), Linear(arch.fc4, 2))
 
     def forward(self, im: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        if self.two_scale:
-            im = two_scale_channels(im)
         return self.merge(torch.cat([self.image(im), self.pose(z)], dim=1))
 
 
@@ -199,7 +179,7 @@ def build_model(variant: str, im_size: int = 32) -> GQCNN:
     if variant not in VARIANTS:
         raise ValueError(f"unknown GQ-CNN variant {variant!r}; expected one of {sorted(VARIANTS)}")
     arch = VARIANTS[variant]
-    pools = len(arch.pool_after) + arch.two_scale
+    pools = len(arch.pool_after)
     if im_size < 2 ** pools or im_size % 2 ** pools:
         raise ValueError(f"a {variant!r} network needs crops whose side is a multiple of "
                          f"{2 ** pools} px, got {im_size}")
@@ -267,7 +247,7 @@ class GraspQualityModel:
                                  self.crop_size)
 
     def projection(self, projection):
-        """``projection`` (a :class:`dexgen.project.ProjectionConfig`) cutting this model's
+        """``projection`` (a :class:`dexgen.grasps.project.ProjectionConfig`) cutting this model's
         crops."""
         return dataclasses.replace(projection, crop_size=self.crop_size, out_size=self.im_size)
 

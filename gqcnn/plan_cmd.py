@@ -30,27 +30,20 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
-import numpy as np
-import torch
+from dexgen.cli.command import SEED, int_in
 
-from dexgen.command import SEED, int_in
-from dexgen.config import ConfigError, load_config, with_overrides
-from dexgen.files import output_dir
-from dexgen.progress import progress_bar
+if TYPE_CHECKING:
+    import numpy as np
 
-from .cpu import tune_cpu
-from .planner import (
-    DEFAULT_POLICY,
-    InputError,
-    Names,
-    Planner,
-    read_depth,
-    read_intrinsics,
-    read_mask,
-)
-from .policy import PlanResult, PolicyConfig
+    from gqcnn.policy import PlanResult, PolicyConfig
+
+# The heavy modules (numpy, torch, cv2, the planner) are imported inside the functions, so that
+# `gqcnn plan --help` and a usage error answer before any of them loads. The defaults the help
+# states are gqcnn.planner.DEFAULT_POLICY's (tests/test_commands.py checks they agree).
+DEFAULT_NUM_SEEDS = 250
+DEFAULT_ITERS = 3
 
 log = logging.getLogger(__name__)
 
@@ -74,9 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="policy config (YAML, a PolicyConfig; missing keys take the "
                              "defaults); the flags below, when given, override it")
     parser.add_argument("--num-seeds", type=int, default=None,
-                        help=f"seed candidates (default {DEFAULT_POLICY.sampler.num_samples})")
+                        help=f"seed candidates (default {DEFAULT_NUM_SEEDS})")
     parser.add_argument("--iters", type=int, default=None,
-                        help=f"CEM iterations (default {DEFAULT_POLICY.num_iters})")
+                        help=f"CEM iterations (default {DEFAULT_ITERS})")
     parser.add_argument("--opening", type=float, default=None,
                         help="gripper opening (its max_width) in metres (default: the model's "
                              "setup's)")
@@ -95,6 +88,9 @@ def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
     """(H, W, 3) uint8 BGR — the depth image (near = bright, holes purple) with the grasp: the
     jaws (green, the opening at the grasp depth), the axis, the endpoints (red), the centre (blue)
     and q, depth and width."""
+    import cv2
+    import numpy as np
+
     d = np.asarray(depth, dtype=np.float64)
     d = d[..., 0] if d.ndim == 3 else d
     valid = np.isfinite(d) & (d > 0)
@@ -128,6 +124,8 @@ def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
 
 
 def write_png(path: str | Path, image: np.ndarray) -> None:
+    import cv2
+
     path = Path(path)
     try:
         ok = cv2.imwrite(str(path), image)
@@ -139,12 +137,16 @@ def write_png(path: str | Path, image: np.ndarray) -> None:
 
 def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: str | Path,
                mask_path: str | Path | None = None, out_path: str | Path | None = None,
-               seed: int = 0, cfg: PolicyConfig = DEFAULT_POLICY,
+               seed: int = 0, cfg: PolicyConfig | None = None,
                bf16: bool | None = None, any_setup: bool = False,
                opening: float | None = None) -> PlanResult:
     """Plan on files, as ``gqcnn plan``; raises ``ValueError`` naming the file or the problem.
     The model's setup gives the gripper and the crops (:class:`gqcnn.planner.Planner`), and an
-    image that does not fit it is refused unless ``any_setup``."""
+    image that does not fit it is refused unless ``any_setup``; ``cfg`` None is the default
+    policy."""
+    from gqcnn.planner import DEFAULT_POLICY, Names, Planner, read_depth, read_intrinsics, read_mask
+
+    cfg = DEFAULT_POLICY if cfg is None else cfg
     intrinsics = read_intrinsics(intrinsics_path, str(intrinsics_path))
     depth = read_depth(depth_path, str(depth_path))
     mask = read_mask(mask_path, str(mask_path)) if mask_path is not None else None
@@ -171,6 +173,10 @@ def depth_files(spec: str) -> list[Path] | None:
 
 def plan_batch(args: argparse.Namespace, cfg: PolicyConfig, files: list[Path]) -> int:
     """Batch mode (see the module docstring): one JSON line per image on standard output."""
+    from dexgen.common.files import output_dir
+    from dexgen.common.progress import progress_bar
+    from gqcnn.planner import Names, Planner, read_depth, read_intrinsics, read_mask
+
     if not files:
         raise ValueError(f"{args.depth}: no .npy depth images")
     intrinsics = read_intrinsics(args.intrinsics, args.intrinsics)
@@ -209,6 +215,10 @@ def policy_config(args: argparse.Namespace) -> PolicyConfig:
     """The policy of ``gqcnn plan``: ``--config`` (or the defaults) with the flags given on top;
     raises ``ConfigError`` for a bad file (naming it and the key), ``ValueError`` for a bad
     flag value."""
+    from dexgen.common.config import load_config, with_overrides
+    from gqcnn.planner import DEFAULT_POLICY
+    from gqcnn.policy import PolicyConfig
+
     cfg = DEFAULT_POLICY if args.config is None else load_config(PolicyConfig, args.config)
     sampler = {k: v for k, v in (("num_samples", args.num_seeds), ("clearance", args.clearance))
                if v is not None}
@@ -217,6 +227,12 @@ def policy_config(args: argparse.Namespace) -> PolicyConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from dexgen.common.config import ConfigError
+    from gqcnn.cpu import tune_cpu
+    from gqcnn.planner import InputError, read_depth
+
     try:
         if args.threads is not None:
             torch.set_num_threads(args.threads)
@@ -225,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
         if (args.model is None) == (args.server is None):
             raise ValueError("give a model directory or --server URL (one of them)")
         if args.server:
-            from .client import plan_on_server
+            from gqcnn.client import plan_on_server
 
             for flag in ("config", "num_seeds", "iters", "opening", "clearance", "bf16",
                          "threads"):
@@ -248,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
                                 args.out, args.seed, cfg, args.bf16, args.any_setup,
                                 args.opening)
     except (ConfigError, InputError, ValueError, FileNotFoundError) as exc:
-        print(f"gqcnn: error: {exc}", file=sys.stderr)
+        sys.stderr.write(f"gqcnn: error: {exc}\n")
         return 2
-    print(result.to_json())
+    sys.stdout.write(result.to_json() + "\n")
     return 0 if result.found else 1

@@ -19,14 +19,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dexgen.camera import Intrinsics
-from dexgen.config import with_overrides
+from dexgen.common.config import with_overrides
+from dexgen.dataset.setups import misfits, setup_policy
+from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.depth_image import check_depth_image
-from dexgen.setups import misfits, setup_policy
-
-from .held_out import model_setup
-from .model import GraspQualityModel
-from .policy import CEMPolicy, PlanResult, PolicyConfig
+from gqcnn.held_out import model_setup
+from gqcnn.model import GraspQualityModel
+from gqcnn.policy import CEMPolicy, PlanResult, PolicyConfig
 
 log = logging.getLogger(__name__)
 

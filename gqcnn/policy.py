@@ -5,7 +5,8 @@
 2. Draw ``sampler.num_samples`` (250) antipodal seed candidates
    (:func:`dexgen.image_sampler.sampling.sample_antipodal_filled`).
 3. Score them with the GQ-CNN: each candidate's grasp-aligned crop is cut exactly as the training
-   crops (:func:`dexgen.project.grasp_crops`: centre to the middle, axis horizontal, 96 x 96 cut,
+   crops (:func:`dexgen.grasps.project.grasp_crops`: centre to the middle, axis horizontal, 96 x 96
+   cut,
    area-resized to 32 x 32), and all the crops of an iteration go through the network in one
    batch, normalised by the model's statistics, with the grasp depth as the pose input.
 4. ``num_iters`` (3) times: keep the top ``elite_frac`` (25 %) of the last batch, fit a Gaussian
@@ -21,7 +22,7 @@
 The grasp pose: centre ``p_C = depth ((col - cx) / fx, (row - cy) / fy, 1)``, closing axis
 ``x_G = (cos angle, sin angle, 0)`` (image x right, y down = camera x, y), approach
 ``z_G = (0, 0, 1)`` (top-down along the view), ``y_G = z_G x x_G`` (the gripper frame of
-:mod:`dexgen.gripper`).
+:mod:`dexgen.hardware.gripper`).
 
 Speed: the network sees one batch per iteration (250, then 50 crops) under
 ``torch.inference_mode``; in bf16 (``bf16=True`` or a model saved so) its weights are cast once
@@ -44,8 +45,9 @@ import torch
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-from dexgen.camera import Intrinsics
-from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range
+from dexgen.common.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range
+from dexgen.grasps.project import ProjectionConfig, grasp_crops, wrap_axis_angle
+from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.candidates import (
     ImageCandidates,
     concat_candidates,
@@ -60,10 +62,8 @@ from dexgen.image_sampler.sampling import (
     depth_range,
     sample_antipodal_filled,
 )
-from dexgen.project import ProjectionConfig, grasp_crops, wrap_axis_angle
-
-from .model import GraspQualityModel
-from .process_state import FIT_LOCK, one_blas_thread
+from gqcnn.model import GraspQualityModel
+from gqcnn.process_state import FIT_LOCK, one_blas_thread
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,7 @@ import math
 import numpy as np
 from sklearn.metrics import average_precision_score, roc_auc_score
 
-from dexgen.stats import wilson_interval
+from dexgen.common.stats import wilson_interval
 
 __all__ = ["paired_image_auc", "ranking_markdown", "ranking_metrics", "score_metrics",
            "wilson_interval"]
@@ -136,14 +136,16 @@ def ranking_metrics(success: list[np.ndarray], scores: dict[str, list[np.ndarray
     return out
 
 
-def ranking_markdown(r: dict) -> list[str]:
-    """The report's ranking table (lines of Markdown) of :func:`ranking_metrics`' result."""
+def ranking_markdown(r: dict, caption: str = "") -> list[str]:
+    """The report's ranking table (lines of Markdown) of :func:`ranking_metrics`' result, its
+    paragraph opened by ``caption``."""
 
     def ci(v: list[float], pct: bool = False) -> str:
         return "—" if not all(map(math.isfinite, v)) else (
             f"{v[0]:.1%}–{v[1]:.1%}" if pct else f"{v[0]:.3f}–{v[1]:.3f}")
 
-    lines = [f"Ranking of the sampler's first-round candidates ({r['candidates']} in "
+    lines = [f"{caption + ' ' if caption else ''}Ranking of the sampler's first-round "
+             f"candidates ({r['candidates']} in "
              f"{r['images']} images, {r['candidate_success_rate']:.1%} succeed): random top-1 "
              f"{r['random_top1_success']:.1%}, oracle {r['oracle_top1_success']:.1%}.", "",
              "| score | ROC AUC (95 % CI) | average precision | mean within-image AUC (95 % CI) "

@@ -34,7 +34,7 @@ from typing import Annotated
 
 import numpy as np
 
-from .planner import (
+from gqcnn.planner import (
     DEFAULT_POLICY,
     InputError,
     Names,
@@ -67,7 +67,7 @@ def require_serve():
 def warm_up_image(planner: Planner) -> tuple[np.ndarray, object]:
     """A synthetic depth image of the model's camera: a 4 x 3 cm block on a table at the
     middle of its distances."""
-    from dexgen.camera import Intrinsics
+    from dexgen.hardware.camera import Intrinsics
 
     intr = planner.setup.camera.intrinsics if planner.setup is not None else Intrinsics()
     z = float(np.mean(planner.setup.camera.radius)) if planner.setup is not None else 0.7

@@ -7,20 +7,24 @@ import argparse
 import json
 import os
 
-from dexgen.command import WORKERS, fail, int_in
+from dexgen.cli.command import WORKERS, fail, int_in
 
-from .planner import Planner
-from .serve import ENV, MAX_QUEUE, create_app, require_serve
+#: gqcnn.serve.MAX_QUEUE, the bound of --queue, stated here so that the parser does not import
+#: the server (numpy, torch, the planner); tests/test_commands.py checks that they agree.
+MAX_QUEUE = 32
 
 
 def run(args: argparse.Namespace) -> int:
+    from gqcnn.planner import Planner
+    from gqcnn.serve import ENV, create_app, require_serve
+
     try:
         require_serve()
         import uvicorn
     except ImportError as exc:
         return fail("gqcnn", str(exc))
     if args.ray:
-        from .serve_ray import serve_with_ray
+        from gqcnn.serve_ray import serve_with_ray
 
         return serve_with_ray(args)
     try:

@@ -23,7 +23,7 @@ def deployment(model_dir: str | Path, replicas: int, queue_size: int = 8,
     """The bound Ray Serve application: ``replicas`` replicas of the gqcnn app."""
     from ray import serve
 
-    from .serve import create_app
+    from gqcnn.serve import create_app
 
     path = str(Path(model_dir).resolve())
 
@@ -43,7 +43,7 @@ def deployment(model_dir: str | Path, replicas: int, queue_size: int = 8,
 
 def serve_with_ray(args: argparse.Namespace) -> int:
     """Start Ray (or join ``args.ray_address``), deploy, and serve until interrupted."""
-    from dexgen.command import fail
+    from dexgen.cli.command import fail
 
     try:
         import ray
@@ -51,7 +51,7 @@ def serve_with_ray(args: argparse.Namespace) -> int:
     except ImportError:
         return fail("gqcnn", "gqcnn serve --ray needs Ray Serve: pip install 'ray[serve]' "
                              "(make install installs it)")
-    from .planner import Planner
+    from gqcnn.planner import Planner
 
     try:
         Planner(args.model)  # the model's files checked here: a clear error, not a replica's

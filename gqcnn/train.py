@@ -2,14 +2,14 @@
 
 SGD with momentum 0.9, base learning rate 0.01 decayed by 0.95 every ``decay_epochs`` (0.66) of an
 epoch (staircase), L2 weight decay 5e-4, batch 64, cross-entropy on the dataset's own label
-(robust epsilon above the threshold of its label config, and collision-free), optionally
-class-weighted. Every epoch draws its shard order and its
-augmentation from ``SeedSequence([seed, epoch, ...])`` and the weights start from
-``torch.manual_seed(seed)``, so a run resumed from the checkpoint of epoch k ends with the same
-weights as an uninterrupted one. The model directory holds ``model.pt`` / ``model.json`` (weights,
-variant, normalisation), ``config.yaml`` (the resolved config), ``history.csv`` (per-epoch
-metrics), ``checkpoint.pt`` (the last epoch's full state) and ``baseline_logistic.json``, the
-logistic-regression baseline fitted on the same training split when training ends.
+(robust epsilon above the threshold of its label config, and collision-free) or its MuJoCo
+outcome (``label: physics``). Every epoch draws its shard order and its augmentation from
+``SeedSequence([seed, epoch, ...])`` and the weights start from ``torch.manual_seed(seed)``, so
+a run resumed from the checkpoint of epoch k ends with the same weights as an uninterrupted one.
+The model directory holds ``model.pt`` / ``model.json`` (weights, variant, normalisation),
+``config.yaml`` (the resolved config), ``history.csv`` (per-epoch metrics), ``checkpoint.pt``
+(the last epoch's full state) and ``baseline_logistic.json``, the logistic-regression baseline
+fitted on the same training split when training ends.
 """
 
 from __future__ import annotations
@@ -21,26 +21,32 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-from dexgen.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range, dump_config, to_dict
-from dexgen.files import atomic_path, output_dir
-from dexgen.labels import dataset_labels
-from dexgen.on_policy import row_robust_samples
-from dexgen.progress import progress_bar
-from dexgen.setups import dataset_setup
-from dexgen.shards import dataset_meshes, read_manifest
-from dexgen.unit import dataset_config
-
-from .baseline import BASELINE_FILE, GRID, fit_baseline
-from .cpu import tune_cpu
-from .data import LABELS, AugmentConfig, ShardDataset, augment, normalization
-from .losses import within_view_pair_loss
-from .model import GraspQualityModel, Normalization, build_model, network_inputs
+from dexgen.common.config import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    ConfigError,
+    Range,
+    dump_config,
+    from_dict,
+    to_dict,
+)
+from dexgen.common.files import atomic_path, output_dir
+from dexgen.common.progress import progress_bar
+from dexgen.dataset.setups import dataset_setup
+from dexgen.dataset.shards import dataset_meshes
+from dexgen.dataset.unit import dataset_config
+from dexgen.grasps.labels import dataset_labels
+from gqcnn.baseline import BASELINE_FILE, GRID, fit_baseline
+from gqcnn.cpu import tune_cpu
+from gqcnn.data import LABELS, AugmentConfig, ShardDataset, augment, normalization
+from gqcnn.model import GraspQualityModel, Normalization, build_model, network_inputs
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +64,6 @@ class TrainConfig:
     decay_epochs: Annotated[float, POSITIVE] = 0.66
     weight_decay: Annotated[float, NON_NEGATIVE] = 0.0005
     require_collision_free: bool = True
-    weighted_loss: bool = False
     split: str = "object"
     validation_fraction: Annotated[float, Range(gt=0.0, lt=1.0)] = 0.2
     seed: Annotated[int, NON_NEGATIVE] = 0
@@ -67,26 +72,19 @@ class TrainConfig:
     threads: Annotated[int, Range(ge=0, le=1024)] = 0
     max_shards_in_memory: Annotated[int, AT_LEAST_ONE] = 2
     max_train_samples_per_epoch: Annotated[int, NON_NEGATIVE] = 0
-    tensorboard: bool = False
     #: Training rows (shard order) that the logistic-regression baseline is fitted on.
     baseline_rows: Annotated[int, AT_LEAST_ONE] = 100_000
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     #: Only the rows of this grasp source, for training and validation (0 mesh-sampled, 1 the
     #: image sampler's; datasets with on-policy rows); None: all.
     grasp_source: Annotated[int | None, Range(ge=0, le=1)] = None
-    #: Train on soft labels: each row's target is the chance that another estimate of its
-    #: robust epsilon (as many samples) passes the threshold (:func:`gqcnn.data.soft_targets`),
-    #: not the 0/1 label of this one; validation is on the 0/1 labels either way. With label
-    #: "physics": the share of the row's MuJoCo executions that held (datasets made with
-    #: ``on_policy.physics_draws`` > 1).
+    #: With label "physics": each row's target is the share of its MuJoCo executions that held
+    #: (datasets made with ``on_policy.physics_draws`` > 1), not the 0/1 outcome of the first;
+    #: validation is on the first execution's outcome either way.
     soft_labels: bool = False
     #: The network sees each crop minus its grasp depth (``Normalization.relative``) instead of
     #: absolute depths; a fine-tuning run must match its starting model.
     relative_crops: bool = False
-    #: > 0: add this times the within-view pairwise ranking loss
-    #: (:func:`gqcnn.losses.within_view_pair_loss`) to the cross-entropy, on batches drawn
-    #: view by view (``ShardDataset.batches(by_view=True)``).
-    pairwise_weight: Annotated[float, Range(ge=0.0, le=1000.0)] = 0.0
     #: Fine-tuning: start from this model folder's weights and normalisation (same variant).
     init_from: str | None = None
     #: "analytic" (the label rule on robust epsilon) or "physics": each row's MuJoCo outcome
@@ -97,9 +95,17 @@ class TrainConfig:
     #: counts; the validation split is unchanged); None: all of them.
     train_objects: Annotated[int | None, AT_LEAST_ONE] = None
 
+    #: Removed options, at the value at which they did nothing (:mod:`dexgen.common.config`):
+    #: a model's ``model.json`` or checkpoint that records one there still reads.
+    RETIRED: ClassVar[dict[str, object]] = {"weighted_loss": False, "tensorboard": False,
+                                            "pairwise_weight": 0.0}
+
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
+        if self.soft_labels and self.label != "physics":
+            raise ValueError("soft_labels trains on the share of a row's MuJoCo executions that "
+                             "held: it needs label: physics")
 
 
 @dataclass(frozen=True)
@@ -137,12 +143,8 @@ def split_datasets(cfg: TrainConfig, dataset_dir: str | Path) -> tuple[ShardData
                   validation_fraction=cfg.validation_fraction, seed=cfg.seed,
                   max_shards=cfg.max_shards_in_memory, source=cfg.grasp_source,
                   label=cfg.label)
-    physical = cfg.label == "physics"
-    soft = row_robust_samples(read_manifest(Path(dataset_dir)), cfg.grasp_source,
-                              f"{dataset_dir}/manifest.json") if cfg.soft_labels and not \
-        physical else 0
     return (ShardDataset(dataset_dir, "train", train_objects=cfg.train_objects,
-                         soft_samples=soft, soft_physics=cfg.soft_labels and physical, **common),
+                         soft_physics=cfg.soft_labels, **common),
             ShardDataset(dataset_dir, "validation", **common))
 
 
@@ -203,7 +205,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     start = 0
     if resume and ckpt_path.exists():
         state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if state["config"] != to_dict(cfg):
+        if not _same_config(state["config"], cfg):
             raise ValueError(f"{ckpt_path}: checkpoint of another config; use a new folder")
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
@@ -235,9 +237,6 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     positive = train_ds.label_balance()
     log.info("train %d rows (%.1f %% positive), validation %d rows; bf16 %s", len(train_ds),
              100 * positive, len(val_ds), bf16)
-    weight = None
-    if cfg.weighted_loss and 0 < positive < 1:
-        weight = torch.tensor([0.5 / (1 - positive), 0.5 / positive], dtype=torch.float32)
     dump_config(cfg, out / "config.yaml")
     seen_meshes = dataset_meshes(train_ds.manifest)
     setup = dataset_setup(train_ds.manifest, f"{dataset_dir}/manifest.json")
@@ -245,14 +244,6 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         start_meta = json.loads((Path(cfg.init_from) / GraspQualityModel.META).read_text())
         known = {m["id"] for m in seen_meshes}
         seen_meshes += [m for m in start_meta.get("training_meshes", []) if m["id"] not in known]
-    writer = None
-    if cfg.tensorboard:
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(out / "tensorboard"))
-        except ImportError:
-            log.warning("tensorboard is not installed: no TensorBoard logs")
     trained = False
     for epoch in range(start, cfg.epochs):
         trained = True
@@ -262,8 +253,7 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
         t0 = time.perf_counter()
         seen, loss_sum, correct = 0, 0.0, 0
         bar = progress_bar(per_epoch, f"epoch {epoch + 1}/{cfg.epochs}", "sample", leave=False)
-        for b in train_ds.batches(cfg.batch_size, rng, drop_last=True,
-                                  by_view=cfg.pairwise_weight > 0):
+        for b in train_ds.batches(cfg.batch_size, rng, drop_last=True):
             if seen >= per_epoch:
                 break
             b = augment(b, aug_rng, cfg.augment)
@@ -273,13 +263,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                 logits = model(im, z)
             if b.targets is not None:  # class probabilities (1 - p, p) as the target
                 t = torch.from_numpy(b.targets)
-                loss = nn.functional.cross_entropy(logits.float(), torch.stack([1 - t, t], 1),
-                                                   weight=weight)
+                loss = nn.functional.cross_entropy(logits.float(), torch.stack([1 - t, t], 1))
             else:
-                loss = nn.functional.cross_entropy(logits.float(), y, weight=weight)
-            if cfg.pairwise_weight > 0:
-                loss = loss + cfg.pairwise_weight * within_view_pair_loss(
-                    logits.float(), y, torch.from_numpy(b.views))
+                loss = nn.functional.cross_entropy(logits.float(), y)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -305,9 +291,6 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                "samples_per_s": seen / train_time, "seconds": train_time}
         history.append(row)
         log.info("epoch %d: %s", epoch + 1, row)
-        if writer is not None:
-            for k, v in row.items():
-                writer.add_scalar(k, v, epoch + 1)
         _write_history(out / "history.csv", history)
         current.save(out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
                            "labels": to_dict(labels), "setup": setup,
@@ -319,12 +302,19 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                                      "normalization": asdict(norm)})
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             break
-    if writer is not None:
-        writer.close()
     if history and history[-1]["epoch"] == cfg.epochs and (
             trained or not (out / BASELINE_FILE).exists()):
         fit_baseline(train_ds, cfg.baseline_rows).save(out / BASELINE_FILE)
     return TrainResult(history, norm, bf16, positive, len(train_ds), len(val_ds))
+
+
+def _same_config(recorded: dict, cfg: TrainConfig) -> bool:
+    """Whether a checkpoint's recorded config is ``cfg`` once read back as today's (a field
+    added since at its default, a retired one at its old default, change nothing)."""
+    try:
+        return to_dict(from_dict(TrainConfig, recorded)) == to_dict(cfg)
+    except ConfigError:
+        return False
 
 
 def _write_history(path: Path, history: list[dict]) -> None:

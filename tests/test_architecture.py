@@ -73,13 +73,55 @@ def test_no_stage_reaches_back_up():
     for name, deps in graph.items():
         if name.startswith("dexgen"):  # the generator never depends on the network package
             assert not any(d.startswith("gqcnn") for d in deps), (name, deps)
-        commands = {d for d in deps if d.endswith(".cli") or d.endswith("_cmd")}
-        if not (name.endswith(".cli") or name.endswith("_cmd")):
+        commands = {d for d in deps if _is_command(d)}
+        if not _is_command(name):
             assert not commands, f"{name} imports the command modules {commands}"
     # The image sampler's lower modules know nothing of the sampler or the policy above them.
     sampler = "dexgen.image_sampler"
     for low in ("depth_image", "edges", "clearance", "candidates"):
         assert not graph[f"{sampler}.{low}"] & {f"{sampler}.sampling", "gqcnn.policy"}, low
+
+
+#: dexgen's stages, lowest first: a module imports only from its own stage or those before it.
+LAYERS = ("common", "hardware", "mechanics", "physics", "meshes", "scene", "grasps",
+          "image_sampler", "dataset", "audit", "cli")
+
+
+def _is_command(name: str) -> bool:
+    """A command module: dexgen.cli's (but its shared parser pieces, dexgen.cli.command), a
+    package's ``cli`` or a ``*_cmd`` module."""
+    if name in ("dexgen.cli", "dexgen.cli.command"):
+        return False
+    return name.startswith("dexgen.cli.") or name.endswith(".cli") or name.endswith("_cmd")
+
+
+def _stage(name: str) -> int | None:
+    parts = name.split(".")
+    if parts[0] != "dexgen" or len(parts) < 2:
+        return None
+    return LAYERS.index(parts[1])
+
+
+def test_dexgen_is_in_stages():
+    top = sorted(p.name for p in (ROOT / "dexgen").iterdir()
+                 if p.suffix == ".py" or (p.is_dir() and (p / "__init__.py").exists()))
+    assert top == sorted(["__init__.py", *LAYERS]), top
+
+
+def test_stages_import_only_downwards():
+    graph = import_graph()
+    for name, deps in graph.items():
+        here = _stage(name)
+        if here is None:
+            continue
+        up = {d for d in deps if (s := _stage(d)) is not None and s > here}
+        assert not up, f"{name} ({LAYERS[here]}) imports from a later stage: {sorted(up)}"
+
+
+def test_the_layer_check_sees_a_reach_up():
+    assert _stage("dexgen.physics.trials") < _stage("dexgen.meshes.intake")
+    assert _stage("dexgen") is None and _is_command("dexgen.cli.main")
+    assert not _is_command("dexgen.cli.command") and _is_command("gqcnn.plan_cmd")
 
 
 def test_modules_are_small():

@@ -1,6 +1,7 @@
 """Grasp candidates in one depth image: the record the sampler and the policy pass around.
 
-Image conventions (as :mod:`dexgen.project`): pixels as (row, col); the angle of a grasp axis is
+Image conventions (as :mod:`dexgen.grasps.project`): pixels as (row, col); the angle of a grasp
+axis is
 ``atan2(axis_row, axis_col)`` (x right = col, y down = row) wrapped to (-pi/2, pi/2]; the grasp
 depth is the camera z of the grasp centre (metres).
 """
@@ -12,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dexgen.camera import Intrinsics
-from dexgen.project import ImageGrasps
+from dexgen.grasps.project import ImageGrasps
+from dexgen.hardware.camera import Intrinsics
 
 #: The per-candidate arrays of :class:`ImageCandidates`, in field order.
 ARRAY_FIELDS = ("p1", "p2", "n1", "n2", "row", "col", "angle", "depth", "width")

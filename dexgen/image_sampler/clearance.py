@@ -1,7 +1,8 @@
 """Jaw clearance: how deep a top-down grasp in a depth image can go before its opened gripper,
 descending along the camera's z, meets the observed surface. Pure functions of arrays.
 
-The gripper is the box gripper of :func:`dexgen.gripper.box_layout` (two jaws and a palm; the
+The gripper is the box gripper of :func:`dexgen.hardware.gripper.box_layout` (two jaws and a palm;
+the
 evaluation's python-fcl collision test uses the same boxes): each part's footprint, a grid over
 its x_G, y_G extents about its centre, is tested below the surface from the part's bottom (its
 lowest point along the approach) up to ``CLEARANCE_HEIGHT`` above it.
@@ -19,8 +20,8 @@ import math
 import cv2
 import numpy as np
 
-from dexgen.camera import Intrinsics
-from dexgen.gripper import BoxPart, GripperConfig, box_layout
+from dexgen.hardware.camera import Intrinsics
+from dexgen.hardware.gripper import BoxPart, GripperConfig, box_layout
 
 #: Clearance test resolution (m): footprint grid spacing of the jaws and of the palm, spacing of
 #: the levels of the swept column and its height above the lowest point.
@@ -66,7 +67,8 @@ def clear_depth(surface: np.ndarray, p1: np.ndarray, p2: np.ndarray, lo: np.ndar
     endpoints (row, col), x_G along p2 - p1 and z_G along the camera's z. Occupancy is the
     single view's 2.5-D one: a point q is occupied when the ray through it meets the surface
     first, ``surface(project(q)) <= z_q``. The parts are those of
-    :func:`dexgen.gripper.box_layout` (:func:`part_footprint` each). A footprint point at height
+    :func:`dexgen.hardware.gripper.box_layout` (:func:`part_footprint` each). A footprint point at
+    height
     h above a part's bottom is free for grasp depth z when ``surface > z + bottom - h + margin``,
     so the deepest clear z is ``min over parts, points and h of (surface + h) - bottom -
     margin``; the points are projected with the centre at the middle of [lo, hi] (their pixels

@@ -14,7 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from dexgen.camera import Intrinsics
+from dexgen.hardware.camera import Intrinsics
 
 #: Depths above this (metres) are taken for a unit mistake (millimetres) and rejected.
 MAX_PLAUSIBLE_DEPTH = 10.0

@@ -6,7 +6,8 @@
   of the nearer surface, away from the object);
 * :func:`image_edges` raises the smoothing on noisy images: depth edges are curves, so when more
   than ``max_edge_fraction`` (2 %) of the pixels are edges the image is noisy (e.g. the Dex-Net
-  noise of :mod:`dexgen.noise`, sigma 5 mm at a sqrt(2) px bandwidth, puts edges on ~30 % of the
+  noise of :mod:`dexgen.scene.noise`, sigma 5 mm at a sqrt(2) px bandwidth, puts edges on ~30 % of
+  the
   pixels) and it smooths more (1, 2, 3 px);
 * :func:`mask_edges`: the boundary of an object mask as edges with outward normals (the
   sampler's fallback on depth whose edges are too blurred or holed to pass the threshold);
@@ -16,7 +17,8 @@
 * :func:`jaw_width`, :func:`valid_centres` and :func:`centre_depth`: a pair's jaw distance at a
   depth, whether its centre lies inside the border margin and the mask, the depth at its centre.
 
-Image conventions (as :mod:`dexgen.project`): pixels as (row, col), x right = col, y down = row.
+Image conventions (as :mod:`dexgen.grasps.project`): pixels as (row, col), x right = col, y down =
+row.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import math
 import cv2
 import numpy as np
 
-from dexgen.camera import Intrinsics
+from dexgen.hardware.camera import Intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +141,7 @@ def jaw_width(p1: np.ndarray, p2: np.ndarray, depth: np.ndarray,
 def valid_centres(row: np.ndarray, col: np.ndarray, shape: tuple[int, int], margin: float,
                   mask: np.ndarray | None) -> np.ndarray:
     """(n,) bool — centres (n,) at least ``margin`` px inside an image of ``shape`` (H, W) (the
-    rule of :func:`dexgen.project.project_grasps`) and on ``mask`` (H, W) bool when given."""
+    rule of :func:`dexgen.grasps.project.project_grasps`) and on ``mask`` (H, W) bool when given."""
     H, W = shape
     ok = np.isfinite(row) & np.isfinite(col)
     ok &= (row >= margin) & (row < H - margin) & (col >= margin) & (col < W - margin)

@@ -23,7 +23,8 @@ The steps, each a pure function of arrays (the pieces in the modules named):
    ``|p2 - p1|`` in pixels scaled by ``depth / f``, fits the gripper's opening
    (``cfg.gripper.max_width``), whose centre lies inside the mask (when one is given) and at
    least ``border_margin_px`` from the image border
-   (by default :func:`dexgen.project.crop_margin_px`, the half diagonal of the 96 x 96 crop, so
+   (by default :func:`dexgen.grasps.project.crop_margin_px`, the half diagonal of the 96 x 96 crop,
+   so
    that every crop lies inside the image, as in training).
 
 Pairs are drawn without a rejection loop: a k-d tree lists every pair of edge pixels closer than
@@ -48,15 +49,14 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dexgen.camera import Intrinsics
-from dexgen.gripper import GripperConfig
-from dexgen.project import ProjectionConfig, crop_margin_px, wrap_axis_angle
-
-from ..config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, Range
-from .candidates import ImageCandidates, empty_candidates
-from .clearance import clear_depth, clearance_surface
-from .depth_image import check_depth_image, inpaint_depth
-from .edges import (
+from dexgen.common.config import AT_LEAST_ONE, FRACTION, NON_NEGATIVE, POSITIVE, Range
+from dexgen.grasps.project import ProjectionConfig, crop_margin_px, wrap_axis_angle
+from dexgen.hardware.camera import Intrinsics
+from dexgen.hardware.gripper import GripperConfig
+from dexgen.image_sampler.candidates import ImageCandidates, empty_candidates
+from dexgen.image_sampler.clearance import clear_depth, clearance_surface
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.edges import (
     _antipodal_pairs,
     antipodal_mask,
     centre_depth,
@@ -68,7 +68,7 @@ from .edges import (
 
 log = logging.getLogger(__name__)
 
-#: The training crops (:mod:`dexgen.project`'s defaults).
+#: The training crops (:mod:`dexgen.grasps.project`'s defaults).
 DEFAULT_PROJECTION = ProjectionConfig()
 
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-from .contacts import ContactModel, as_batch, primitive_wrenches, tangent_basis
-from .hull import epsilon_reference
+from dexgen.mechanics.contacts import ContactModel, as_batch, primitive_wrenches, tangent_basis
+from dexgen.mechanics.hull import epsilon_reference
 
 
 def force_closure(contact_wrenches: np.ndarray, power: str = "sum") -> np.ndarray:

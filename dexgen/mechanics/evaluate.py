@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..workers import process_pool
+from dexgen.common.workers import process_pool
+from dexgen.mechanics.closure import antipodal_closure
+from dexgen.mechanics.contacts import ContactModel, grasp_matrix, primitive_wrenches
+from dexgen.mechanics.hull import affine_ranks, hull_measures, wrench_space_points
+
 from . import measures as M
-from .closure import antipodal_closure
-from .contacts import ContactModel, grasp_matrix, primitive_wrenches
-from .hull import affine_ranks, hull_measures, wrench_space_points
 
 CONTACT_KEYS = {
     "points", "normals", "mu", "num_cone_faces", "soft_fingers", "finger_radius", "torsion",

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-from .hull import FC_TOL, ball_in_hull_batch, convex_hull, facet_distances
+from dexgen.mechanics.hull import FC_TOL, ball_in_hull_batch, convex_hull, facet_distances
 
 
 def singular_values(g: np.ndarray) -> np.ndarray:

@@ -57,7 +57,7 @@ from functools import cache
 
 import numpy as np
 
-from .hull import FC_TOL, epsilon_reference
+from dexgen.mechanics.hull import FC_TOL, epsilon_reference
 
 #: Grasps evaluated per vectorised block (bounds the memory to about 10 MB per block for m = 8).
 CHUNK = 1024

@@ -1,0 +1,1 @@
+"""The ``dexgen`` command and what the ``gqcnn`` command shares with it."""

@@ -1,0 +1,1 @@
+"""Grasps and their labels: the gripper, antipodal sampling, collisions, robust epsilon, crops."""

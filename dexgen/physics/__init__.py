@@ -1,0 +1,2 @@
+"""Physical grasp trials in MuJoCo: the trial model, the trials, the settle check of
+stable poses."""

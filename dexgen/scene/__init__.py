@@ -1,0 +1,2 @@
+"""The scene and the sensor: camera, state sampler, Embree depth rendering, sensor and
+image noise."""
