@@ -16,7 +16,7 @@ test:
 	$(BIN)/python -m pytest
 
 lint:
-	$(BIN)/ruff check dexgen gqcnn tests benchmarks
+	$(BIN)/ruff check dexgen gqcnn tests benchmarks studies
 
 bench:
 	$(BIN)/python -m benchmarks.bench_quality
@@ -24,7 +24,7 @@ bench:
 	$(BIN)/python -m benchmarks.bench_render
 	$(BIN)/python -m benchmarks.bench_dataset
 	$(BIN)/python -m benchmarks.bench_on_policy
-	$(BIN)/python -m benchmarks.bench_train --dataset data/datasets/default
+	$(BIN)/python -m benchmarks.bench_train
 	$(BIN)/python -m benchmarks.bench_plan
 	$(BIN)/python -m benchmarks.bench_serve
 	$(BIN)/python -m benchmarks.bench_physics

@@ -14,10 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from dexgen.config import load_config
-from dexgen.files import sha256_file
-from dexgen.pipeline import STAGES, DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
+from dexgen.common.config import load_config
+from dexgen.common.files import sha256_file
+from dexgen.dataset.pipeline import STAGES, DatasetConfig, generate_dataset
+from dexgen.meshes.procedural import generate_meshes
 
 
 def main() -> None:

@@ -21,13 +21,13 @@ import numpy as np
 from scipy.spatial import ConvexHull
 from threadpoolctl import threadpool_limits
 
-from dexgen.antipodal import sample_antipodal
-from dexgen.collision import collision_free
-from dexgen.gripper import GripperConfig
-from dexgen.meshes import load_entry_mesh, read_manifest
-from dexgen.procedural import generate_meshes
-from dexgen.raycast import MeshRayCaster
-from dexgen.robust import RobustConfig, contact_wrenches, perturb_grasps, robust_epsilon
+from dexgen.grasps.antipodal import sample_antipodal
+from dexgen.grasps.collision import collision_free
+from dexgen.grasps.robust import RobustConfig, contact_wrenches, perturb_grasps, robust_epsilon
+from dexgen.hardware.gripper import GripperConfig
+from dexgen.meshes.intake import load_entry_mesh, read_manifest
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.scene.raycast import MeshRayCaster
 
 OPENING = GripperConfig().max_width
 

@@ -1,6 +1,6 @@
 """Benchmark: MuJoCo grasp trials per second, default and fast protocols, 1 and N workers.
 
-A physics audit of procedural objects (``dexgen.physics_check``, which also fills the convex
+A physics audit of procedural objects (``dexgen.audit.physics_check``, which also fills the convex
 decomposition cache) gives the trials; they are then run again, object by object in a process
 pool, for each protocol and worker count, and their wall time is printed as trials per second
 beside the serial default run of the same trials (the baseline of the same run), with how often
@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from dexgen.meshes import load_entry_mesh, read_manifest
-from dexgen.physics import PhysicsConfig, mesh_folder_scene
-from dexgen.physics_check import AuditConfig, physics_check
-from dexgen.procedural import generate_meshes
+from dexgen.audit.physics_check import AuditConfig, physics_check
+from dexgen.meshes.intake import load_entry_mesh, read_manifest
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.physics.trials import PhysicsConfig, mesh_folder_scene
 
 
 def _trials_job(args) -> list[bool]:

@@ -34,12 +34,12 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import trimesh  # noqa: E402
 
-from dexgen.camera import Intrinsics  # noqa: E402
-from dexgen.meshes import MeshConfig, MeshError, process_mesh  # noqa: E402
-from dexgen.noise import apply_depth_noise  # noqa: E402
-from dexgen.procedural import generate_object  # noqa: E402
-from dexgen.render import DepthRenderer  # noqa: E402
-from dexgen.transforms import look_at, make_pose, rot_z  # noqa: E402
+from dexgen.common.transforms import look_at, make_pose, rot_z  # noqa: E402
+from dexgen.hardware.camera import Intrinsics  # noqa: E402
+from dexgen.meshes.intake import MeshConfig, MeshError, process_mesh  # noqa: E402
+from dexgen.meshes.procedural import generate_object  # noqa: E402
+from dexgen.scene.noise import apply_depth_noise  # noqa: E402
+from dexgen.scene.render import DepthRenderer  # noqa: E402
 from gqcnn.cpu import tune_cpu  # noqa: E402
 from gqcnn.model import GraspQualityModel, Normalization, build_model  # noqa: E402
 from gqcnn.policy import CEMPolicy, PolicyConfig  # noqa: E402

@@ -32,9 +32,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from dexgen.camera import Intrinsics  # noqa: E402
-from dexgen.render import DepthRenderer  # noqa: E402
-from dexgen.transforms import invert, look_at, make_pose, rot_z  # noqa: E402
+from dexgen.common.transforms import invert, look_at, make_pose, rot_z  # noqa: E402
+from dexgen.hardware.camera import Intrinsics  # noqa: E402
+from dexgen.scene.render import DepthRenderer  # noqa: E402
 
 
 def superellipsoid(axes=(0.06, 0.04, 0.035), exponent=0.6, count=(50, 51)) -> trimesh.Trimesh:

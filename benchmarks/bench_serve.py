@@ -2,6 +2,10 @@
 
     python -m benchmarks.bench_serve [--model data/models/default] [--requests 20]
 
+Without ``--model`` it times a model of the default recipe's network and crops trained for a few
+hundred samples on a small dataset it makes in a temporary folder (:func:`small_model`; the
+timing does not depend on the weights).
+
 On the warm-up image of the model's camera (a block on a table): the in-process plan
 (``Planner.plan``, median / p95), then a real ``gqcnn serve`` (a subprocess, uvicorn) with one
 worker of all the cores' torch threads, one of one thread, and two of one thread each: for each,
@@ -22,8 +26,10 @@ import queue
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -142,13 +148,50 @@ def ms(values) -> str:
     return f"{1000 * np.median(values):.0f} / {1000 * np.percentile(values, 95):.0f} ms"
 
 
+def small_model(root: Path, objects: int = 4) -> Path:
+    """A model with the default recipe's network and inputs (configs/train.yaml: ``small``,
+    relative crops; configs/default.yaml's 64 px crops) trained on 300 samples of the smoke
+    dataset (configs/smoke.yaml) of ``objects`` procedural objects, in ``root``."""
+    import dataclasses
+
+    from dexgen.common.config import load_config
+    from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+    from dexgen.meshes.procedural import generate_meshes
+    from gqcnn.train import TrainConfig, train
+
+    generate_meshes(root / "meshes", objects, seed=0, workers=2)
+    data = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                               meshes_dir=str(root / "meshes"),
+                               projection=load_config(DatasetConfig,
+                                                      "configs/default.yaml").projection)
+    generate_dataset(data, root / "dataset", workers=2)
+    recipe = dataclasses.replace(load_config(TrainConfig, "configs/train.yaml"), epochs=1,
+                                 max_train_samples_per_epoch=300)
+    train(recipe, root / "dataset", root / "model")
+    return root / "model"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="data/models/default")
+    ap.add_argument("--model", default=None,
+                    help="a model folder (default: a small one made here, see small_model)")
     ap.add_argument("--requests", type=int, default=12, help="per client and round")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
-    planner = Planner(args.model)
+    if args.model is not None:
+        measure(args.model, args.requests, args.rounds)
+        return
+    with tempfile.TemporaryDirectory(prefix="bench_serve_") as tmp:
+        t0 = time.perf_counter()
+        model = small_model(Path(tmp))
+        print(f"a model of the default recipe's network and crops (300 training samples) "
+              f"made in {time.perf_counter() - t0:.1f} s")
+        measure(str(model), args.requests, args.rounds)
+
+
+def measure(model: str, requests: int, rounds: int) -> None:
+    """Print the round trips and throughputs of ``model`` served (module docstring)."""
+    planner = Planner(model)
     depth, intr = warm_up_image(planner)
     planner.plan(depth, intr, None, 0)
     cores = os.cpu_count() or 1
@@ -160,24 +203,24 @@ def main() -> None:
     servers = {}
     try:
         for name, (w, t) in configs.items():
-            servers[name] = start(args.model, w, t)
+            servers[name] = start(model, w, t)
         single = {n: [] for n in configs}
         many = {n: [] for n in configs}
         rtt = {n: [] for n in configs}
         rest = {n: [] for n in configs}
         lat = {n: [] for n in configs}
         local: list[float] = []
-        for _ in range(args.rounds):
-            for s in range(args.requests):
+        for _ in range(rounds):
+            for s in range(requests):
                 t0 = time.perf_counter()
                 planner.plan(depth, intr, None, s)
                 local.append(time.perf_counter() - t0)
             for name, (_, url) in servers.items():
-                r, own = sequential(url, depth, intr, args.requests)
+                r, own = sequential(url, depth, intr, requests)
                 rtt[name] += r
                 rest[name] += list(np.subtract(r, own))
                 single[name].append(1.0 / float(np.mean(r)))
-                rate, latency, _ = throughput(url, depth, intr, 4, args.requests // 2)
+                rate, latency, _ = throughput(url, depth, intr, 4, requests // 2)
                 many[name].append(rate)
                 lat[name] += latency
     finally:

@@ -6,9 +6,11 @@ For every variant: SGD steps (batch 64, the training recipe; ``--batch`` to chan
 inference (batch 512) on random inputs, with fp32 and with bf16 autocast. For the paper network
 also the same step with torch's own LRN and ``nn.Linear`` (the baseline of the hand-written
 backward passes) and the time spent in the convolution and matmul kernels alone (a ceiling on
-the samples/s that no change outside those kernels can pass). With ``--dataset``, also trains
-the small network for one short epoch in fp32 and in bf16 from the same seed and prints both
-validation accuracies, the check behind ``precision: auto``.
+the samples/s that no change outside those kernels can pass). Then it trains the small network
+for one short epoch in fp32 and in bf16 from the same seed and prints both validation
+accuracies, the check behind ``precision: auto``: on ``--dataset`` (up to ``--samples`` rows),
+or without it on the smoke dataset (configs/smoke.yaml) of ``--objects`` procedural objects,
+made in a temporary folder.
 """
 
 from __future__ import annotations
@@ -122,7 +124,8 @@ def main() -> None:
     global BATCH
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--dataset", default=None)
+    ap.add_argument("--dataset", default=None, help="default: a smoke dataset made here")
+    ap.add_argument("--objects", type=int, default=12, help="objects of the dataset made here")
     ap.add_argument("--samples", type=int, default=40_000)
     ap.add_argument("--batch", type=int, default=64, help="training batch size (recipe: 64)")
     args = ap.parse_args()
@@ -147,15 +150,33 @@ def main() -> None:
         print(f"  {prec}: {ours:,.0f} samples/s vs {base:,.0f} with torch's LRN and nn.Linear "
               f"({ours / base:.2f}x); conv + matmul kernels alone {floor_ms:.1f} ms per step "
               f"= at most {BATCH * 1e3 / floor_ms:,.0f} samples/s")
-    if args.dataset and Path(args.dataset).exists():
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        dataset = args.dataset or smoke_dataset(Path(tmp), args.objects)
         base = TrainConfig(epochs=1, threads=args.threads,
                            max_train_samples_per_epoch=args.samples)
         for precision in ("fp32", "bf16"):
-            with tempfile.TemporaryDirectory() as tmp:
-                r = train(dataclasses.replace(base, precision=precision), args.dataset, tmp)
+            r = train(dataclasses.replace(base, precision=precision), dataset,
+                      Path(tmp) / f"model_{precision}")
             h = r.history[-1]
-            print(f"small, {args.samples} samples, {precision}: validation accuracy "
-                  f"{h['val_accuracy']:.4f}, {h['samples_per_s']:.0f} samples/s end to end")
+            print(f"small, {min(args.samples, r.train_rows)} samples of {dataset}, {precision}: "
+                  f"validation accuracy {h['val_accuracy']:.4f}, {h['samples_per_s']:.0f} "
+                  "samples/s end to end")
+
+
+def smoke_dataset(root: Path, objects: int) -> Path:
+    """The smoke dataset (configs/smoke.yaml) of ``objects`` procedural objects, in ``root``."""
+    from dexgen.common.config import load_config
+    from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+    from dexgen.meshes.procedural import generate_meshes
+
+    t0 = time.perf_counter()
+    generate_meshes(root / "meshes", objects, seed=0, workers=2)
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+                              meshes_dir=str(root / "meshes"))
+    generate_dataset(cfg, root / "dataset", workers=2)
+    print(f"smoke dataset of {objects} procedural objects made in "
+          f"{time.perf_counter() - t0:.1f} s")
+    return root / "dataset"
 
 
 if __name__ == "__main__":

@@ -62,9 +62,9 @@ def _jsonable(x):
 
 
 def datasets(root: Path) -> dict:
-    from dexgen.config import load_config
-    from dexgen.noise import ImageNoiseConfig
-    from dexgen.pipeline import DatasetConfig, generate_dataset
+    from dexgen.common.config import load_config
+    from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+    from dexgen.scene.noise import ImageNoiseConfig
 
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(root / "meshes"), shard_size=30)
@@ -76,7 +76,7 @@ def datasets(root: Path) -> dict:
 
 
 def training(root: Path) -> dict:
-    from dexgen.config import load_config
+    from dexgen.common.config import load_config
     from gqcnn.analysis import analyze
     from gqcnn.train import TrainConfig, train
 
@@ -94,13 +94,13 @@ def training(root: Path) -> dict:
 
 
 def plans(root: Path) -> dict:
-    from dexgen.config import load_config
+    from dexgen.common.config import load_config
+    from dexgen.dataset.pipeline import DatasetConfig
     from dexgen.image_sampler.sampling import sample_antipodal_image
-    from dexgen.meshes import load_entry_mesh, read_manifest
-    from dexgen.noise import apply_depth_noise
-    from dexgen.pipeline import DatasetConfig
-    from dexgen.render import DepthRenderer
-    from dexgen.state import sample_state
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+    from dexgen.scene.noise import apply_depth_noise
+    from dexgen.scene.render import DepthRenderer
+    from dexgen.scene.state import sample_state
     from gqcnn.model import GraspQualityModel
     from gqcnn.policy import CEMPolicy
 
@@ -126,8 +126,8 @@ def plans(root: Path) -> dict:
 
 
 def evaluation(root: Path) -> dict:
-    from dexgen.labels import LabelConfig
-    from dexgen.noise import ImageNoiseConfig
+    from dexgen.grasps.labels import LabelConfig
+    from dexgen.scene.noise import ImageNoiseConfig
     from gqcnn.evaluate import EvalConfig, evaluate
 
     # Dex-Net's label settings (not the smoke dataset's 10 robust samples) as the ground truth,
@@ -141,7 +141,7 @@ def evaluation(root: Path) -> dict:
 
 
 def fingerprint() -> dict:
-    from dexgen.procedural import generate_meshes
+    from dexgen.meshes.procedural import generate_meshes
 
     with tempfile.TemporaryDirectory(prefix="fingerprint_") as tmp:
         root = Path(tmp)

@@ -1,3 +1,3 @@
-# `dexgen show-state`: the mesh folder and the state sampler (dexgen.state.SceneConfig);
+# `dexgen show-state`: the mesh folder and the state sampler (dexgen.scene.state.SceneConfig);
 # every missing key takes its default (Dex-Net 2.0's state sampler).
 {}

@@ -1,13 +1,14 @@
 """How much of an analytic label can an image predict, if it shows the grasp's pose only so finely?
 
-    python -m benchmarks.label_jitter [--dataset data/datasets/default] [--objects 30] \
+    python -m studies.label_jitter [--dataset data/datasets/default] [--objects 30] \
         [--draws 3] [--workers 2] [--jitter 0 0 --jitter 1 1 --jitter 2 2 --jitter 3 3]
 
 For a seeded choice of the object-wise validation split's objects, every row (both grasp
 sources) is labelled again from the shards alone, with the dataset's own label settings: the
 grasp rebuilt from ``hand_poses`` and its view's X_WC (a mesh-sampled grasp's axis made
 table-parallel again, as the mesh sampler keeps it), the object at the view's X_WO. An
-image-sampled row takes the evaluation's ground truth (:func:`dexgen.labels.grasp_outcomes` at
+image-sampled row takes the evaluation's ground truth (:func:`dexgen.grasps.labels.grasp_outcomes`
+at
 the view's mu); a mesh-sampled one the mesh sampler's label (robust epsilon at the labels'
 friction, collision-free along any of the approach angles).
 
@@ -42,21 +43,20 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
-from dexgen.collision import collision_free
+from dexgen.common.progress import progress_bar
+from dexgen.common.transforms import invert
+from dexgen.common.workers import process_pool
+from dexgen.dataset.on_policy import SOURCE_FIELD
+from dexgen.dataset.shards import HAND_POSE, read_manifest, read_views
+from dexgen.dataset.unit import dataset_config
+from dexgen.grasps.collision import collision_free
+from dexgen.grasps.labels import grasp_outcomes, is_positive, with_robust_samples
+from dexgen.grasps.objects import GraspObject
+from dexgen.grasps.robust import robust_epsilon
 from dexgen.image_sampler.candidates import grasp_pose
-from dexgen.labels import grasp_outcomes, is_positive, with_robust_samples
-from dexgen.meshes import read_manifest as read_meshes
-from dexgen.objects import GraspObject
-from dexgen.on_policy import SOURCE_FIELD, row_robust_samples
-from dexgen.progress import progress_bar
-from dexgen.robust import robust_epsilon
-from dexgen.shards import HAND_POSE, read_manifest, read_views
-from dexgen.transforms import invert
-from dexgen.unit import dataset_config
-from dexgen.workers import process_pool
-
-from .label_noise import read_rows
-from .physics_label_noise import grasp_jitter
+from dexgen.meshes.intake import read_manifest as read_meshes
+from studies.label_noise import read_rows
+from studies.physics_label_noise import grasp_jitter
 
 log = logging.getLogger(__name__)
 FIELDS = ("hand_poses", "image_labels", "obj_labels", "robust_ferrari_canny", "collision_free")
@@ -119,7 +119,7 @@ def labels_of(obj: GraspObject, X_WO: np.ndarray, mu: float, X_WG: np.ndarray, s
     eps = robust_epsilon(obj.caster, c_O, a_O, cfg.friction, cfg.gripper.max_width, rng,
                          cfg.robust).robust_epsilon
     _, free = collision_free(obj.mesh, X_WO, c_O, a_O, cfg.gripper, cfg.collision,
-                             obj.collider(X_WO, cfg.gripper, cfg.collision.clearance))
+                             obj.collider(X_WO, cfg.gripper))
     return np.stack([is_positive(eps, free, cfg.threshold), np.where(free, eps, -1.0)])
 
 
@@ -130,15 +130,13 @@ def relabel_object(args) -> list[tuple[np.ndarray, np.ndarray]]:
     dataset, obj_index, groups, levels, draws, seed, samples = args
     manifest = read_manifest(dataset)
     cfg = dataset_config(manifest, str(dataset / "manifest.json"))
-    label_cfg = {s: with_robust_samples(cfg.labels, samples or row_robust_samples(manifest, s))
-                 for s in (MESH, IMAGE)}
+    lab = with_robust_samples(cfg.labels, samples)
     entry = {e.id: e for e in read_meshes(cfg.meshes_dir)}[manifest["objects"][obj_index]["id"]]
     obj = GraspObject.load(cfg.meshes_dir, entry, verify=True)
     rng = np.random.default_rng([seed, obj_index])
     out = []
     for X_WO, X_WC, mu, intr, source, hp in groups:
         X_WG = rebuilt_grasps(hp, X_WC, intr, source)
-        lab = label_cfg[source]
         replay = np.array([labels_of(obj, X_WO, mu, X_WG, source, rng, lab)[0] > 0
                            for _ in range(2 if samples else 1)])
         jit = np.array([[labels_of(obj, X_WO, mu, jittered(X_WG, rng, mm, deg, source), source,

@@ -1,12 +1,12 @@
-"""Issue 14: each candidate label change judged on the same physics-audit trials.
+"""Label thresholds judged on the same physics-audit trials.
 
 For every audit folder given (``dexgen physics-check ... --out DIR``), the audited grasps are
-labelled again under each label variant (``dexgen.label_audit``: same seeds, same grasps, same
+labelled again under each label variant (``dexgen.audit.labels``: same seeds, same grasps, same
 perturbations) and compared with the stored MuJoCo outcomes (strict counting, stable poses).
 The first row of each block is the audit's own labels, the second the same config relabelled
 (it must equal the first: the check that the trials are the same).
 
-    python -m benchmarks.label_levers data/evaluations/physics_default \
+    python -m studies.label_levers data/evaluations/physics_default \
         data/evaluations/physics_pybullet_heldout [--json levers.json]
 """
 
@@ -17,18 +17,12 @@ import json
 import logging
 import time
 
-from dexgen.label_audit import judge
+from dexgen.audit.labels import judge
 
 VARIANTS: dict[str, dict] = {
     "relabelled (no change)": {},
     "threshold 0.001": {"threshold": 0.001},
     "threshold 0.0015": {"threshold": 0.0015},
-    "clearance 1 mm": {"collision": {"clearance": 0.001}},
-    "clearance 2 mm": {"collision": {"clearance": 0.002}},
-    "jaw landing": {"robust": {"jaw_landing": True}},
-    "jaw landing, threshold 0.001": {"robust": {"jaw_landing": True}, "threshold": 0.001},
-    "jaw landing, clearance 1 mm, threshold 0.001": {
-        "robust": {"jaw_landing": True}, "collision": {"clearance": 0.001}, "threshold": 0.001},
 }
 
 

@@ -1,6 +1,6 @@
 """How noisy are a dataset's labels, and what ranking would a perfect network reach against them?
 
-    python -m benchmarks.label_noise [--dataset data/datasets/default] [--source 1]
+    python -m studies.label_noise [--dataset data/datasets/default] [--source 1]
 
 Robust epsilon is a Monte Carlo mean of S perturbation samples (``labels.robust.num_samples``),
 stored with its spread s. For the rows of one grasp source (default the image sampler's), each
@@ -25,9 +25,9 @@ import h5py
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
-from dexgen.labels import dataset_labels, is_positive
-from dexgen.on_policy import row_robust_samples
-from dexgen.shards import read_manifest, verify_shard
+from dexgen.dataset.shards import read_manifest, verify_shard
+from dexgen.dataset.unit import dataset_config
+from dexgen.grasps.labels import dataset_labels, is_positive
 
 FIELDS = ("robust_ferrari_canny", "robust_ferrari_canny_std", "collision_free", "image_labels",
           "grasp_source", "hand_poses")
@@ -62,7 +62,7 @@ def main() -> None:
     stored = is_positive(q, free, labels.threshold)
     score = np.where(free, q, -1.0)
     rng = np.random.default_rng(0)
-    n = row_robust_samples(manifest, args.source, f"{args.dataset}/manifest.json")
+    n = dataset_config(manifest, f"{args.dataset}/manifest.json").labels.robust.num_samples
     print(f"{args.dataset}: {sel.sum()} rows of grasp source {args.source}, "
           f"{stored.mean():.1%} positive, labels of {n} samples")
     for samples in (n, 4 * n, 16 * n):

@@ -1,6 +1,6 @@
 """How much of a physical label can an image predict? The hidden friction's share of it.
 
-    python -m benchmarks.physics_label_noise [--dataset data/datasets/physics240] \
+    python -m studies.physics_label_noise [--dataset data/datasets/physics240] \
         [--objects 12] [--draws 2] [--workers 2] [--jitter MM DEG]
 
 A dataset made with ``on_policy.physics`` stores, per image-sampled row, the strict MuJoCo
@@ -36,19 +36,18 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import roc_auc_score
 
+from dexgen.common.progress import progress_bar
+from dexgen.common.transforms import invert
+from dexgen.common.workers import process_pool
+from dexgen.dataset.on_policy import NOT_EXECUTED, PHYSICS_SUCCESS, SOURCE_FIELD
+from dexgen.dataset.shards import HAND_POSE, read_manifest, read_views
+from dexgen.dataset.unit import dataset_config, physics_scene
+from dexgen.grasps.objects import GraspObject
 from dexgen.image_sampler.candidates import grasp_pose
-from dexgen.meshes import read_manifest as read_meshes
-from dexgen.objects import GraspObject
-from dexgen.on_policy import NOT_EXECUTED, PHYSICS_SUCCESS, SOURCE_FIELD
-from dexgen.physics import require_physics
-from dexgen.progress import progress_bar
-from dexgen.shards import HAND_POSE, read_manifest, read_views
-from dexgen.state import sample_truncated_normal
-from dexgen.transforms import invert
-from dexgen.unit import dataset_config, physics_scene
-from dexgen.workers import process_pool
-
-from .label_noise import read_rows
+from dexgen.meshes.intake import read_manifest as read_meshes
+from dexgen.physics.trials import require_physics
+from dexgen.scene.state import sample_truncated_normal
+from studies.label_noise import read_rows
 
 log = logging.getLogger(__name__)
 FIELDS = ("hand_poses", "image_labels", "obj_labels", SOURCE_FIELD, PHYSICS_SUCCESS)

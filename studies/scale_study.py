@@ -1,13 +1,13 @@
-"""The scale study of issue 13: object-wise validation accuracy, candidate ranking and policy
-success against the number of training datapoints, as a table (Markdown on stdout) and a plot.
+"""The scale study: object-wise validation accuracy, candidate ranking and policy success
+against the number of training datapoints, as a table (Markdown on stdout) and a plot.
 
-Reads the models ``data/models/scale_N`` (``configs/scale/train_N.yaml`` on N of
+Reads the models ``data/models/scale_N`` (``configs/studies/scale/train_N.yaml`` on N of
 ``data/datasets/scale``'s training objects) and their evaluations
 ``data/evaluations/scale_N_{heldout_none,heldout_sensor,pybullet_heldout_sensor}``; then the
 other models named by ``--others`` (network variants ``scale_69_paper``, fine-tuned
 ``scale_N_ft``) in a second table, and in the plot as single points.
 
-    python -m benchmarks.scale_study [--out docs/scale.png]
+    python -m studies.scale_study [--out docs/scale.png]
 """
 
 from __future__ import annotations

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from dexgen.camera import Intrinsics
-from dexgen.project import ProjectionConfig, project_grasps
-from dexgen.render import DepthRenderer
-from dexgen.transforms import look_at, make_pose, rot_z
+from dexgen.common.transforms import look_at, make_pose, rot_z
+from dexgen.grasps.project import ProjectionConfig, project_grasps
+from dexgen.hardware.camera import Intrinsics
+from dexgen.scene.render import DepthRenderer
 
 INTR = Intrinsics()  # Primesense, 640 x 480
 BOX = np.array([0.03, 0.08, 0.03])  # the 8 cm side cannot fit the 5 cm opening

@@ -4,9 +4,9 @@ import dataclasses
 
 import pytest
 
-from dexgen.config import load_config
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
+from dexgen.common.config import load_config
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.meshes.procedural import generate_meshes
 
 
 @pytest.fixture(scope="session")

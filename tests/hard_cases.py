@@ -1,4 +1,4 @@
-"""Hand-made hard objects for the image planner (issue 13, part 4), each lying on the table
+"""Hand-made hard objects for the image planner, each lying on the table
 under a Primesense camera: a flat clamp-like part, a thin handle with a heavy head, and a bottle
 wider than the 5 cm opening whose only graspable part is its neck (lying, and standing)."""
 
@@ -10,9 +10,9 @@ import manifold3d as m3d
 import numpy as np
 import trimesh
 
-from dexgen.camera import Intrinsics
-from dexgen.procedural import _from_manifold
-from dexgen.transforms import look_at, make_pose, rot_z
+from dexgen.common.transforms import look_at, make_pose, rot_z
+from dexgen.hardware.camera import Intrinsics
+from dexgen.meshes.procedural import _from_manifold
 
 INTR = Intrinsics()
 

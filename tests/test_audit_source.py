@@ -3,8 +3,8 @@ dataset config (``dexgen physics-check MESH_DIR --dataset-config CONFIG``) or th
 
 import pytest
 
-from dexgen.physics_check import audit_source
-from dexgen.procedural import generate_meshes
+from dexgen.audit.physics_check import audit_source
+from dexgen.meshes.procedural import generate_meshes
 
 
 def test_mesh_folder_with_a_dataset_config(tmp_path):

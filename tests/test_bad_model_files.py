@@ -1,6 +1,6 @@
-"""A model directory is verified when it is loaded: every bad file is a clear error naming it
-(issue 15): missing or malformed model.json fields, unreadable, mismatched, corrupted (checksum)
-or non-finite weights."""
+"""A model directory is verified when it is loaded: every bad file is a clear error naming it:
+missing or malformed model.json fields, unreadable, mismatched, corrupted (checksum) or
+non-finite weights."""
 
 import json
 import subprocess
@@ -51,7 +51,7 @@ def test_relative_crops_survive_saving_and_old_models_load_as_absolute(model_dir
     ("model.json a list", r"model.json: must hold a JSON object"),
     ("model.json {}", r"model.json: 'variant' must be one of"),
     ("unknown variant",
-     r"'variant' must be one of \['gqcnn', 'medium', 'paper', 'small', 'small_two_scale'\], "
+     r"'variant' must be one of \['gqcnn', 'medium', 'paper', 'small'\], "
      r"got 'huge'"),
     ("no normalization", r"model.json: 'normalization' must hold finite numbers"),
     ("NaN normalization", r"model.json: 'normalization' must hold finite numbers"),

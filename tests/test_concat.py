@@ -6,13 +6,13 @@ import h5py
 import numpy as np
 import pytest
 
-from dexgen.cli import main as dexgen_main
-from dexgen.config import load_config
-from dexgen.dataset_tools import concat_datasets
-from dexgen.mesh_tools import merge_meshes
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
-from dexgen.shards import read_manifest, read_views, verify_dataset
+from dexgen.cli.main import main as dexgen_main
+from dexgen.common.config import load_config
+from dexgen.dataset.concat import concat_datasets
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.shards import read_manifest, read_views, verify_dataset
+from dexgen.meshes.merge import merge_meshes
+from dexgen.meshes.procedural import generate_meshes
 from gqcnn.data import ShardDataset
 
 
@@ -80,7 +80,7 @@ def test_a_union_is_refused_for_other_settings_shared_objects_or_missing_meshes(
         (other / f.name).write_bytes(f.read_bytes())
     m = read_manifest(other)
     m["config"]["labels"]["threshold"] = 0.5
-    from dexgen.shards import write_manifest
+    from dexgen.dataset.shards import write_manifest
 
     write_manifest(other, m)
     with pytest.raises(ValueError, match="config labels"):

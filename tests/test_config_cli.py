@@ -5,9 +5,9 @@ import dataclasses
 import pytest
 import yaml
 
-from dexgen.cli import main
-from dexgen.config import ConfigError, dump_config, from_dict, load_config, to_dict
-from dexgen.state import SceneConfig
+from dexgen.cli.main import main
+from dexgen.common.config import ConfigError, dump_config, from_dict, load_config, to_dict
+from dexgen.scene.state import SceneConfig
 
 
 def test_strict_loader_names_key_and_file(tmp_path):
@@ -54,7 +54,7 @@ def test_required_fields_and_dataclass_checks_are_config_errors():
 
 
 def test_shipped_configs_hold_only_overrides():
-    from dexgen.pipeline import DatasetConfig
+    from dexgen.dataset.pipeline import DatasetConfig
     from gqcnn.train import TrainConfig
 
     default = load_config(DatasetConfig, "configs/default.yaml")
@@ -112,7 +112,7 @@ def test_progress_lines_in_a_log(caplog):
     and one at the end, with the count, share, rate and postfix."""
     import logging
 
-    from dexgen.progress import LogProgress, progress_bar
+    from dexgen.common.progress import LogProgress, progress_bar
 
     bar = progress_bar(10, "objects", "obj", interval_s=0.0)
     assert isinstance(bar, LogProgress)

@@ -1,5 +1,5 @@
 """Every config value is checked when it is loaded: each declared range, and finiteness of every
-number, with an error naming the file, the key path and the allowed values (issue 15)."""
+number, with an error naming the file, the key path and the allowed values."""
 
 import dataclasses
 import math
@@ -7,11 +7,11 @@ import typing
 
 import pytest
 
-from dexgen.config import ConfigError, Range, from_dict, to_dict
-from dexgen.meshes import MeshConfig
-from dexgen.physics_check import AuditConfig
-from dexgen.state import SceneConfig
-from dexgen.unit import DatasetConfig
+from dexgen.audit.physics_check import AuditConfig
+from dexgen.common.config import ConfigError, Range, from_dict, to_dict
+from dexgen.dataset.unit import DatasetConfig
+from dexgen.meshes.intake import MeshConfig
+from dexgen.scene.state import SceneConfig
 from gqcnn.evaluate import EvalConfig
 from gqcnn.train import TrainConfig
 
@@ -125,7 +125,7 @@ def test_pairs_must_be_ordered():
 
 
 def test_command_line_flags_are_checked_as_config_values(capsys, tmp_path):
-    from dexgen.cli import main as dexgen_main
+    from dexgen.cli.main import main as dexgen_main
     from gqcnn.cli import main as gqcnn_main
 
     assert gqcnn_main(["evaluate", str(tmp_path / "model"), "--meshes", str(tmp_path),

@@ -6,20 +6,13 @@ import json
 
 import numpy as np
 import pytest
-import torch
 from box_scene import INTR, box_scene
 
-from dexgen.config import load_config
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
-from dexgen.recrop import recrop_dataset
-from gqcnn.model import (
-    GraspQualityModel,
-    Normalization,
-    build_model,
-    count_parameters,
-    two_scale_channels,
-)
+from dexgen.common.config import load_config
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.recrop import recrop_dataset
+from dexgen.grasps.project import ImageGrasps, ProjectionConfig, grasp_crops
+from gqcnn.model import GraspQualityModel, build_model
 from gqcnn.policy import CEMPolicy
 from gqcnn.train import TrainConfig, train
 
@@ -95,30 +88,3 @@ def test_a_model_saved_before_crops_were_recorded_reads_as_dex_nets(smoke_model,
     with pytest.raises(ValueError, match="model.json: a 'small' network needs crops whose side "
                                          "is a multiple of 4 px, got 30"):
         GraspQualityModel.load(old)
-
-
-def test_the_two_scale_network_sees_the_middle_and_the_whole_crop(tmp_path):
-    im = torch.arange(64, dtype=torch.float32).reshape(1, 1, 8, 8)
-    two = two_scale_channels(im)
-    assert two.shape == (1, 2, 4, 4)
-    np.testing.assert_array_equal(two[0, 0].numpy(), im[0, 0, 2:6, 2:6].numpy())
-    assert two[0, 1, 0, 0] == (0 + 1 + 8 + 9) / 4 and two[0, 1, 3, 3] == (54 + 55 + 62 + 63) / 4
-    with pytest.raises(ValueError, match="multiple of 8 px, got 36"):
-        build_model("small_two_scale", 36)
-    # Its layers are small's on half the side: a 64 px two-scale network has the parameters of
-    # a 32 px small one but for conv1's second input channel (5 x 5 x 16 weights).
-    n = count_parameters(build_model("small_two_scale", 64))
-    assert n - count_parameters(build_model("small", 32)) == 5 * 5 * 16
-    torch.manual_seed(0)
-    saved = GraspQualityModel(build_model("small_two_scale", 64), "small_two_scale",
-                              Normalization(0.6, 0.02, 0.6, 0.02), crop_size=128)
-    saved.save(tmp_path / "m")
-    loaded = GraspQualityModel.load(tmp_path / "m")
-    assert (loaded.variant, loaded.crop_size, loaded.im_size) == ("small_two_scale", 128, 64)
-    crops = np.random.default_rng(0).normal(0.6, 0.01, (3, 64, 64, 1)).astype(np.float32)
-    depths = np.full(3, 0.6, np.float32)
-    np.testing.assert_array_equal(loaded.predict(crops, depths), saved.predict(crops, depths))
-    # The coarse channel reaches the outer ring: changing it changes the score.
-    ringed = crops.copy()
-    ringed[:, :8] += 0.05
-    assert not np.allclose(loaded.predict(ringed, depths), loaded.predict(crops, depths))

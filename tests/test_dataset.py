@@ -13,15 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from extras import need
 
-from dexgen.camera import Intrinsics
-from dexgen.cli import main
-from dexgen.config import load_config
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
-from dexgen.project import ProjectionConfig, grasp_crops, project_grasps
-from dexgen.render import DepthRenderer
-from dexgen.shards import (
+from dexgen.cli.main import main
+from dexgen.common.config import load_config
+from dexgen.common.transforms import look_at, make_pose
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.shards import (
     FIELDS,
     HAND_POSE,
     read_shard,
@@ -30,7 +28,10 @@ from dexgen.shards import (
     sha256_file,
     write_shard,
 )
-from dexgen.transforms import look_at, make_pose
+from dexgen.grasps.project import ProjectionConfig, grasp_crops, project_grasps
+from dexgen.hardware.camera import Intrinsics
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.scene.render import DepthRenderer
 
 DATA_FILES = ("shard_*.h5", "views.h5")
 
@@ -202,11 +203,11 @@ def test_killed_run_resumes_to_the_same_dataset(smoke, tmp_path):
     root, cfg = smoke
     reference = generate_dataset(cfg, tmp_path / "ref")
     cfg_path = tmp_path / "smoke.yaml"
-    from dexgen.config import dump_config
+    from dexgen.common.config import dump_config
 
     dump_config(cfg, cfg_path)
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "dexgen.cli", "generate", str(cfg_path),
+    proc = subprocess.Popen([sys.executable, "-m", "dexgen.cli.main", "generate", str(cfg_path),
                              "--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 60
@@ -245,10 +246,10 @@ def _alive(pid: int) -> bool:
 def test_workers_end_with_a_killed_parent(smoke, tmp_path):
     root, cfg = smoke
     cfg_path = tmp_path / "smoke.yaml"
-    from dexgen.config import dump_config
+    from dexgen.common.config import dump_config
 
     dump_config(cfg, cfg_path)
-    proc = subprocess.Popen([sys.executable, "-m", "dexgen.cli", "generate", str(cfg_path),
+    proc = subprocess.Popen([sys.executable, "-m", "dexgen.cli.main", "generate", str(cfg_path),
                              "--out", str(tmp_path / "ds"), "--workers", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 60
@@ -266,7 +267,7 @@ def test_workers_end_with_a_killed_parent(smoke, tmp_path):
 
 
 def test_ray_backend_matches_process_pool(smoke, tmp_path):
-    pytest.importorskip("ray", reason="ray is in the dev extras")
+    need("ray", "ray")
     root, cfg = smoke
     generate_dataset(cfg, tmp_path / "pool", workers=2)
     generate_dataset(cfg, tmp_path / "ray", workers=2, backend="ray")
@@ -282,11 +283,13 @@ def test_changed_config_is_refused(smoke, tmp_path):
         generate_dataset(dataclasses.replace(cfg, views_per_pose=3), tmp_path / "a")
     h = hashlib.sha256((tmp_path / "a" / "manifest.json").read_bytes()).hexdigest()
     assert h
-    # a field added since the dataset was made, at its default, is the same config: a manifest
-    # without on_policy.robust_samples is complete for today's config, not "another config"
+    # a field added since the dataset was made, at its default, is the same config (a manifest
+    # without on_policy.physics_draws), and so is a removed one at its old default (one with
+    # on_policy.robust_samples 0): complete for today's config, not "another config"
     path = tmp_path / "a" / "manifest.json"
     manifest = json.loads(path.read_text())
-    del manifest["config"]["on_policy"]["robust_samples"]
+    del manifest["config"]["on_policy"]["physics_draws"]
+    manifest["config"]["on_policy"]["robust_samples"] = 0
     path.write_text(json.dumps(manifest))
     assert generate_dataset(cfg, tmp_path / "a")["datapoints"] == manifest["datapoints"]
     with pytest.raises(ValueError, match="another config"):

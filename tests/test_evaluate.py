@@ -4,9 +4,10 @@ import dataclasses
 import json
 
 import pytest
+from extras import need
 
-from dexgen.labels import dataset_labels
-from dexgen.shards import read_manifest
+from dexgen.dataset.shards import read_manifest
+from dexgen.grasps.labels import dataset_labels
 from gqcnn.baseline import BASELINE_FILE, LogisticBaseline
 from gqcnn.evaluate import EvalConfig, evaluate
 from gqcnn.held_out import HeldOutError, model_labels
@@ -57,9 +58,9 @@ def test_refuses_a_training_mesh_renamed_turned_and_rescaled(tiny_model, smoke_d
     new sha256) is refused by its shape; a distinct object is not."""
     import trimesh
 
-    from dexgen.meshes import import_meshes, load_entry_mesh
-    from dexgen.meshes import read_manifest as read_meshes
-    from dexgen.procedural import generate_object
+    from dexgen.meshes.intake import import_meshes, load_entry_mesh
+    from dexgen.meshes.intake import read_manifest as read_meshes
+    from dexgen.meshes.procedural import generate_object
 
     _, meshes = smoke_dataset
     train_ids = {o["id"] for o in read_manifest(smoke_dataset[0])["objects"]
@@ -78,7 +79,7 @@ def test_refuses_a_training_mesh_renamed_turned_and_rescaled(tiny_model, smoke_d
 
 
 def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
-    from dexgen.procedural import generate_meshes
+    from dexgen.meshes.procedural import generate_meshes
 
     generate_meshes(tmp_path / "heldout", 2, seed=9)
     cfg = dataclasses.replace(EvalConfig(trials=3, seed=3),
@@ -112,8 +113,8 @@ def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
 
 
 def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
-    pytest.importorskip("mujoco", reason="the physics extra is not installed")
-    from dexgen.procedural import generate_meshes
+    need("mujoco", "physics")
+    from dexgen.meshes.procedural import generate_meshes
 
     generate_meshes(tmp_path / "heldout", 2, seed=9, family="convex")
     cfg = dataclasses.replace(EvalConfig(trials=3, seed=3, ground_truth="both",

@@ -1,4 +1,4 @@
-"""Bad inputs by class, through the commands a user types (issue 15): each exits 2 with one
+"""Bad inputs by class, through the commands a user types: each exits 2 with one
 ``PROG: error:`` line naming the file and the field, raises nothing (a traceback would fail the
 test), and leaves no output behind.
 
@@ -28,14 +28,14 @@ import json
 import numpy as np
 import pytest
 
-from dexgen.cli import main as dexgen
+from dexgen.cli.main import main as dexgen
 from gqcnn.cli import main as gqcnn
 
 
 @pytest.fixture()
 def world(tmp_path):
     """A mesh folder of two objects, a broken dataset folder and a model folder without model."""
-    from dexgen.procedural import generate_meshes
+    from dexgen.meshes.procedural import generate_meshes
 
     generate_meshes(tmp_path / "meshes", 2, seed=5)
     (tmp_path / "broken").mkdir()
@@ -203,8 +203,8 @@ def test_a_good_run_after_the_bad_ones_works(world, capsys):
     """The checks do not refuse what is right: the smoke config on the same meshes."""
     import dataclasses
 
-    from dexgen.config import dump_config, load_config
-    from dexgen.unit import DatasetConfig
+    from dexgen.common.config import dump_config, load_config
+    from dexgen.dataset.unit import DatasetConfig
 
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(world / "meshes"))

@@ -2,8 +2,9 @@
 part (1.2 cm thick: the jaws must stop shallow to clear the table), a thin round handle with a
 heavy head, and a bottle wider than the opening, lying and standing (only its neck fits). On
 each, from a camera straight above and one tilted by 10 degrees, the sampler must find
-candidates and the ground truth (:func:`dexgen.labels.grasp_outcomes`) must call one of them a
-success; and :func:`dexgen.labels.graspable`, the evaluation's reference, must agree that the
+candidates and the ground truth (:func:`dexgen.grasps.labels.grasp_outcomes`) must call one of them
+a
+success; and :func:`dexgen.grasps.labels.graspable`, the evaluation's reference, must agree that the
 object is graspable, while a box wider than the opening in every direction is not. Blurred
 depth (a real camera's) hides the clamp's edges: the mask's boundary stands in.
 
@@ -22,12 +23,12 @@ import pytest
 import trimesh
 from hard_cases import INTR, camera, cases, resting
 
-from dexgen.antipodal import sample_antipodal
+from dexgen.grasps.antipodal import sample_antipodal
+from dexgen.grasps.labels import LabelConfig, grasp_outcomes, graspable
+from dexgen.grasps.objects import GraspObject
 from dexgen.image_sampler.edges import centre_depth, mask_edges
 from dexgen.image_sampler.sampling import SamplerConfig, sample_antipodal_image
-from dexgen.labels import LabelConfig, grasp_outcomes, graspable
-from dexgen.objects import GraspObject
-from dexgen.sensor import apply_sensor_noise
+from dexgen.scene.sensor import apply_sensor_noise
 
 CASES = cases()
 LABELS = LabelConfig()

@@ -1,20 +1,20 @@
-"""benchmarks.label_jitter: stored rows rebuilt into the grasps they were labelled as, and moved."""
+"""studies.label_jitter: stored rows rebuilt into the grasps they were labelled as, and moved."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from benchmarks.label_jitter import IMAGE, MESH, jittered, rebuilt_grasps
-from dexgen.camera import Intrinsics
-from dexgen.shards import HAND_POSE, HAND_POSE_COLUMNS
-from dexgen.state import camera_pose
-from dexgen.transforms import invert
+from dexgen.common.transforms import invert
+from dexgen.dataset.shards import HAND_POSE, HAND_POSE_COLUMNS
+from dexgen.hardware.camera import Intrinsics
+from dexgen.scene.state import camera_pose
+from studies.label_jitter import IMAGE, MESH, jittered, rebuilt_grasps
 
 
 def _stored_rows(rng, X_WC, intr, n=40):
     """Table-parallel grasps near the origin (centres c_W, axes a_W (n, 3)) and their stored
-    hand poses (n, 7), as dexgen.project.project_grasps writes them."""
+    hand poses (n, 7), as dexgen.grasps.project.project_grasps writes them."""
     c_W = rng.uniform([-0.03, -0.03, 0.0], [0.03, 0.03, 0.04], (n, 3))
     t = rng.uniform(0, 2 * np.pi, n)
     a_W = np.stack([np.cos(t), np.sin(t), np.zeros(n)], axis=1)
@@ -71,10 +71,10 @@ def test_jitter_moves_by_its_sigmas_and_keeps_mesh_axes_table_parallel():
 @pytest.fixture(scope="module")
 def on_policy_dataset(tmp_path_factory):
     """A small dataset with both grasp sources (smoke settings, on-policy rows)."""
-    from dexgen.config import load_config
-    from dexgen.on_policy import OnPolicyConfig
-    from dexgen.pipeline import DatasetConfig, generate_dataset
-    from dexgen.procedural import generate_meshes
+    from dexgen.common.config import load_config
+    from dexgen.dataset.on_policy import OnPolicyConfig
+    from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+    from dexgen.meshes.procedural import generate_meshes
 
     root = tmp_path_factory.mktemp("label_jitter")
     generate_meshes(root / "meshes", 5, seed=3)
@@ -102,13 +102,13 @@ def _groups(dataset, r, views, cfg, obj):
 
 
 def test_stored_rows_relabel_as_they_were_labelled(on_policy_dataset, smoke_model, capsys):
-    from benchmarks.label_jitter import dataset_rows, relabel_object
-    from benchmarks.label_noise import read_rows
-    from dexgen.labels import grasp_outcomes
-    from dexgen.meshes import read_manifest as read_meshes
-    from dexgen.objects import GraspObject
-    from dexgen.shards import read_manifest, read_views
-    from dexgen.unit import dataset_config
+    from dexgen.dataset.shards import read_manifest, read_views
+    from dexgen.dataset.unit import dataset_config
+    from dexgen.grasps.labels import grasp_outcomes
+    from dexgen.grasps.objects import GraspObject
+    from dexgen.meshes.intake import read_manifest as read_meshes
+    from studies.label_jitter import dataset_rows, relabel_object
+    from studies.label_noise import read_rows
 
     dataset = on_policy_dataset
     manifest = read_manifest(dataset)
@@ -141,8 +141,8 @@ def test_stored_rows_relabel_as_they_were_labelled(on_policy_dataset, smoke_mode
 
 
 def test_model_figures_score_the_chosen_validation_rows(smoke_dataset, smoke_model, capsys):
-    from benchmarks.label_jitter import dataset_rows, model_figures
-    from dexgen.shards import read_manifest
+    from dexgen.dataset.shards import read_manifest
+    from studies.label_jitter import dataset_rows, model_figures
 
     dataset, _ = smoke_dataset
     r = dataset_rows(dataset)
@@ -161,7 +161,7 @@ def test_model_figures_score_the_chosen_validation_rows(smoke_dataset, smoke_mod
 
 
 def test_plug_in_figures_and_their_limit_by_hand():
-    from benchmarks.label_jitter import limit_of, plug_in
+    from studies.label_jitter import limit_of, plug_in
 
     k = np.array([1, 2, 3, 5])
     assert abs(limit_of(k, 0.9 - 0.2 / np.arange(1, 6)) - 0.9) < 1e-12

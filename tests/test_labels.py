@@ -4,14 +4,21 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen.antipodal import AntipodalConfig, close_jaws, is_antipodal, sample_antipodal
-from dexgen.collision import approach_frames, collision_free
-from dexgen.gripper import GripperCollider, GripperConfig, gripper_boxes
-from dexgen.labels import LabelConfig, grasp_outcomes, is_positive, label_object
-from dexgen.objects import GraspObject
-from dexgen.raycast import MeshRayCaster
-from dexgen.robust import RobustConfig, contact_epsilon, robust_epsilon
-from dexgen.transforms import make_pose
+from dexgen.common.config import ConfigError
+from dexgen.common.transforms import make_pose
+from dexgen.grasps.antipodal import AntipodalConfig, close_jaws, is_antipodal, sample_antipodal
+from dexgen.grasps.collision import approach_frames, collision_free
+from dexgen.grasps.labels import (
+    LabelConfig,
+    dataset_labels,
+    grasp_outcomes,
+    is_positive,
+    label_object,
+)
+from dexgen.grasps.objects import GraspObject
+from dexgen.grasps.robust import RobustConfig, contact_epsilon, robust_epsilon
+from dexgen.hardware.gripper import GripperCollider, GripperConfig, gripper_boxes
+from dexgen.scene.raycast import MeshRayCaster
 
 CUBE = trimesh.creation.box((0.04, 0.04, 0.04))
 CFG = RobustConfig()
@@ -112,29 +119,24 @@ def test_gripper_collisions_with_table_and_object():
     assert par.tolist() == [True, False] and free.tolist() == [True, False]
 
 
-def test_clearance_margin_grows_the_gripper():
-    X_WO = make_pose(np.eye(3), [0, 0, 0.02])
-    X = approach_frames(np.array([0, 0, 0.02]), np.array([1.0, 0, 0]), (0.0,))[0]
-    # the 4 cm cube between jaws opened to 5 cm: 5 mm either side, tips 15 mm above the table
-    assert not GripperCollider(GripperConfig(), CUBE, X_WO, clearance=0.004).collides(X)
-    assert GripperCollider(GripperConfig(), CUBE, X_WO, clearance=0.006).collides(X)
-    with pytest.raises(ValueError, match="box gripper"):
-        GripperCollider(GripperConfig(mesh_file="g.stl"), CUBE, X_WO, clearance=0.001)
-
-
-def test_jaw_landing_fails_a_grasp_whose_jaw_starts_inside_the_object():
+def test_jaws_close_from_outside_whatever_the_centre_on_the_axis():
     caster = MeshRayCaster(CUBE)
     centers = np.array([[0.0, 0, 0], [0.004, 0, 0], [0.01, 0, 0]])
     axes = np.tile([1.0, 0, 0], (3, 1))
-    mu = np.full(3, 0.5)
-    eps, fc = contact_epsilon(caster, centers, axes, mu, 0.05, CFG)
-    assert fc.all()  # closing from outside, every centre on the line gives the same contacts
-    landing = RobustConfig(jaw_landing=True)
-    eps_l, fc_l = contact_epsilon(caster, centers, axes, mu, 0.05, landing)
-    # jaws 25 mm either side of the centre: a centre 4 mm off still straddles the 40 mm cube,
-    # 10 mm off puts the -x jaw's start 5 mm inside it
-    assert fc_l.tolist() == [True, True, False] and eps_l[2] == 0.0
-    assert eps_l[:2] == pytest.approx(eps[:2])
+    eps, fc = contact_epsilon(caster, centers, axes, np.full(3, 0.5), 0.05, CFG)
+    assert fc.all() and eps == pytest.approx(np.full(3, eps[0]))  # the same two contacts
+
+
+def test_retired_label_options_read_only_at_their_old_defaults():
+    # a dataset manifest or model.json written before the options left records them at these
+    old = {"robust": {"jaw_landing": False}, "collision": {"clearance": 0.0}}
+    assert dataset_labels({"config": {"labels": old}}) == LabelConfig()
+    with pytest.raises(ConfigError, match="'robust.jaw_landing' is no longer an option"):
+        dataset_labels({"config": {"labels": {"robust": {"jaw_landing": True}}}})
+    with pytest.raises(ConfigError, match="'collision.clearance' is no longer an option"):
+        dataset_labels({"config": {"labels": {"collision": {"clearance": 0.001}}}})
+    with pytest.raises(ConfigError, match="unknown key 'collision.margin'"):
+        dataset_labels({"config": {"labels": {"collision": {"margin": 0.0}}}})
 
 
 def test_same_seed_same_grasps_and_labels():
@@ -187,9 +189,9 @@ def test_top_down_grasps_are_the_planners_frames():
     tilt limit of the grasp's own axis, centres unchanged; axes steeper than 30 deg dropped."""
     import math
 
-    from dexgen.antipodal import Grasps
-    from dexgen.labels import top_down_grasps
-    from dexgen.transforms import invert, look_at, make_pose, rot_z
+    from dexgen.common.transforms import invert, look_at, make_pose, rot_z
+    from dexgen.grasps.antipodal import Grasps
+    from dexgen.grasps.labels import top_down_grasps
 
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(200, 3))

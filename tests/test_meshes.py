@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen.mesh_tools import merge_meshes
-from dexgen.meshes import (
+from dexgen.meshes.intake import (
     MeshConfig,
     import_meshes,
     load_entry_mesh,
     read_manifest,
 )
-from dexgen.procedural import FAMILIES, generate_meshes, generate_object
+from dexgen.meshes.merge import merge_meshes
+from dexgen.meshes.procedural import FAMILIES, generate_meshes, generate_object
 
 
 def write_bad_files(src):
@@ -71,8 +71,8 @@ def test_import_good_and_bad_files(tmp_path):
 
 def test_a_warped_hole_is_refused_a_flat_one_filled_exactly():
     """A hole whose fills differ in volume is refused with the size of the doubt; a flat one
-    is filled, and the volume comes back exactly (issue 15)."""
-    from dexgen.mesh_repair import MeshError, clean_mesh, hole_volume_bound
+    is filled, and the volume comes back exactly."""
+    from dexgen.meshes.repair import MeshError, clean_mesh, hole_volume_bound
 
     octa = trimesh.convex.convex_hull(np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
                                                  [0, 0, 1], [0, 0, -1.0]]))
@@ -146,7 +146,7 @@ def test_procedural_determinism_and_disjoint_seeds(tmp_path):
 
 
 def test_pybullet_objects_become_single_solids(tmp_path):
-    from dexgen.pybullet_set import import_pybullet, sources
+    from dexgen.meshes.pybullet import import_pybullet, sources
 
     items = sources()
     assert sum(i.startswith("pb-random-") for i, _, _ in items) >= 1000
@@ -164,8 +164,8 @@ def test_pybullet_objects_become_single_solids(tmp_path):
 def test_pieces_with_a_gap_are_grown_until_they_unite():
     """Two 1 cm cubes 0.4 mm apart: 2 % growth leaves them apart, 5 % unites them; 5 mm apart
     they stay two bodies and the error says so."""
-    from dexgen.meshes import MeshError
-    from dexgen.pybullet_set import solidify_pieces
+    from dexgen.meshes.intake import MeshError
+    from dexgen.meshes.pybullet import solidify_pieces
 
     def pair(gap: float) -> trimesh.Trimesh:
         a = trimesh.creation.box(extents=(0.01, 0.01, 0.01))
@@ -199,7 +199,7 @@ def test_merged_folders_hold_every_mesh_once(tmp_path):
 
 
 def test_merging_the_first_meshes_of_each_folder_brings_their_physics_cache(tmp_path):
-    from dexgen.physics import CACHE
+    from dexgen.physics.trials import CACHE
 
     generate_meshes(tmp_path / "a", 3, seed=0)
     generate_meshes(tmp_path / "b", 2, seed=1)
@@ -222,7 +222,7 @@ def test_merging_the_first_meshes_of_each_folder_brings_their_physics_cache(tmp_
 
 
 def test_a_mesh_above_the_face_limit_is_decimated_and_rests_on_the_table():
-    from dexgen.meshes import MeshConfig, process_mesh
+    from dexgen.meshes.intake import MeshConfig, process_mesh
 
     sphere = trimesh.creation.icosphere(subdivisions=5)  # 20,480 faces, 10,242 hull vertices
     sphere.apply_scale([0.05, 0.03, 0.02])
@@ -252,7 +252,7 @@ def test_a_1_3_m_face_mesh_is_imported_within_a_minute_and_2_gb(tmp_path):
     big.apply_scale([0.05, 0.03, 0.02])
     big.export(src / "huge.ply")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    r = subprocess.run([sys.executable, "-m", "dexgen.cli", "meshes", "import", str(src),
+    r = subprocess.run([sys.executable, "-m", "dexgen.cli.main", "meshes", "import", str(src),
                         str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     # CPU seconds, not wall time: a shared machine's other jobs do not count
@@ -267,7 +267,7 @@ def test_a_1_3_m_face_mesh_is_imported_within_a_minute_and_2_gb(tmp_path):
 def test_every_skipped_entry_is_named(tmp_path, capsys):
     """Links to nothing, folders named like meshes and other file types are reported, and OBJ
     text saved as .stl is called what it is."""
-    from dexgen.cli import main
+    from dexgen.cli.main import main
 
     src = tmp_path / "src"
     src.mkdir()
@@ -293,7 +293,7 @@ def test_every_skipped_entry_is_named(tmp_path, capsys):
 
 @pytest.mark.parametrize("where", ["a file", "under a file"])
 def test_an_output_folder_that_cannot_be_one_exits_2(tmp_path, capsys, where):
-    from dexgen.cli import main
+    from dexgen.cli.main import main
 
     blocker = tmp_path / "blocker"
     blocker.write_text("x")

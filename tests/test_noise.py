@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from dexgen.noise import (
+from dexgen.scene.noise import (
     apply_depth_noise,
     gaussian_process_correlation,
     gaussian_process_noise,

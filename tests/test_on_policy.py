@@ -5,13 +5,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dexgen.config import from_dict, load_config
-from dexgen.labels import LabelConfig, dataset_labels, grasp_outcomes, is_positive
-from dexgen.objects import GraspObject
-from dexgen.on_policy import IMAGE_SAMPLED, MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
-from dexgen.shards import HAND_POSE, read_manifest, read_shard, sha256_file
+from dexgen.common.config import ConfigError, from_dict, load_config
+from dexgen.dataset.on_policy import IMAGE_SAMPLED, MESH_SAMPLED, SOURCE_FIELD, OnPolicyConfig
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.shards import HAND_POSE, read_manifest, read_shard, sha256_file
+from dexgen.dataset.unit import dataset_config
+from dexgen.grasps.labels import LabelConfig, dataset_labels, grasp_outcomes, is_positive
+from dexgen.grasps.objects import GraspObject
+from dexgen.meshes.procedural import generate_meshes
 from gqcnn.data import ShardDataset
 
 
@@ -70,8 +71,8 @@ def test_noise_window_noises_only_around_the_object():
     crop's half diagonal, so every candidate's crop lies in it), the clean render outside."""
     from box_scene import INTR, box_scene
 
-    from dexgen.on_policy import noised_view, object_window
-    from dexgen.project import ProjectionConfig, crop_margin_px
+    from dexgen.dataset.on_policy import noised_view, object_window
+    from dexgen.grasps.project import ProjectionConfig, crop_margin_px
 
     scene = box_scene()
     depth, mask, proj = scene["depth"], scene["mask"], ProjectionConfig()
@@ -95,31 +96,18 @@ def test_noise_window_noises_only_around_the_object():
     assert object_window(depth, np.zeros_like(mask), INTR, proj) is None
 
 
-def test_robust_samples_relabel_the_same_candidates(on_policy):
-    root, cfg = on_policy
-    cfg = dataclasses.replace(cfg, max_objects=1)
-
-    def image_rows(name, on):
-        m = generate_dataset(dataclasses.replace(cfg, on_policy=on), root / name)
-        rows = [read_shard(root / name / s["file"]) for s in m["shards"]]
-        data = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
-        return {k: v[data[SOURCE_FIELD] == IMAGE_SAMPLED] for k, v in data.items()}
-
-    a = image_rows("s25", cfg.on_policy)
-    b = image_rows("s100", dataclasses.replace(cfg.on_policy, robust_samples=100))
-    # the same candidates and crops (drawn before the labels), labels from 4x the samples
-    assert len(a["hand_poses"]) > 0
-    np.testing.assert_array_equal(a["hand_poses"], b["hand_poses"])
-    np.testing.assert_array_equal(a["depth_ims_tf_table"], b["depth_ims_tf_table"])
-    assert not np.array_equal(a["robust_ferrari_canny"], b["robust_ferrari_canny"])
-    with pytest.raises(ValueError, match="robust_samples"):
-        from_dict(OnPolicyConfig, {"robust_samples": -1})
+def test_retired_robust_samples_reads_only_at_its_old_default():
+    # the image-sampled rows' robust samples are the labels' own (labels.robust.num_samples);
+    # a manifest written before on_policy.robust_samples left records it at 0, which did nothing
+    assert from_dict(OnPolicyConfig, {"robust_samples": 0}) == OnPolicyConfig()
+    with pytest.raises(ConfigError, match="'on_policy.robust_samples' is no longer an option"):
+        dataset_config({"config": {"on_policy": {"robust_samples": 100}}})
 
 
 def test_outcomes_carry_the_full_robust_labels():
     import trimesh
 
-    from dexgen.transforms import make_pose
+    from dexgen.common.transforms import make_pose
 
     box = GraspObject(trimesh.creation.box((0.03, 0.08, 0.04)))
     X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])

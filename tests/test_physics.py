@@ -5,14 +5,14 @@ import sys
 import numpy as np
 import pytest
 import trimesh
+from extras import need
 
-pytest.importorskip("mujoco", reason="the physics extra is not installed "
-                    "(pip install -e '.[physics]'; make install installs it)")
-pytest.importorskip("coacd", reason="the physics extra is not installed")
+need("mujoco", "physics")
+need("coacd", "physics")
 
-from dexgen import physics  # noqa: E402
-from dexgen.physics import PhysicsConfig, PhysicsScene, convex_parts, require_physics  # noqa: E402
-from dexgen.transforms import make_pose  # noqa: E402
+from dexgen.common.transforms import make_pose  # noqa: E402
+from dexgen.physics import trials as physics  # noqa: E402
+from dexgen.physics.trials import PhysicsConfig, PhysicsScene, convex_parts, require_physics  # noqa: E402
 
 DOWN = [0.0, 0.0, -1.0]
 
@@ -100,7 +100,7 @@ def test_missing_extra_says_how_to_install(monkeypatch):
 
 
 def test_agreement_table_by_hand():
-    from dexgen.physics_check import agreement_table
+    from dexgen.audit.physics_check import agreement_table
 
     label = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0, 0], bool)
     held = np.array([1, 1, 1, 0, 1, 0, 0, 0, 0, 0], bool)
@@ -120,8 +120,8 @@ def test_agreement_table_by_hand():
 def test_physics_check_report_matches_its_trials(tmp_path):
     import json
 
-    from dexgen.cli import main
-    from dexgen.procedural import generate_meshes
+    from dexgen.cli.main import main
+    from dexgen.meshes.procedural import generate_meshes
 
     generate_meshes(tmp_path / "meshes", 2, seed=3, family="convex")
     assert main(["physics-check", str(tmp_path / "meshes"), "--out", str(tmp_path / "audit"),
@@ -153,7 +153,7 @@ def test_physics_check_report_matches_its_trials(tmp_path):
                    for t in trials)
     # a label change judged on the same trials: relabelling without a change gives the audit's
     # table, a threshold nothing passes leaves no positive label
-    from dexgen.label_audit import judge
+    from dexgen.audit.labels import judge
 
     judged = judge(tmp_path / "audit", {"same": {}, "none": {"threshold": 1.0}})
     assert judged["same"]["confusion"] == judged["audit"]["confusion"] == c
@@ -164,8 +164,8 @@ def test_physics_check_report_matches_its_trials(tmp_path):
 def test_settle_check_drops_poses_that_do_not_stand(tmp_path):
     import json
 
-    from dexgen.cli import main
-    from dexgen.settle import NoStandingPose, settle_check_entry
+    from dexgen.cli.main import main
+    from dexgen.physics.settle import NoStandingPose, settle_check_entry
 
     src = tmp_path / "src"
     src.mkdir()

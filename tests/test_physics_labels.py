@@ -4,9 +4,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from extras import need
 
-from dexgen.config import ConfigError, load_config
-from dexgen.on_policy import (
+from dexgen.common.config import ConfigError, load_config
+from dexgen.common.transforms import invert, make_pose
+from dexgen.dataset.on_policy import (
     IMAGE_SAMPLED,
     NOT_EXECUTED,
     PHYSICS_FIELDS,
@@ -15,15 +17,14 @@ from dexgen.on_policy import (
     OnPolicyConfig,
     physical_labels,
 )
-from dexgen.physics import PhysicsConfig, PhysicsScene
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
-from dexgen.shards import read_shard, sha256_file
-from dexgen.transforms import invert, make_pose
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.shards import read_shard, sha256_file
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.physics.trials import PhysicsConfig, PhysicsScene
 from gqcnn.data import ShardDataset
 from gqcnn.train import TrainConfig, train
 
-pytest.importorskip("mujoco")
+need("mujoco", "physics")
 
 
 @pytest.fixture(scope="module")

@@ -21,17 +21,17 @@ import pytest
 import torch
 from box_scene import BOX, INTR, OPENING, axis_error_deg, box_scene, with_holes
 
-from dexgen.camera import Intrinsics
+from dexgen.common.transforms import invert, transform_points
+from dexgen.grasps.project import ImageGrasps, ProjectionConfig, grasp_crops
+from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import (
     SamplerConfig,
     sample_antipodal_filled,
     sample_antipodal_image,
 )
-from dexgen.noise import apply_depth_noise
-from dexgen.project import ImageGrasps, ProjectionConfig, grasp_crops
-from dexgen.sensor import apply_sensor_noise
-from dexgen.transforms import invert, transform_points
+from dexgen.scene.noise import apply_depth_noise
+from dexgen.scene.sensor import apply_sensor_noise
 from gqcnn.cli import main
 from gqcnn.model import GraspQualityModel, Normalization, build_model
 from gqcnn.policy import (

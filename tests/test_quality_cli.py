@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from dexgen.cli import main
+from dexgen.cli.main import main
 
 LRW_GRASP = {"points": [[-1, -1], [1, 1], [-2, -1], [2, 1]],
              "normals": [[0, 1], [0, -1], [1, 0], [-1, 0]], "mu": 0}
@@ -70,7 +70,7 @@ def bad(base, **changes):
         (bad(LRW_GRASP, colour=1), "colour", "unknown key"),
         (bad(LRW_GRASP, soft_fingers=True), "soft_fingers", "spatial"),
         ({"wrenches": [[1, 2]]}, "wrenches", "(k, 3) or (k, 6)"),
-        # issue 15: what used to crash, hang, run out of memory or print nonsense
+        # what used to crash, hang, run out of memory or print nonsense
         (bad(SOFT_PAIR, mu=1e155), "mu", "must be <= 100"),
         (bad(SOFT_PAIR, points=[[0.03e300, 0, 0], [-0.03e300, 0, 0]]), "points", "beyond"),
         (bad(LRW_GRASP, points=[[True, 1], [1, 1], [-2, -1], [2, 1]]), "points", "true/false"),
@@ -101,7 +101,7 @@ def test_unreadable_and_invalid_json(tmp_path, capsys):
 def test_console_script_runs(tmp_path):
     path = tmp_path / "g.json"
     path.write_text(json.dumps([LRW_GRASP] * 3))
-    proc = subprocess.run([sys.executable, "-m", "dexgen.cli", "quality", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "dexgen.cli.main", "quality", str(path)],
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)) == 3
@@ -132,7 +132,7 @@ def test_output_is_strict_json(tmp_path, capsys):
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3, 4e5])
 def test_a_force_closure_grasp_stays_closed_at_every_scale(tmp_path, capsys, scale):
-    """The grasp scaled by s with torques scaled by 1/s has the same measures (issue 15: large
+    """The grasp scaled by s with torques scaled by 1/s has the same measures (large
     scales once gave 'not closed'), up to the input limit of 1e6."""
     g = bad(LRW_GRASP, points=[[scale * a for a in p] for p in LRW_GRASP["points"]],
             torque_scaling=1.0 / scale)

@@ -7,13 +7,13 @@ import shutil
 import numpy as np
 import pytest
 
-from dexgen.config import load_config
-from dexgen.noise import ImageNoiseConfig
-from dexgen.on_policy import IMAGE_SAMPLED, SOURCE_FIELD, OnPolicyConfig
-from dexgen.pipeline import DatasetConfig, generate_dataset
-from dexgen.procedural import generate_meshes
-from dexgen.recrop import recrop_dataset
-from dexgen.shards import read_manifest, read_shard, sha256_file, verify_dataset
+from dexgen.common.config import load_config
+from dexgen.dataset.on_policy import IMAGE_SAMPLED, SOURCE_FIELD, OnPolicyConfig
+from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+from dexgen.dataset.recrop import recrop_dataset
+from dexgen.dataset.shards import read_manifest, read_shard, sha256_file, verify_dataset
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.scene.noise import ImageNoiseConfig
 
 
 @pytest.fixture(scope="module")

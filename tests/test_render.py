@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen import embree
-from dexgen.camera import Intrinsics
-from dexgen.embree import EmbreeMesh
-from dexgen.raycast import MeshRayCaster
-from dexgen.render import DepthRenderer, render_depth
-from dexgen.transforms import invert, look_at, make_pose, rot_z
+from dexgen.common.transforms import invert, look_at, make_pose, rot_z
+from dexgen.hardware.camera import Intrinsics
+from dexgen.scene import embree
+from dexgen.scene.embree import EmbreeMesh
+from dexgen.scene.raycast import MeshRayCaster
+from dexgen.scene.render import DepthRenderer, render_depth
 
 INTR = Intrinsics(fx=525.0, fy=525.0, cx=159.5, cy=119.5, width=320, height=240)
 EXTENTS = np.array([0.12, 0.08, 0.05])
@@ -230,11 +230,11 @@ def test_bad_inputs_raise(box_scene):
         renderer.render(X_WO, X_WC, INTR, dtype=np.int32)
 
 
-# The shared Embree scene (dexgen.embree): one BVH for the renderer and the ray caster.
+# The shared Embree scene (dexgen.scene.embree): one BVH for the renderer and the ray caster.
 
 
 def test_one_bvh_shared_by_renderer_and_caster(monkeypatch):
-    import dexgen.embree as embree_module
+    import dexgen.scene.embree as embree_module
 
     built = []
     scene_class = embree_module.rtcore_scene.EmbreeScene

@@ -15,14 +15,14 @@ import pytest
 import trimesh
 from box_scene import BOX, INTR, OPENING, axis_error_deg, box_scene, with_holes
 
-from dexgen.gripper import GripperConfig, box_layout, gripper_boxes
+from dexgen.common.transforms import look_at, make_pose, rot_z
+from dexgen.grasps.project import ProjectionConfig, crop_margin_px, project_grasps
+from dexgen.hardware.gripper import GripperConfig, box_layout, gripper_boxes
 from dexgen.image_sampler.candidates import concat_candidates, empty_candidates
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.edges import centre_depth, depth_edges, image_edges, valid_centres
 from dexgen.image_sampler.sampling import SamplerConfig, sample_antipodal_image
-from dexgen.project import ProjectionConfig, crop_margin_px, project_grasps
-from dexgen.render import DepthRenderer
-from dexgen.transforms import look_at, make_pose, rot_z
+from dexgen.scene.render import DepthRenderer
 from gqcnn.policy import candidates_from_features, grasp_pose
 
 
@@ -143,8 +143,8 @@ def test_candidates_clear_the_table_and_the_box_in_truth(scene):
     """With jaw clearance (default) every sampled grasp's opened gripper clears the box and the
     table along its approach (python-fcl, the evaluation's test); without it, grasp depths down
     to 4 cm below the box top put jaws into the table."""
-    from dexgen.collision import approach_clear
-    from dexgen.gripper import GripperCollider
+    from dexgen.grasps.collision import approach_clear
+    from dexgen.hardware.gripper import GripperCollider
 
     collider = GripperCollider(GripperConfig(), trimesh.creation.box(extents=BOX), scene["X_WO"])
     free = {}
@@ -175,8 +175,8 @@ def test_candidates_clear_the_table_and_the_box_in_truth(scene):
 def test_candidates_clear_a_thin_fin_under_a_tilted_camera():
     """A 4 mm fin 10 cm tall beside a low box, seen 18 degrees off vertical: every candidate's
     opened gripper clears both along its approach (python-fcl)."""
-    from dexgen.collision import approach_clear
-    from dexgen.gripper import GripperCollider
+    from dexgen.grasps.collision import approach_clear
+    from dexgen.hardware.gripper import GripperCollider
 
     fin = trimesh.creation.box(extents=(0.004, 0.08, 0.10))
     fin.apply_translation([0.03, 0.0, 0.05])

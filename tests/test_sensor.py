@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from dexgen.camera import Intrinsics
-from dexgen.render import DepthRenderer
-from dexgen.sensor import (
+from dexgen.common.transforms import invert, look_at, make_pose, rot_z, transform_points
+from dexgen.hardware.camera import Intrinsics
+from dexgen.scene.render import DepthRenderer
+from dexgen.scene.sensor import (
     SensorConfig,
     apply_sensor_noise,
     axial_sigma,
@@ -22,7 +23,6 @@ from dexgen.sensor import (
     save_sensor_picture,
     surface_angle,
 )
-from dexgen.transforms import invert, look_at, make_pose, rot_z, transform_points
 
 INTR = Intrinsics()  # Primesense, 640 x 480, fx = 525 px
 SMALL = Intrinsics(fx=525.0, fy=525.0, cx=159.5, cy=119.5, width=320, height=240)
@@ -237,8 +237,8 @@ def test_picture_is_written(tmp_path):
 
 
 def test_image_noise_by_name_and_the_evaluation_config():
-    from dexgen.config import ConfigError, from_dict
-    from dexgen.noise import IMAGE_NOISE, ImageNoiseConfig, apply_image_noise
+    from dexgen.common.config import ConfigError, from_dict
+    from dexgen.scene.noise import IMAGE_NOISE, ImageNoiseConfig, apply_image_noise
     from gqcnn.evaluate import EvalConfig
 
     depth = np.full((48, 64), 0.7, np.float32)

@@ -1,4 +1,4 @@
-"""``gqcnn serve`` (issue 17): a real uvicorn server on a free port, a real HTTP client (httpx);
+"""``gqcnn serve``: a real uvicorn server on a free port, a real HTTP client (httpx);
 the client, ``gqcnn plan --server`` and batch planning."""
 
 import json
@@ -26,7 +26,7 @@ def model(smoke_model):
 
 
 def policy():
-    from dexgen.config import with_overrides
+    from dexgen.common.config import with_overrides
     from gqcnn.policy import PolicyConfig
 
     return with_overrides(PolicyConfig(), FAST)

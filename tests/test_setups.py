@@ -1,4 +1,4 @@
-"""Setups (issue 16): one file for the gripper and the camera, loaded strictly, written into the
+"""Setups: one file for the gripper and the camera, loaded strictly, written into the
 homes the pipeline reads, recorded in the dataset."""
 
 import dataclasses
@@ -6,10 +6,10 @@ import json
 
 import pytest
 
-from dexgen.cli import main as dexgen
-from dexgen.config import ConfigError, load_config
-from dexgen.setups import SETUPS_DIR, apply_setup, load_setup, setup_from_json
-from dexgen.unit import DatasetConfig
+from dexgen.cli.main import main as dexgen
+from dexgen.common.config import ConfigError, load_config
+from dexgen.dataset.setups import SETUPS_DIR, apply_setup, load_setup, setup_from_json
+from dexgen.dataset.unit import DatasetConfig
 
 GOOD = """name: mine
 gripper: {max_width: 0.07}
@@ -76,7 +76,7 @@ def test_the_dexnet2_setup_gives_byte_for_byte_the_defaults_smoke_dataset(smoke_
     data, meshes = smoke_dataset
     cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
                               meshes_dir=str(meshes), shard_size=30)
-    from dexgen.config import dump_config
+    from dexgen.common.config import dump_config
 
     dump_config(cfg, tmp_path / "smoke.yaml")
     assert dexgen(["generate", str(tmp_path / "smoke.yaml"), "--out", str(tmp_path / "ds"),
@@ -118,7 +118,7 @@ def test_a_plan_on_an_image_that_does_not_fit_the_setup_exits_2_unless_told(
         smoke_model, tmp_path, capsys, change, reason):
     import numpy as np
 
-    from dexgen.camera import Intrinsics
+    from dexgen.hardware.camera import Intrinsics
     from gqcnn.cli import main as gqcnn
 
     change = dict(change)
@@ -159,10 +159,10 @@ def test_metric_crops_of_a_grasp_agree_across_camera_distances(window):
     import numpy as np
     import trimesh
 
-    from dexgen.camera import Intrinsics
-    from dexgen.project import ProjectionConfig, grasp_crops, project_grasps
-    from dexgen.render import DepthRenderer
-    from dexgen.transforms import look_at, make_pose, rot_z
+    from dexgen.common.transforms import look_at, make_pose, rot_z
+    from dexgen.grasps.project import ProjectionConfig, grasp_crops, project_grasps
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.render import DepthRenderer
 
     box = np.array([0.03, 0.05, 0.03])
     X_WO = make_pose(rot_z(0.4), [0.0, 0.0, box[2] / 2])
@@ -188,7 +188,7 @@ def test_metric_crops_of_a_grasp_agree_across_camera_distances(window):
 def test_evaluate_takes_the_models_setup_or_another(smoke_model, tmp_path):
     """By default the trials use the model's setup; --setup takes another setup's camera and
     gripper (the crops stay the model's)."""
-    from dexgen.procedural import generate_meshes
+    from dexgen.meshes.procedural import generate_meshes
     from gqcnn.evaluate import EvalConfig, evaluate
     from gqcnn.policy import PolicyConfig
 
@@ -210,8 +210,8 @@ def test_the_policy_plans_with_metric_crops():
     import torch
     from box_scene import box_scene
 
-    from dexgen.camera import Intrinsics
-    from dexgen.project import ProjectionConfig
+    from dexgen.grasps.project import ProjectionConfig
+    from dexgen.hardware.camera import Intrinsics
     from gqcnn.model import GraspQualityModel, Normalization, build_model
     from gqcnn.policy import CEMPolicy, PolicyConfig
 
@@ -247,7 +247,7 @@ def test_an_opening_changes_only_the_setups_opening(smoke_model, tmp_path):
 def test_bad_depth_arrays_are_input_errors(smoke_model):
     import numpy as np
 
-    from dexgen.camera import Intrinsics
+    from dexgen.hardware.camera import Intrinsics
     from gqcnn.planner import InputError, Names, Planner
 
     planner = Planner(smoke_model)
@@ -260,8 +260,8 @@ def test_bad_depth_arrays_are_input_errors(smoke_model):
 
 
 def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(smoke_model, tmp_path):
-    from dexgen.procedural import generate_meshes
-    from dexgen.state import StateConfig
+    from dexgen.meshes.procedural import generate_meshes
+    from dexgen.scene.state import StateConfig
     from gqcnn.evaluate import EvalConfig, evaluate
     from gqcnn.policy import PolicyConfig
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from dexgen.meshes import MeshEntry
-from dexgen.state import StateConfig, sample_state
+from dexgen.meshes.intake import MeshEntry
+from dexgen.scene.state import StateConfig, sample_state
 
 
 def fake_entries():

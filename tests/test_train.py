@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from dexgen.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
+from dexgen.common.config import ConfigError, from_dict, to_dict
+from dexgen.dataset.shards import HAND_POSE, read_manifest, read_shard, write_manifest, write_shard
 from gqcnn.baseline import fit_logistic, gradient_step, height_features
-from gqcnn.data import AugmentConfig, ShardDataset, augment, soft_targets, training_subset
+from gqcnn.data import AugmentConfig, ShardDataset, augment, training_subset
 from gqcnn.model import (
     GraspQualityModel,
     Normalization,
@@ -191,6 +192,11 @@ def test_resume_gives_the_same_weights(smoke_dataset, tmp_path):
     cfg = TrainConfig(variant="small", epochs=2, batch_size=16, precision="fp32")
     train(cfg, data, tmp_path / "full")
     train(cfg, data, tmp_path / "cut", stop_after_epoch=1)
+    # a checkpoint that records the retired options at their old defaults is the same config
+    ckpt = tmp_path / "cut" / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=False)
+    state["config"].update(TrainConfig.RETIRED)
+    torch.save(state, ckpt)
     train(cfg, data, tmp_path / "cut", resume=True)
     a = torch.load(tmp_path / "full" / "model.pt", weights_only=True)
     b = torch.load(tmp_path / "cut" / "model.pt", weights_only=True)
@@ -201,30 +207,21 @@ def test_resume_gives_the_same_weights(smoke_dataset, tmp_path):
         train(dataclasses.replace(cfg, base_lr=0.5), data, tmp_path / "cut", resume=True)
 
 
-def test_soft_targets_against_hand_computed_values():
-    # q = delta: 0.5; one standard error sqrt(2/S) s above: Phi(1); no spread: the step;
-    # not collision-free: 0
-    s, n = 0.01, 25
-    se = s * (2 / n) ** 0.5
-    p = soft_targets(np.array([0.002, 0.002 + se, 0.002 - 2 * se, 0.003, 0.001, 0.01]),
-                     np.array([s, s, s, 0.0, 0.0, s]),
-                     np.array([1, 1, 1, 1, 1, 0]), 0.002, n)
-    np.testing.assert_allclose(p, [0.5, 0.841345, 0.022750, 1.0, 0.0, 0.0], atol=1e-5)
-
-
-def test_soft_label_training_reads_the_spread_and_validates_on_0_1_labels(smoke_dataset,
-                                                                          tmp_path):
+def test_soft_labels_are_physical_and_retired_options_read_only_at_their_old_defaults(
+        smoke_dataset):
+    with pytest.raises(ValueError, match="needs label: physics"):
+        TrainConfig(soft_labels=True)
     data, _ = smoke_dataset
-    cfg = TrainConfig(variant="small", epochs=1, batch_size=16, precision="fp32",
-                      soft_labels=True)
-    train_ds, val_ds = split_datasets(cfg, data)
-    b = next(train_ds.batches(64))
-    assert b.targets is not None and b.targets.dtype == np.float32
-    assert np.all((b.targets > 0.5) | (b.labels == 0))  # a positive row is likelier than not
-    assert np.all((0 <= b.targets) & (b.targets <= 1)) and 0 < b.targets.std()
-    assert next(val_ds.batches(64)).targets is None
-    result = train(cfg, data, tmp_path / "soft")
-    assert np.isfinite(result.history[0]["train_loss"])
+    train_ds, val_ds = split_datasets(TrainConfig(), data)  # analytic labels: no soft targets
+    assert next(train_ds.batches(64)).targets is None and next(val_ds.batches(64)).targets is None
+    # a model.json written before the options left records them at their defaults: it reads
+    old = {**to_dict(TrainConfig()), "weighted_loss": False, "tensorboard": False,
+           "pairwise_weight": 0.0}
+    assert from_dict(TrainConfig, old, "model.json") == TrainConfig()
+    for key, value in (("weighted_loss", True), ("tensorboard", True), ("pairwise_weight", 1.0),
+                       ("weighted_loss", 0)):
+        with pytest.raises(ConfigError, match=f"'{key}' is no longer an option"):
+            from_dict(TrainConfig, {**old, key: value}, "model.json")
 
 
 def test_relative_crops_see_the_surface_relative_to_the_grasp_depth(smoke_dataset, tmp_path):

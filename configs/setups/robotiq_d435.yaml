@@ -24,6 +24,6 @@ camera:
 # Metric crops: each crop covers 2 x the opening at the grasp's depth, whatever the camera
 # distance. (2.56 x, 0.2176 m, as Dex-Net's 96 px at 0.7 m through fx = 525 cover its 5 cm opening,
 # needs a border margin of up to 172 px in the 480-row image and drops the grasps of objects near
-# its edges: measured in sessions 7 and 12, 0.17 m took the CEM from 55.5 to 64.0 % and from 56.0
-# to 61.0 %, "no grasp" from 18 to 13 %.)
+# its edges: in two measurements 0.17 m took the CEM from 55.5 to 64.0 % and from 56.0 to 61.0 %,
+# "no grasp" from 18 to 13 %; docs/setups.md.)
 crop_window: 0.17
