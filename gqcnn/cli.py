@@ -6,6 +6,10 @@
     gqcnn baseline MODEL DATASET                       refit the logistic-regression baseline
     gqcnn evaluate MODEL --meshes DIR                  the policy and baselines on held-out meshes
     gqcnn serve MODEL [--port 8000]                    the policy as a web service (FastAPI)
+
+The command modules import only argparse-level code at the top and torch, numpy, cv2 and the
+planner inside the commands, so that ``--help`` and a usage error answer at once
+(tests/test_commands.py checks that none of them is loaded).
 """
 
 from __future__ import annotations

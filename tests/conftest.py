@@ -30,3 +30,16 @@ def smoke_model(smoke_dataset, tmp_path_factory):
     train(TrainConfig(variant="small", epochs=1, batch_size=32, max_train_samples_per_epoch=300,
                       precision="fp32", threads=1), smoke_dataset[0], out)
     return out
+
+
+@pytest.fixture(scope="session")
+def trained_model(smoke_dataset, tmp_path_factory):
+    """A model trained long enough on the smoke dataset to rank grasps (6 epochs of 3,000 rows,
+    about 10 s on one thread): it puts a box's grasp axis across the short side where the
+    untrained network does not."""
+    from gqcnn.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("trained_model") / "model"
+    train(TrainConfig(variant="small", epochs=6, batch_size=32, max_train_samples_per_epoch=3000,
+                      precision="fp32", threads=1), smoke_dataset[0], out)
+    return out

@@ -182,6 +182,9 @@ def test_show_grasps_on_procedural_objects(tmp_path, capsys):
     assert dexgen(["show-grasps", str(tmp_path / "none.obj"), "--out", str(tmp_path / "x.png")]) \
         == 2
     assert "none.obj" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+    bad = tmp_path / "no" / "c.png"
+    assert dexgen(["show-grasps", str(convex), "--out", str(bad)]) == 2
+    assert f"{bad}: No such file or directory" in capsys.readouterr().err
 
 
 def test_label_stats_is_strict_json_per_object(clamp, tmp_path, capsys):

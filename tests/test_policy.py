@@ -5,15 +5,14 @@ are tested in ``test_sampling.py``.
 The GQ-CNN is the untrained 'small' network (seeded): it scores, but without training its choice
 among the candidates is arbitrary, so the box checks test what the sampler and the opening
 guarantee (the centre on the box, the width, the axis across the short side within the friction
-cone), and a narrow cone (mu = 0.2) for the axis direction. When the project's trained model is
-present (``data/models/default``) the axis is also checked to 15 degrees with it.
+cone), and a narrow cone (mu = 0.2) for the axis direction. A model the suite trains on the smoke
+dataset checks the axis to 15 degrees.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -41,7 +40,6 @@ from gqcnn.policy import (
     plan_grasp,
 )
 
-TRAINED = Path(__file__).resolve().parents[1] / "data" / "models" / "default"
 CONE_DEG = math.degrees(math.atan(0.8))  # the sampling friction cone
 
 
@@ -104,12 +102,11 @@ def test_plan_axis_with_a_narrow_cone(scene, model):
     assert np.median(errors) <= 15.0
 
 
-@pytest.mark.skipif(not (TRAINED / "model.json").is_file(),
-                    reason=f"no trained model in {TRAINED} (make the dataset and train)")
-def test_trained_network_grasps_across_the_short_side(scene):
-    """With a trained GQ-CNN (the project's default model, when present) the chosen axis is
-    close to the box's short side, not just inside the friction cone."""
-    pol = CEMPolicy(GraspQualityModel.load(TRAINED))
+def test_trained_network_grasps_across_the_short_side(scene, trained_model):
+    """With a trained GQ-CNN (the suite's, trained on the smoke dataset) the chosen axis is close
+    to the box's short side, not just inside the friction cone (untrained networks miss it by up
+    to 35 degrees on these seeds)."""
+    pol = CEMPolicy(GraspQualityModel.load(trained_model))
     for seed in range(3):
         for depth in (scene["depth"], _noisy(scene["depth"], seed)):
             _check_box_plan(pol.plan(depth, INTR, seed), scene, 15.0, z_tol=0.015)

@@ -21,6 +21,8 @@ def save_figure(fig, path: str | Path, dpi: int) -> None:
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=dpi, format="png")
+    except OSError as exc:  # named by the picture's path, not its temporary name
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
     finally:
         plt.close(fig)
 
