@@ -15,9 +15,12 @@ plan, the network's share of it, network evaluations per plan, grasps found, and
 over the reference.
 The networks are untrained (seeded): timing does not depend on the weights. On a machine shared
 with other processes the median and p95 include their load (the load average is printed); the
-minimum is the steadier number.
+minimum is the steadier number. The bf16 configurations run where the CPU runs bf16 natively (AMX
+or AVX-512 BF16, where a model trained with ``precision: auto`` plans in bf16); elsewhere
+autocast emulates it over 10x slower and every model plans in fp32, so they are left out unless
+``--bf16 on``.
 
-Run: ``python -m benchmarks.bench_plan [--scenes 20] [--repeats 1] [--threads 2]``.
+Run: ``python -m benchmarks.bench_plan [--scenes 20] [--repeats 1] [--threads 2] [--bf16 on]``.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from dexgen.scene.render import DepthRenderer  # noqa: E402
 from gqcnn.cpu import tune_cpu  # noqa: E402
 from gqcnn.model import GraspQualityModel, Normalization, build_model  # noqa: E402
 from gqcnn.policy import CEMPolicy, PolicyConfig  # noqa: E402
+from gqcnn.train import cpu_has_bf16  # noqa: E402
 
 INTR = Intrinsics()
 
@@ -103,18 +107,20 @@ class TimedModel:
         return out
 
 
-def build_policies(variants: list[str]) -> dict[str, tuple[CEMPolicy, TimedModel]]:
+def build_policies(variants: list[str], with_bf16: bool = True
+                   ) -> dict[str, tuple[CEMPolicy, TimedModel]]:
     policies = {}
     for variant in variants:
         torch.manual_seed(0)
         model = GraspQualityModel(build_model(variant).to(memory_format=torch.channels_last),
                                   variant, Normalization(0.6, 0.02, 0.6, 0.02))
-        for bf16 in (False, True):
+        for bf16 in (False, True) if with_bf16 else (False,):
             policies[f"{variant} {'bf16' if bf16 else 'fp32'}"] = CEMPolicy(model, bf16=bf16)
         # The mean score over a crop's 4 mirror images (the policy's symmetric_views).
         policies[f"{variant} fp32, 4 views"] = CEMPolicy(model, PolicyConfig(symmetric_views=4),
                                                          bf16=False)
-        if variant == "paper":  # bf16 by autocast alone: the fp32 weights cast on every call
+        # bf16 by autocast alone: the fp32 weights cast on every call
+        if variant == "paper" and with_bf16:
             policy = CEMPolicy(model)
             policy.model = model.with_network(bf16=True)
             policies["paper bf16 autocast only"] = policy
@@ -132,7 +138,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="plans per scene and config")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--variants", nargs="+", default=["paper", "gqcnn", "small"])
+    parser.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
+                        help="plan in bf16 too (auto: where the CPU runs it natively)")
     args = parser.parse_args()
+    with_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and cpu_has_bf16())
     torch.set_num_threads(args.threads)
     tune_cpu()  # as `gqcnn plan` does
 
@@ -141,7 +150,10 @@ def main() -> None:
     print(f"{len(scenes)} scenes rendered in {time.perf_counter() - t0:.1f} s; torch threads "
           f"{torch.get_num_threads()}, {os.cpu_count()} CPUs ({cpu_flags()}), torch "
           f"{torch.__version__}; load average before: {os.getloadavg()[0]:.2f}")
-    policies = build_policies(args.variants)
+    if not with_bf16:
+        print("bf16 not timed: emulated on this CPU, where every model plans in fp32 "
+              "(--bf16 on times it)")
+    policies = build_policies(args.variants, with_bf16)
     for policy, _ in policies.values():  # warm-up (oneDNN primitives, caches)
         policy.plan(scenes[0], INTR, 0)
     times = {name: [] for name in policies}

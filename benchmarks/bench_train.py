@@ -9,8 +9,10 @@ backward passes) and the time spent in the convolution and matmul kernels alone 
 the samples/s that no change outside those kernels can pass). Then it trains the small network
 for one short epoch in fp32 and in bf16 from the same seed and prints both validation
 accuracies, the check behind ``precision: auto``: on ``--dataset`` (up to ``--samples`` rows),
-or without it on the smoke dataset (configs/smoke.yaml) of ``--objects`` procedural objects,
-made in a temporary folder.
+or without it on the default recipe's dataset (configs/default.yaml) of ``--objects`` procedural
+objects, made in a temporary folder. bf16 is timed where the CPU runs it natively (AMX or
+AVX-512 BF16, where ``precision: auto`` trains in it); elsewhere autocast emulates it over 10x
+slower than fp32 and every run is fp32, so it is left out unless ``--bf16 on``.
 """
 
 from __future__ import annotations
@@ -124,25 +126,30 @@ def main() -> None:
     global BATCH
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--dataset", default=None, help="default: a smoke dataset made here")
+    ap.add_argument("--dataset", default=None, help="default: a small dataset made here")
     ap.add_argument("--objects", type=int, default=12, help="objects of the dataset made here")
     ap.add_argument("--samples", type=int, default=40_000)
     ap.add_argument("--batch", type=int, default=64, help="training batch size (recipe: 64)")
+    ap.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
+                    help="time bf16 too (auto: where the CPU runs it natively)")
     args = ap.parse_args()
+    with_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and cpu_has_bf16())
+    precisions = (False, True) if with_bf16 else (False,)
     BATCH = args.batch
     torch.set_num_threads(args.threads)
     tune_cpu()  # as in training: subnormals flushed, freed activations kept in the heap
-    print(f"torch {torch.__version__}, {args.threads} threads, CPU bf16: {cpu_has_bf16()}")
+    print(f"torch {torch.__version__}, {args.threads} threads, CPU bf16: {cpu_has_bf16()}"
+          + ("" if with_bf16 else " (bf16 not timed: emulated here; --bf16 on times it)"))
     print(f"{'variant':<8}{'params':>12}{'precision':>10}{'train samples/s':>17}"
           f"{'infer crops/s':>15}")
     for v in VARIANTS:
-        for bf16 in (False, True):
+        for bf16 in precisions:
             tr, inf = throughput(v, bf16)
             print(f"{v:<8}{count_parameters(build_model(v)):>12,}{'bf16' if bf16 else 'fp32':>10}"
                   f"{tr:>17,.0f}{inf:>15,.0f}")
     print(f"\npaper network, training at batch {BATCH} (target >= 1,000 samples/s; "
           "Dex-Net 2.0 on a GTX 1080: ~190 samples/s):")
-    for bf16 in (False, True):
+    for bf16 in precisions:
         prec = "bf16" if bf16 else "fp32"
         base, _ = throughput("paper", bf16, plain=True)
         ours, _ = throughput("paper", bf16)
@@ -151,10 +158,10 @@ def main() -> None:
               f"({ours / base:.2f}x); conv + matmul kernels alone {floor_ms:.1f} ms per step "
               f"= at most {BATCH * 1e3 / floor_ms:,.0f} samples/s")
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
-        dataset = args.dataset or smoke_dataset(Path(tmp), args.objects)
+        dataset = args.dataset or small_dataset(Path(tmp), args.objects)
         base = TrainConfig(epochs=1, threads=args.threads,
                            max_train_samples_per_epoch=args.samples)
-        for precision in ("fp32", "bf16"):
+        for precision in ("fp32", "bf16") if with_bf16 else ("fp32",):
             r = train(dataclasses.replace(base, precision=precision), dataset,
                       Path(tmp) / f"model_{precision}")
             h = r.history[-1]
@@ -163,18 +170,19 @@ def main() -> None:
                   "samples/s end to end")
 
 
-def smoke_dataset(root: Path, objects: int) -> Path:
-    """The smoke dataset (configs/smoke.yaml) of ``objects`` procedural objects, in ``root``."""
+def small_dataset(root: Path, objects: int) -> Path:
+    """The default recipe's dataset (configs/default.yaml) of the first ``objects`` procedural
+    objects of seed 0, in ``root``."""
     from dexgen.common.config import load_config
     from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
     from dexgen.meshes.procedural import generate_meshes
 
     t0 = time.perf_counter()
     generate_meshes(root / "meshes", objects, seed=0, workers=2)
-    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/smoke.yaml"),
+    cfg = dataclasses.replace(load_config(DatasetConfig, "configs/default.yaml"),
                               meshes_dir=str(root / "meshes"))
     generate_dataset(cfg, root / "dataset", workers=2)
-    print(f"smoke dataset of {objects} procedural objects made in "
+    print(f"configs/default.yaml's dataset of {objects} procedural objects made in "
           f"{time.perf_counter() - t0:.1f} s")
     return root / "dataset"
 
