@@ -125,7 +125,8 @@ def test_the_layer_check_sees_a_reach_up():
 
 
 def test_modules_are_small():
-    files = [p for pkg in (*PACKAGES, "tests", "benchmarks", "studies") for p in (ROOT / pkg).rglob("*.py")]
+    folders = (*PACKAGES, "tests", "benchmarks", "studies")
+    files = [p for pkg in folders for p in (ROOT / pkg).rglob("*.py")]
     long = {str(p.relative_to(ROOT)): n for p in files
             if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not long, f"modules over {MAX_LINES} lines: {long}"
