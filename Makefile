@@ -64,11 +64,14 @@ train:
 	python3 -c "import json; s=json.load(open('$(MODEL)/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
 # The policy and its baselines on the built-in held-out procedural objects, with the model's
-# setup (its camera takes the trial images, its gripper is judged).
+# setup (its camera takes the trial images, its gripper is judged). The ruler is MuJoCo: every
+# policy's planned grasp and 8 first-round candidates per trial are executed (extra [physics]);
+# the report opens with the plans that hold beside the physical oracle, then the ranking against
+# what holds; the analytic figures (100 robust samples) follow.
 evaluate:
 	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
-	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --out data/evaluations/$(RUN)
-	cat data/evaluations/$(RUN)/report.md | head -12
+	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --ground-truth physics --physics-candidates 8 --robust-samples 100 --out data/evaluations/$(RUN)
+	head -19 data/evaluations/$(RUN)/report.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -65,7 +65,7 @@ GROUND_TRUTHS = ("analytic", "physics", "both")
 REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
 #: First-round candidates executed per trial under a physical ground truth unless the config
 #: says otherwise (``make evaluate``'s count; see EvalConfig.physics_candidates).
-PHYSICS_CANDIDATES = 16
+PHYSICS_CANDIDATES = 8
 
 
 @dataclass(frozen=True)

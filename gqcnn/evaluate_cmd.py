@@ -87,7 +87,7 @@ def register(sub) -> None:
                    help="with --ground-truth physics|both: execute up to K first-round "
                         "candidates per trial in MuJoCo (a seeded random subset), rank them "
                         "against what holds and judge the physical oracle by them (default: "
-                        "the config's, 16 with a physical ground truth)")
+                        "the config's, 8 with a physical ground truth)")
     e.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
                    help="take the trial images with this setup's camera and judge them with "
                         "its gripper (a shipped name or a file; default: the model's setup)")

@@ -13,7 +13,10 @@ per-image arrays (success (n,) bool, score (n,)) :func:`ranking_metrics` gives, 
   candidate), and ``top1_of_oracle`` = top1 / oracle.
 
 Intervals: Wilson for the rates, a seeded bootstrap (1,000 resamples, 2.5 and 97.5 percentiles)
-over images for the pooled AUC and AP, and over the per-image AUCs for their mean.
+over images for the pooled AUC and AP, and over the per-image AUCs for their mean. The pooled
+figures' resamples are computed from one sort of all candidates, a picked image's candidates
+weighted by how often it was picked: each is sklearn's figure on the resample's concatenated
+candidates, ~20x faster (the evaluation's 50,000 candidates took over a minute).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.stats import rankdata
 from sklearn.metrics import average_precision_score, roc_auc_score
 
 from dexgen.common.stats import wilson_interval
@@ -30,6 +34,17 @@ __all__ = ["paired_image_auc", "ranking_markdown", "ranking_metrics", "score_met
 
 
 def _auc(y: np.ndarray, s: np.ndarray) -> float:
+    """ROC AUC of outcomes y (n,) bool and scores s (n,), ties counted half (sklearn's value,
+    from the Mann-Whitney statistic: equal AUCs are equal floats)."""
+    y = np.asarray(y, bool)
+    pos = int(y.sum())
+    neg = len(y) - pos
+    if not (pos and neg):
+        return float("nan")
+    return float((rankdata(s)[y].sum() - pos * (pos + 1) / 2) / (pos * neg))
+
+
+def _auc_sklearn(y: np.ndarray, s: np.ndarray) -> float:
     return float(roc_auc_score(y, s)) if 0 < y.sum() < len(y) else float("nan")
 
 
@@ -50,7 +65,11 @@ def _mean_image_auc(images: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float,
     return (float(np.mean(aucs)) if aucs else float("nan")), len(aucs)
 
 
-def _bootstrap(images, stat, rng: np.random.Generator, n: int = 1000) -> list[float]:
+#: Bootstrap resamples of every interval.
+BOOTSTRAP = 1000
+
+
+def _bootstrap(images, stat, rng: np.random.Generator, n: int = BOOTSTRAP) -> list[float]:
     """95 % percentile interval of ``stat(images)`` over resamples of the images."""
     if len(images) < 2:
         return [float("nan"), float("nan")]
@@ -66,6 +85,46 @@ def _bootstrap(images, stat, rng: np.random.Generator, n: int = 1000) -> list[fl
     return [float(lo), float(hi)]
 
 
+def _pooled_curves(y: np.ndarray, s: np.ndarray, image: np.ndarray, picks: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The pooled ROC AUC and average precision of each bootstrap resample of the images: the
+    candidates' outcomes y (N,) bool, scores s (N,) and images ``image`` (N,) int, the resamples'
+    image picks (B, n_images). A picked image's candidates count as often as it was picked,
+    which is what sklearn gives the resample's concatenated candidates; NaN where a resample
+    lacks either outcome. (B,) each."""
+    order = np.argsort(-s, kind="stable")
+    y, image = y[order], image[order]
+    ends = np.r_[np.flatnonzero(np.diff(s[order])), len(s) - 1]  # the distinct thresholds
+    auc, ap = np.full(len(picks), np.nan), np.full(len(picks), np.nan)
+    batch = max(1, 4_000_000 // max(len(s), 1))
+    n_images = picks.shape[1]
+    for b0 in range(0, len(picks), batch):
+        w = np.stack([np.bincount(p, minlength=n_images) for p in picks[b0:b0 + batch]]
+                     ).astype(np.float64)[:, image]  # (b, N): each candidate's multiplicity
+        tps = np.cumsum(w * y, axis=1)[:, ends]
+        fps = np.cumsum(w * ~y, axis=1)[:, ends]
+        pos, neg = tps[:, -1:], fps[:, -1:]
+        ok = (pos[:, 0] > 0) & (neg[:, 0] > 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tpr = np.c_[np.zeros(len(w)), tps / pos]
+            fpr = np.c_[np.zeros(len(w)), fps / neg]
+            precision = np.where(tps + fps > 0, tps / np.maximum(tps + fps, 1e-300), 0.0)
+        area = np.sum(np.diff(fpr, axis=1) * (tpr[:, 1:] + tpr[:, :-1]) / 2, axis=1)
+        prec = np.sum(np.diff(tpr, axis=1) * precision, axis=1)
+        auc[b0:b0 + batch] = np.where(ok, area, np.nan)
+        ap[b0:b0 + batch] = np.where(ok, prec, np.nan)
+    return auc, ap
+
+
+def _interval(values: np.ndarray) -> list[float]:
+    """95 % percentile interval of the finite values (NaN, NaN when there are none)."""
+    v = values[np.isfinite(values)]
+    if not len(v):
+        return [float("nan"), float("nan")]
+    lo, hi = np.percentile(v, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
 def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
                   seed: int = 0) -> dict:
     """Ranking metrics of one score: per image ``success`` (n_i,) bool and ``scores`` (n_i,)."""
@@ -77,11 +136,19 @@ def score_metrics(success: list[np.ndarray], scores: list[np.ndarray],
     per_image = np.array([_auc(yi, si) for yi, si in images if len(yi) and 0 < yi.sum() < len(yi)])
     top1 = sum(bool(yi[int(np.argmax(si))]) for yi, si in images if len(yi))
     n = len(images)
+    # The pooled figures' bootstraps (the AUC's resamples drawn first, then the AP's), computed
+    # from one sort of the candidates
+    pooled_ci = [[float("nan")] * 2] * 2
+    if n >= 2:
+        image = np.repeat(np.arange(n), [len(yi) for yi, _ in images])
+        for j in range(2):
+            picks = np.stack([rng.integers(n, size=n) for _ in range(BOOTSTRAP)])
+            pooled_ci[j] = _interval(_pooled_curves(y, s, image, picks)[j])
     return {
         "roc_auc": _auc(y, s),
-        "roc_auc_ci95": _bootstrap(images, lambda im: _auc(*_pooled(im)), rng),
+        "roc_auc_ci95": pooled_ci[0],
         "average_precision": _ap(y, s),
-        "average_precision_ci95": _bootstrap(images, lambda im: _ap(*_pooled(im)), rng),
+        "average_precision_ci95": pooled_ci[1],
         "mean_image_auc": mean_auc,
         "mean_image_auc_ci95": _bootstrap(list(per_image), lambda v: float(np.mean(v)), rng),
         "images_with_both_outcomes": counted,
@@ -99,8 +166,12 @@ def paired_image_auc(success: list[np.ndarray], scores_a: list[np.ndarray],
     the per-image differences (the images shared, so the interval is far tighter than the two
     scores' own intervals side by side), and the share of images where b ranks better."""
     both = [i for i, y in enumerate(success) if 0 < np.sum(y) < len(y)]
-    a = np.array([_auc(np.asarray(success[i], bool), np.asarray(scores_a[i])) for i in both])
-    b = np.array([_auc(np.asarray(success[i], bool), np.asarray(scores_b[i])) for i in both])
+    # sklearn's AUC here: the shares of images where one score ranks better count the images
+    # whose two AUCs differ by rounding alone as they always have
+    a = np.array([_auc_sklearn(np.asarray(success[i], bool), np.asarray(scores_a[i]))
+                  for i in both])
+    b = np.array([_auc_sklearn(np.asarray(success[i], bool), np.asarray(scores_b[i]))
+                  for i in both])
     d = b - a
     out = {"images_with_both_outcomes": len(both),
            "mean_image_auc_a": float(a.mean()) if len(a) else float("nan"),

@@ -1,10 +1,10 @@
-"""Policy evaluation: ground-truth success of known grasps, the held-out check, determinism."""
+"""Policy evaluation: ground-truth success of known grasps, the held-out check, determinism
+(the physical ruler: tests/test_evaluate_physics.py)."""
 
 import dataclasses
 import json
 
 import pytest
-from extras import need
 
 from dexgen.dataset.shards import read_manifest
 from dexgen.grasps.labels import dataset_labels
@@ -110,34 +110,3 @@ def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
                  dataclasses.replace(cfg, robust_samples=60))
     assert c["robust_samples"] == 60 and a["robust_samples"] == 0
     assert c["ranking"]["candidates"] == rank["candidates"]
-
-
-def test_physics_ground_truth_beside_the_analytic_one(tiny_model, tmp_path):
-    need("mujoco", "physics")
-    from dexgen.meshes.procedural import generate_meshes
-
-    generate_meshes(tmp_path / "heldout", 2, seed=9, family="convex")
-    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3, ground_truth="both",
-                                         physics_candidates=4),
-                              policy=PolicyConfig(num_gmm_samples=20, num_iters=1))
-    r = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "ev", cfg)
-    # up to 4 first-round candidates per image executed and ranked against what holds
-    rp = r["ranking_physics"]
-    assert set(rp["scores"]) == {"gqcnn", "logistic", "analytic"}
-    assert rp["images"] <= 3 and rp["candidates"] <= 4 * rp["images"]
-    assert rp["oracle_top1_success"] >= rp["scores"]["gqcnn"]["top1_success"]
-    assert "ranking against MuJoCo" in (tmp_path / "ev" / "report.md").read_text()
-    with pytest.raises(ValueError, match="physics_candidates needs"):
-        EvalConfig(physics_candidates=4)
-    trials = json.loads((tmp_path / "ev" / "report.json").read_text())["trials"]
-    for name, e in r["policies"].items():
-        phys = [t[name]["physics_success"] for t in trials]
-        assert e["physics_successes"] == sum(phys)
-        for t in trials:  # a physical success needs a grasp, held, with a clean approach
-            if t[name]["physics_success"]:
-                assert t[name]["found"] and t[name]["physics"]["held"]
-                assert not t[name]["physics"]["approach_contact"]
-                assert not t[name]["physics"]["approach_table"]
-    assert "executed in MuJoCo" in (tmp_path / "ev" / "report.md").read_text()
-    with pytest.raises(ValueError, match="ground_truth must be one of"):
-        EvalConfig(ground_truth="mujoco")
