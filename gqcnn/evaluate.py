@@ -84,7 +84,7 @@ class EvalConfig:
     labels: LabelConfig | None = None
     #: Robust-epsilon samples of the ground truth; 0: the labels' own (25, as the dataset's).
     #: The ground truth is a Monte Carlo estimate too: with 25 samples a redrawn label differs
-    #: on ~9 % of the candidates (``python -m benchmarks.label_noise``), which caps what any
+    #: on ~9 % of the candidates (``python -m studies.label_noise``), which caps what any
     #: policy's ranking can measure; 100 halves that at ~4x the ground truth's robust cost.
     robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
     #: The policy; its image sampler's gripper is always the ground truth's.
