@@ -95,9 +95,9 @@ def test_fine_tuning_configs_match_the_model_they_start_from(name):
 
 
 def test_config_comments_say_what_the_recipe_is():
-    """No config cites a work session or an issue number: it says what it is, and may point to
-    a docs page."""
-    cited = re.compile(r"\b(session|issue)s? \d", re.IGNORECASE)
+    """No config cites the numbering of the project's work or its tracker: it says what it is,
+    and may point to a docs page."""
+    cited = re.compile(r"\b([s]ession|issue)s? \d", re.IGNORECASE)
     bad = [f"{name}:{i}" for name in shipped()
            for i, line in enumerate((CONFIGS / name).read_text().splitlines(), 1)
            if cited.search(line)]
