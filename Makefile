@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test lint bench dataset train evaluate clean
+.PHONY: install test test-latest lint bench dataset train evaluate clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,19 @@ install:
 
 test:
 	$(BIN)/python -m pytest
+
+# Drift, early: the newest release of every dependency this Python can take (no constraints.txt;
+# torch stays at the CPU build), in its own environment, then the suite. Its versions land in
+# .venv-latest/versions.txt; move constraints.txt to them once the suite is green.
+LATEST := .venv-latest
+test-latest:
+	rm -rf $(LATEST)
+	$(PYTHON) -m venv $(LATEST)
+	$(LATEST)/bin/pip install --upgrade pip
+	$(LATEST)/bin/pip install torch==2.13.0
+	$(LATEST)/bin/pip install --upgrade --upgrade-strategy eager torch==2.13.0 -e ".[dev]"
+	$(LATEST)/bin/pip freeze --exclude-editable > $(LATEST)/versions.txt
+	DEXGEN_REQUIRE_EXTRAS=1 $(LATEST)/bin/python -m pytest -p no:cacheprovider
 
 lint:
 	$(BIN)/ruff check dexgen gqcnn tests benchmarks studies
@@ -74,4 +87,4 @@ evaluate:
 	head -19 data/evaluations/$(RUN)/report.md
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(LATEST) build *.egg-info

@@ -73,9 +73,12 @@ def _check_box_plan(result, scene, max_axis_error_deg: float, z_tol: float = 0.0
     assert 0 < result.width <= OPENING
     assert axis_error_deg(result.angle, scene["short_angle"]) <= max_axis_error_deg
     # The 3-D centre lies inside the box's footprint, not above its top (up to the noise of the
-    # depth reading at the centre pixel).
+    # depth reading at the centre pixel: an error of z_tol along the pixel's ray moves the point
+    # sideways by z_tol times the ray's slope, the camera looking straight down).
     p_O = transform_points(invert(scene["X_WO"]) @ scene["X_WC"], result.X_CG[:3, 3])
-    assert abs(p_O[0]) <= BOX[0] / 2 + 1e-3 and abs(p_O[1]) <= BOX[1] / 2 + 1e-3
+    slope = math.hypot((result.col - INTR.cx) / INTR.fx, (result.row - INTR.cy) / INTR.fy)
+    xy_tol = 1e-3 + z_tol * slope
+    assert abs(p_O[0]) <= BOX[0] / 2 + xy_tol and abs(p_O[1]) <= BOX[1] / 2 + xy_tol
     assert p_O[2] <= BOX[2] / 2 + z_tol
 
 

@@ -251,11 +251,14 @@ def test_unshuffled_batches_keep_shard_order_across_windows(smoke_dataset):
     ``max_shards`` ends with a partial batch (carried into the next window)."""
     data, _ = smoke_dataset
     ds = ShardDataset(data, "train", max_shards=2)
-    assert len(ds.files) >= 3 and len(ds) % 7
+    # A batch size that leaves a partial batch at the end of the first window.
+    first_window = sum(len(r) for r in ds.rows[:2])
+    batch = next(b for b in range(5, 40) if first_window % b and len(ds) % b)
+    assert len(ds.files) >= 3
     want = []
     for path, rows in zip(ds.files, ds.rows):
         with h5py.File(path, "r") as f:
             want.append(f["robust_ferrari_canny"][()][rows])
     want = np.concatenate(want)
-    got = np.concatenate([b.quality for b in ds.batches(7)])
+    got = np.concatenate([b.quality for b in ds.batches(batch)])
     assert np.array_equal(got, want)

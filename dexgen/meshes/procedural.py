@@ -61,18 +61,18 @@ def superquadric_object(rng: np.random.Generator, complexity: int) -> trimesh.Tr
 
 def union_object(rng: np.random.Generator, complexity: int) -> trimesh.Trimesh:
     parts = []
+    segments = 12 + 4 * complexity
     for k in range(1 + min(complexity, 5)):
         kind = rng.integers(3)
         size = rng.uniform(0.3, 1.0, size=3)
         if kind == 0:
             part = manifold3d.Manifold.cube(tuple(size), center=True)
         elif kind == 1:
-            part = manifold3d.Manifold.cylinder(float(size[2]), float(size[0] / 2),
-                                                circular_segments=12 + 4 * complexity,
-                                                center=True)
+            # The segment count positionally: manifold3d 3 names it circular_segments, 4 quality.
+            part = manifold3d.Manifold.cylinder(float(size[2]), float(size[0] / 2), -1.0,
+                                                segments, center=True)
         else:
-            part = manifold3d.Manifold.sphere(float(size[0] / 2),
-                                              circular_segments=12 + 4 * complexity)
+            part = manifold3d.Manifold.sphere(float(size[0] / 2), segments)
         R = _random_rotation(rng)[:3, :3]
         offset = rng.uniform(-0.35, 0.35, size=3) if k else np.zeros(3)
         part = part.transform(np.c_[R, offset].astype(np.float64))
