@@ -57,7 +57,7 @@ def require_serve():
     """Import FastAPI, or say how to install the ``serve`` extra."""
     try:
         import fastapi
-        import multipart  # noqa: F401 - python-multipart, FastAPI's form parser
+        import python_multipart  # noqa: F401 - FastAPI's form parser
     except ImportError:
         raise ImportError("gqcnn serve needs FastAPI, uvicorn and python-multipart: "
                           "pip install 'dexgen[serve]' (make install installs it)") from None

@@ -3,11 +3,12 @@
     python -m studies.release_drift meshes OUT_DIR [--count 12]          # shared inputs, once
     ENV/bin/python -m studies.release_drift record OUT_DIR/MESHES --out A.npz [--grasps-from B.npz]
     python -m studies.release_drift compare A.npz B.npz
+    python -m studies.release_drift folders OLD/data/meshes/train NEW/data/meshes/train
 
 ``record`` runs each stage of the pipeline on the same inputs (a mesh folder that one environment
-made) and stores what it gives, so that two environments (``.venv`` with constraints.txt,
-``.venv-latest`` from ``make test-latest``) can be compared stage by stage, each stage isolated
-from the ones before it:
+made) and stores what it gives, so that two environments (two virtual environments holding this
+project, e.g. one installed with the previous constraints.txt and one from ``make test-latest``)
+can be compared stage by stage, each stage isolated from the ones before it:
 
 * ``generate``: the procedural objects made again in this environment (manifold3d Booleans, the
   trimesh repair and simplification): vertex and face arrays, volume, stable poses;
@@ -22,7 +23,9 @@ from the ones before it:
   identical inputs even where the labels moved.
 
 ``compare`` prints, per stage, how many arrays are bit-identical, the largest difference, and
-what the difference does to the outputs a user sees (label and trial outcomes).
+what the difference does to the outputs a user sees (label and trial outcomes). ``folders``
+compares, object by object, two mesh folders that the same ``dexgen meshes generate`` made in the
+two environments (see :func:`compare_folders`).
 """
 
 from __future__ import annotations
@@ -182,6 +185,42 @@ def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> list[dict]:
     return list(rows.values())
 
 
+def compare_folders(a_dir: Path, b_dir: Path) -> list[dict]:
+    """Object by object, two mesh folders made by the same recipe in two environments: the file
+    identical; the same solid (volume, principal moments, the sorted distances of the vertices
+    from the centre of mass, all to 1e-6 relative); its frame moved (vertices more than 1 um from
+    the other's nearest vertex); the stable poses' count and largest probability change (sorted)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+
+    b_entries = {e.id: e for e in read_manifest(b_dir)}
+    rows = []
+    for ea in read_manifest(a_dir):
+        eb = b_entries.get(ea.id)
+        if eb is None:
+            rows.append({"id": ea.id, "missing": True})
+            continue
+        ma, mb = load_entry_mesh(a_dir, ea), load_entry_mesh(b_dir, eb)
+        row = {"id": ea.id, "family": ea.id.rsplit("-", 1)[-1], "identical": ea.sha256 == eb.sha256,
+               "same_count": len(ma.vertices) == len(mb.vertices)}
+
+        def invariants(m: trimesh.Trimesh) -> np.ndarray:
+            r = np.sort(np.linalg.norm(m.vertices - m.center_mass, axis=1))
+            return np.concatenate([[m.volume], np.linalg.eigvalsh(m.moment_inertia), r])
+
+        ia, ib = invariants(ma), invariants(mb)
+        row["same_solid"] = bool(row["same_count"] and np.allclose(ia, ib, rtol=1e-6, atol=1e-9))
+        row["frame_moved"] = bool(cKDTree(mb.vertices).query(ma.vertices)[0].max() > 1e-6)
+        pa, pb = np.sort(ea.stable_probabilities), np.sort(eb.stable_probabilities)
+        row["poses"] = (len(pa), len(pb))
+        row["max_probability_change"] = (float(np.abs(pa - pb).max()) if len(pa) == len(pb)
+                                         else float("nan"))
+        rows.append(row)
+    return rows
+
+
 def _load(path: str) -> dict[str, np.ndarray]:
     with np.load(path) as f:
         return {k: f[k] for k in f.files}
@@ -201,6 +240,10 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("compare", help="compare two records")
     c.add_argument("a")
     c.add_argument("b")
+    f = sub.add_parser("folders", help="compare two mesh folders of one recipe, object by object")
+    f.add_argument("a")
+    f.add_argument("b")
+    f.add_argument("--out", help="the per-object rows (JSON)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.cmd == "meshes":
@@ -212,6 +255,20 @@ def main(argv: list[str] | None = None) -> int:
         out["versions"] = np.array(json.dumps(versions()))
         np.savez_compressed(args.out, **out)
         log.info("wrote %s (%d arrays)", args.out, len(out))
+        return 0
+    if args.cmd == "folders":
+        rows = compare_folders(Path(args.a), Path(args.b))
+        if args.out:
+            Path(args.out).write_text(json.dumps(rows, indent=1))
+        for fam in sorted({r.get("family", "?") for r in rows}):
+            rs = [r for r in rows if r.get("family") == fam]
+            changed = [r for r in rs if r["max_probability_change"] > 1e-6
+                       or r["poses"][0] != r["poses"][1]]
+            log.info("%-12s objects %4d  identical files %4d  same solid %4d  frame moved %4d  "
+                     "poses changed %4d (largest probability change %.2g)", fam, len(rs),
+                     sum(r["identical"] for r in rs), sum(r["same_solid"] for r in rs),
+                     sum(r["frame_moved"] for r in rs), len(changed),
+                     max([r["max_probability_change"] for r in changed], default=0.0))
         return 0
     a, b = _load(args.a), _load(args.b)
     va, vb = json.loads(str(a["versions"])), json.loads(str(b["versions"]))
