@@ -13,8 +13,10 @@ new; then new, old), so that the machine's drift falls on both alike:
   wall time of the command).
 
 Each job's figure is reported per environment as the median over the rounds, with the new/old
-ratio. ``OLD_ENV`` and ``NEW_ENV`` are virtual environments holding this project (``.venv`` and
-``.venv-latest`` after ``make install`` and ``make test-latest``).
+ratio of the medians and of each round (the two runs of a round are minutes apart, so the
+round's ratio is the steadier figure on a drifting machine). ``OLD_ENV`` and ``NEW_ENV`` are
+virtual environments holding this project, e.g. one made with a previous ``constraints.txt`` and
+``.venv-latest`` from ``make test-latest``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import argparse
 import json
 import logging
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -90,12 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     units = {k: v[2] for k, v in BENCHES.items()} | {"dataset": "rows/h"}
     rows = []
     for job, by_env in figures.items():
-        old = sorted(by_env["old"])[len(by_env["old"]) // 2]
-        new = sorted(by_env["new"])[len(by_env["new"]) // 2]
-        rows.append({"job": job, "unit": units[job], "old": old, "new": new,
-                     "ratio": new / old, "old_all": by_env["old"], "new_all": by_env["new"]})
-        log.info("%-13s %-9s old %10.4g  new %10.4g  new/old %.3f", job, units[job], old, new,
-                 new / old)
+        old, new = statistics.median(by_env["old"]), statistics.median(by_env["new"])
+        rounds = [n / o for o, n in zip(by_env["old"], by_env["new"])]
+        rows.append({"job": job, "unit": units[job], "old": old, "new": new, "ratio": new / old,
+                     "round_ratios": rounds, "old_all": by_env["old"], "new_all": by_env["new"]})
+        log.info("%-13s %-9s old %10.4g  new %10.4g  new/old %.3f (rounds: %s)", job,
+                 units[job], old, new, new / old, ", ".join(f"{r:.3f}" for r in rounds))
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=1))
     return 0
