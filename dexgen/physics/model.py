@@ -79,6 +79,18 @@ class PhysicsConfig:
         return self
 
 
+def mass_properties(mesh: trimesh.Trimesh, density: float) -> tuple[float, np.ndarray]:
+    """Mass (kg) and inertia (3, 3) about the centre of mass of ``mesh`` (metres) at ``density``
+    (kg/m^3); a mesh without a positive-definite inertia gets its bounding box's."""
+    mass = float(abs(mesh.volume)) * density
+    inertia = (np.asarray(mesh.moment_inertia, dtype=np.float64) * density
+               if mesh.is_volume else np.zeros((3, 3)))
+    if not np.all(np.linalg.eigvalsh(inertia) > 0):  # a degenerate mesh: a solid box's
+        e = np.asarray(mesh.extents, dtype=np.float64)
+        inertia = np.diag(mass / 12.0 * (e[[1, 0, 0]] ** 2 + e[[2, 2, 1]] ** 2))
+    return mass, inertia
+
+
 def is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
     """Whether a closed mesh fills its convex hull to within ``tolerance`` of the volume."""
     vol = float(abs(mesh.volume))

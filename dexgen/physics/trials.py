@@ -40,6 +40,7 @@ from dexgen.physics.model import (
     PhysicsConfig,
     convex_parts,
     is_convex,
+    mass_properties,
     matrix_wxyz,
     scene_xml,
 )
@@ -122,13 +123,7 @@ class PhysicsScene:
         self.mesh = mesh
         parts = convex_parts(mesh, self.cfg, cache_dir, key)
         self.parts = len(parts)
-        volume = float(abs(mesh.volume))
-        mass = volume * self.cfg.density
-        inertia = (np.asarray(mesh.moment_inertia, dtype=np.float64) * self.cfg.density
-                   if mesh.is_volume else np.zeros((3, 3)))
-        if not np.all(np.linalg.eigvalsh(inertia) > 0):  # a degenerate mesh: a solid box's
-            e = np.asarray(mesh.extents, dtype=np.float64)
-            inertia = np.diag(mass / 12.0 * (e[[1, 0, 0]] ** 2 + e[[2, 2, 1]] ** 2))
+        mass, inertia = mass_properties(mesh, self.cfg.density)
         self.mass = mass
         self.model = self.mj.MjModel.from_xml_string(
             scene_xml(parts, mass, inertia, self.gripper, self.cfg))

@@ -1,0 +1,133 @@
+"""Several objects settling together on the table in MuJoCo (a heap), optionally inside walls.
+
+The objects are free bodies made of their convex pieces (:func:`dexgen.physics.model.convex_parts`),
+the table is the plane z = 0, and the walls, when there are any, are four boxes around the origin
+whose collisions can be switched off (a drop box lifted away) between two settles. The sampler
+that chooses which objects and where they start is :mod:`dexgen.scene.heap`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from dexgen.common.transforms import pose_to_quaternion
+from dexgen.physics.model import PhysicsConfig, convex_parts, mass_properties, matrix_wxyz
+
+#: Wall thickness (m).
+WALL = 0.01
+
+
+@dataclass(frozen=True)
+class HeapBody:
+    """One object of a heap: its convex pieces (V_i, 3) in its frame O, mass (kg) and inertia
+    (3, 3) about its centre of mass at O's origin."""
+
+    parts: tuple[np.ndarray, ...]
+    mass: float
+    inertia: np.ndarray
+
+
+def heap_body(mesh: trimesh.Trimesh, cfg: PhysicsConfig, cache_dir=None,
+              key: str | None = None) -> HeapBody:
+    """The body of ``mesh`` (object frame, centre of mass at the origin) at ``cfg.density``."""
+    mass, inertia = mass_properties(mesh, cfg.density)
+    return HeapBody(tuple(convex_parts(mesh, cfg, cache_dir, key)), mass, inertia)
+
+
+def _floats(values) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
+
+
+def heap_xml(bodies: list[HeapBody], cfg: PhysicsConfig,
+             walls: tuple[float, float] | None = None) -> str:
+    """The MJCF of ``bodies`` as free bodies ``obj{k}``, the table, and, with ``walls`` =
+    (inner half-width, height) in metres, four walls around the origin (geoms ``wall0..3``)."""
+    assets, bodies_xml = [], []
+    for k, b in enumerate(bodies):
+        assets += [f'<mesh name="o{k}p{i}" vertex="{_floats(p)}"/>' for i, p in enumerate(b.parts)]
+        geoms = "\n".join(f'  <geom name="o{k}p{i}" type="mesh" mesh="o{k}p{i}" class="contact"/>'
+                          for i in range(len(b.parts)))
+        J = b.inertia
+        full = _floats([J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]])
+        bodies_xml.append(f"""<body name="obj{k}" pos="0 0 {1.0 + k}">
+  <freejoint name="obj{k}"/>
+  <inertial pos="0 0 0" mass="{b.mass:.9g}" fullinertia="{full}"/>
+{geoms}
+</body>""")
+    wall_xml = ""
+    if walls is not None:
+        half, height = walls
+        t = WALL / 2
+        boxes = [((half + t, 0), (t, half + WALL, height / 2)),
+                 ((-half - t, 0), (t, half + WALL, height / 2)),
+                 ((0, half + t), (half + WALL, t, height / 2)),
+                 ((0, -half - t), (half + WALL, t, height / 2))]
+        wall_xml = "\n".join(
+            f'<geom name="wall{i}" type="box" pos="{x:.9g} {y:.9g} {height / 2:.9g}" '
+            f'size="{_floats(size)}" class="contact"/>' for i, ((x, y), size) in enumerate(boxes))
+    return f"""<mujoco model="heap">
+<compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
+<option timestep="{cfg.timestep}" cone="elliptic" impratio="{cfg.impratio}" gravity="0 0 -9.81"/>
+<default>
+  <default class="contact"><geom condim="4" friction="0.5 0.003 0" solref="0.005 1"/></default>
+</default>
+<asset>
+{chr(10).join(assets)}
+</asset>
+<worldbody>
+<geom name="table" type="plane" size="2 2 0.1" class="contact"/>
+{wall_xml}
+{chr(10).join(bodies_xml)}
+</worldbody>
+</mujoco>"""
+
+
+class HeapSimulation:
+    """MuJoCo with ``bodies`` on the table, and ``walls`` (inner half-width, height) or none."""
+
+    def __init__(self, bodies: list[HeapBody], cfg: PhysicsConfig | None = None,
+                 walls: tuple[float, float] | None = None) -> None:
+        from dexgen.physics.trials import require_physics
+
+        self.mj = require_physics()
+        self.cfg = (cfg or PhysicsConfig()).resolved()
+        self.model = self.mj.MjModel.from_xml_string(heap_xml(bodies, self.cfg, walls))
+        self.data = self.mj.MjData(self.model)
+        m = self.model
+        self._qpos = np.array([m.jnt_qposadr[m.joint(f"obj{k}").id] for k in range(len(bodies))])
+        self._walls = np.array([m.geom(f"wall{i}").id for i in range(4)]) if walls else None
+
+    def walls(self, on: bool) -> None:
+        """Switch the walls' collisions on or off (no-op without walls)."""
+        if self._walls is not None:
+            self.model.geom_contype[self._walls] = int(on)
+            self.model.geom_conaffinity[self._walls] = int(on)
+
+    def poses(self) -> np.ndarray:
+        """The objects' poses X_WO (N, 4, 4) now."""
+        out = np.tile(np.eye(4), (len(self._qpos), 1, 1))
+        for k, a in enumerate(self._qpos):
+            q = self.data.qpos[a:a + 7]
+            out[k, :3, :3] = matrix_wxyz(q[3:])
+            out[k, :3, 3] = q[:3]
+        return out
+
+    def settle(self, X_WO: np.ndarray, seconds: float, friction: float = 0.5) -> np.ndarray:
+        """Release the objects at X_WO (N, 4, 4) at rest and simulate ``seconds``; their poses
+        (N, 4, 4) at the end."""
+        self.mj.mj_resetData(self.model, self.data)
+        self.model.geom_friction[:, 0] = friction
+        for k, a in enumerate(self._qpos):
+            self.data.qpos[a:a + 7] = pose_to_quaternion(X_WO[k])
+        self.mj.mj_forward(self.model, self.data)
+        return self.run(seconds)
+
+    def run(self, seconds: float) -> np.ndarray:
+        """Simulate ``seconds`` more from the current state; the poses (N, 4, 4) at the end."""
+        steps = int(round(seconds / self.model.opt.timestep))
+        if steps > 0:
+            self.mj.mj_step(self.model, self.data, nstep=steps)
+        return self.poses()

@@ -1,0 +1,155 @@
+"""Heaps: several objects of a mesh folder settled together on the table in MuJoCo.
+
+Three kinds, as the clutter benchmarks use them (lengths in metres, the workspace a square of
+side ``workspace`` centred on the world origin):
+
+* ``pile``: the objects, turned at random, are dropped one above the other into a box of inner
+  side ``box_size``; once they have settled the box is lifted away and they settle again;
+* ``packed``: each object stands in one of its stable poses (drawn by probability) with a random
+  yaw, placed where its footprint clears the others', then all settle;
+* ``bin``: as ``pile``, the walls (inner side ``bin_size``, height ``wall_height``) kept.
+
+Objects whose centre ends outside the workspace, or below the table, are removed. The same
+seed and config give the same heap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+
+from dexgen.common.config import NON_NEGATIVE, POSITIVE, Range
+from dexgen.common.transforms import make_pose, rot_z
+from dexgen.meshes.intake import MeshEntry, load_entry_mesh
+from dexgen.physics.heap import HeapSimulation, heap_body
+from dexgen.physics.model import PhysicsConfig
+from dexgen.physics.trials import CACHE
+
+KINDS = ("pile", "packed", "bin")
+#: Packed objects start this far above their resting height (their convex pieces may reach a
+#: little below the mesh).
+LIFT = 0.002
+
+
+@dataclass(frozen=True)
+class HeapConfig:
+    """How a heap is made (metres, seconds)."""
+
+    kind: str = "pile"
+    objects: Annotated[int, Range(ge=1, le=25)] = 5
+    workspace: Annotated[float, POSITIVE] = 0.30
+    box_size: Annotated[float, POSITIVE] = 0.15
+    bin_size: Annotated[float, POSITIVE] = 0.30
+    wall_height: Annotated[float, POSITIVE] = 0.12
+    #: Height of the lowest object's centre at the drop, and the gap between dropped objects.
+    drop_height: Annotated[float, POSITIVE] = 0.2
+    drop_gap: Annotated[float, NON_NEGATIVE] = 0.01
+    settle_time: Annotated[float, POSITIVE] = 1.5
+    friction: Annotated[float, NON_NEGATIVE] = 0.5
+    #: Placement tries per object of a packed scene before it is left out.
+    packed_tries: Annotated[int, Range(ge=1, le=10_000)] = 200
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"heap kind must be one of {KINDS}, got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class Heap:
+    """A settled heap: the mesh-folder indices (N,) of its objects and their poses X_WO
+    (N, 4, 4); ``removed`` the indices of objects that left the workspace."""
+
+    kind: str
+    object_indices: np.ndarray
+    X_WO: np.ndarray
+    removed: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.object_indices)
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random rotation (3, 3) from a normalised Gaussian quaternion."""
+    w, x, y, z = (q := rng.standard_normal(4)) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _drop_poses(rng: np.random.Generator, radii: np.ndarray, half: float, cfg: HeapConfig
+                ) -> np.ndarray:
+    """Random orientations, one object above the other, inside a box of inner half-width
+    ``half``; ``radii`` (N,) the objects' bounding radii about their centres."""
+    X = np.tile(np.eye(4), (len(radii), 1, 1))
+    z = cfg.drop_height
+    for k, r in enumerate(radii):
+        X[k, :3, :3] = _random_rotation(rng)
+        reach = max(half - r, 0.0)
+        X[k, :2, 3] = rng.uniform(-reach, reach, size=2)
+        z += r if k else 0.0
+        X[k, 2, 3] = max(z, r)
+        z += r + cfg.drop_gap
+    return X
+
+
+def _packed_poses(rng: np.random.Generator, entries: list[MeshEntry], meshes, cfg: HeapConfig
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Stable poses with random yaw whose footprints (bounding circles) do not overlap; the
+    poses (M, 4, 4) and which of the objects were placed (N,) bool."""
+    half = cfg.workspace / 2
+    placed, circles = [], []
+    keep = np.zeros(len(entries), dtype=bool)
+    for k, (e, mesh) in enumerate(zip(entries, meshes)):
+        probs = e.stable_probabilities
+        X_rest = e.stable_poses[int(rng.choice(len(probs), p=probs / probs.sum()))]
+        for _ in range(cfg.packed_tries):
+            X = make_pose(rot_z(rng.uniform(0, 2 * np.pi)), [0.0, 0.0, 0.0]) @ X_rest
+            p_W = mesh.vertices @ X[:3, :3].T
+            c = 0.5 * (p_W[:, :2].min(axis=0) + p_W[:, :2].max(axis=0))
+            r = float(np.linalg.norm(p_W[:, :2] - c, axis=1).max())
+            if r > half:
+                break
+            xy = rng.uniform(-half + r, half - r, size=2)
+            if all(np.linalg.norm(xy - q) >= r + s for q, s in circles):
+                X[:2, 3] = xy - c
+                X[2, 3] += LIFT
+                placed.append(X)
+                circles.append((xy, r))
+                keep[k] = True
+                break
+    return np.array(placed).reshape(-1, 4, 4), keep
+
+
+def sample_heap(rng: np.random.Generator, mesh_dir: str | Path, entries: list[MeshEntry],
+                cfg: HeapConfig | None = None) -> Heap:
+    """Draw ``cfg.objects`` objects of the mesh folder ``mesh_dir`` (its manifest's
+    ``entries``, without repeats while there are enough) and settle them as ``cfg.kind``."""
+    cfg = cfg or HeapConfig()
+    if not entries:
+        raise ValueError(f"{mesh_dir}: the mesh folder has no objects to heap")
+    n = cfg.objects
+    chosen = rng.choice(len(entries), size=n, replace=n > len(entries))
+    picked = [entries[i] for i in chosen]
+    meshes = [load_entry_mesh(mesh_dir, e) for e in picked]
+    cache = Path(mesh_dir) / CACHE
+    bodies = [heap_body(m, cfg.physics, cache, e.sha256) for m, e in zip(meshes, picked)]
+    if cfg.kind == "packed":
+        X0, keep = _packed_poses(rng, picked, meshes, cfg)
+        chosen, bodies = chosen[keep], [b for b, k in zip(bodies, keep) if k]
+        sim = HeapSimulation(bodies, cfg.physics)
+        X = sim.settle(X0, cfg.settle_time, cfg.friction)
+    else:
+        size = cfg.box_size if cfg.kind == "pile" else cfg.bin_size
+        radii = np.array([float(np.linalg.norm(m.vertices, axis=1).max()) for m in meshes])
+        sim = HeapSimulation(bodies, cfg.physics, (size / 2, cfg.wall_height))
+        X = sim.settle(_drop_poses(rng, radii, size / 2, cfg), cfg.settle_time, cfg.friction)
+        if cfg.kind == "pile":
+            sim.walls(False)
+            X = sim.run(cfg.settle_time)
+    half = cfg.workspace / 2
+    inside = (np.abs(X[:, :2, 3]).max(axis=1) <= half) & (X[:, 2, 3] > -0.01)
+    return Heap(cfg.kind, chosen[inside], X[inside], chosen[~inside])

@@ -1,0 +1,101 @@
+"""Heaps in MuJoCo: objects come to rest on the table and on each other, the same seed gives the
+same heap, packed footprints do not overlap, and bad settings are refused by name."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from extras import need
+
+from dexgen.common.config import from_dict
+from dexgen.meshes.intake import load_entry_mesh, read_manifest
+from dexgen.meshes.procedural import generate_meshes
+from dexgen.physics.model import PhysicsConfig
+
+
+@pytest.fixture(scope="module")
+def convex_meshes(tmp_path_factory):
+    need("mujoco", "physics")
+    root = tmp_path_factory.mktemp("heap") / "meshes"
+    generate_meshes(root, 6, seed=3, family="convex")
+    return root, read_manifest(root)
+
+
+def test_a_box_dropped_on_a_box_rests_on_it():
+    need("mujoco", "physics")
+    from dexgen.physics.heap import HeapSimulation, heap_body
+
+    a = trimesh.creation.box(extents=[0.08, 0.06, 0.04])
+    b = trimesh.creation.box(extents=[0.05, 0.05, 0.03])
+    sim = HeapSimulation([heap_body(a, PhysicsConfig()), heap_body(b, PhysicsConfig())])
+    X0 = np.tile(np.eye(4), (2, 1, 1))
+    X0[0, 2, 3], X0[1, 2, 3] = 0.021, 0.12
+    X = sim.settle(X0, 1.0)
+    assert X[0, 2, 3] == pytest.approx(0.02, abs=2e-3)
+    assert X[1, 2, 3] == pytest.approx(0.04 + 0.015, abs=2e-3)
+    assert np.allclose(X[:, :2, 3], 0.0, atol=2e-3)  # dropped straight: nothing slid off
+
+
+def test_walls_hold_and_release(convex_meshes):
+    from dexgen.physics.heap import HeapSimulation, heap_body
+
+    root, entries = convex_meshes
+    bodies = [heap_body(load_entry_mesh(root, e), PhysicsConfig()) for e in entries[:2]]
+    sim = HeapSimulation(bodies, walls=(0.05, 0.1))
+    X0 = np.tile(np.eye(4), (2, 1, 1))
+    X0[:, 2, 3] = [0.1, 0.25]
+    X = sim.settle(X0, 1.0)
+    assert np.abs(X[:, :2, 3]).max() < 0.05  # inside the walls
+    sim.walls(False)
+    assert sim.run(0.5).shape == (2, 4, 4)
+
+
+@pytest.mark.parametrize("kind", ["pile", "packed", "bin"])
+def test_heaps_rest_in_the_workspace_and_repeat(convex_meshes, kind):
+    from dexgen.physics.heap import HeapSimulation, heap_body
+    from dexgen.scene.heap import HeapConfig, sample_heap
+
+    root, entries = convex_meshes
+    cfg = HeapConfig(kind=kind, objects=4)
+    heap = sample_heap(np.random.default_rng(5), root, entries, cfg)
+    again = sample_heap(np.random.default_rng(5), root, entries, cfg)
+    assert np.array_equal(heap.X_WO, again.X_WO)
+    assert np.array_equal(heap.object_indices, again.object_indices)
+    assert len(heap) + len(heap.removed) <= 4 and len(heap) >= 1
+    assert np.abs(heap.X_WO[:, :2, 3]).max() <= cfg.workspace / 2
+    meshes = [load_entry_mesh(root, entries[i]) for i in heap.object_indices]
+    for X, m in zip(heap.X_WO, meshes):
+        lowest = (m.vertices @ X[:3, :3].T + X[:3, 3])[:, 2].min()
+        assert lowest > -3e-3  # on the table or on another object, not through the table
+    # At rest: another half second (the bin's walls kept) moves no object by more than 2 mm.
+    walls = (cfg.bin_size / 2, cfg.wall_height) if kind == "bin" else None
+    sim = HeapSimulation([heap_body(m, cfg.physics) for m in meshes], walls=walls)
+    start = sim.settle(heap.X_WO, 0.0)
+    later = sim.run(0.5)
+    assert np.abs(later[:, :3, 3] - start[:, :3, 3]).max() < 2e-3
+
+
+def test_packed_footprints_do_not_overlap(convex_meshes):
+    from dexgen.scene.heap import HeapConfig, _packed_poses
+
+    root, entries = convex_meshes
+    meshes = [load_entry_mesh(root, e) for e in entries]
+    X, keep = _packed_poses(np.random.default_rng(0), entries, meshes, HeapConfig(kind="packed"))
+    placed = [m for m, k in zip(meshes, keep) if k]
+    assert len(placed) == len(X) >= 3
+    boxes = [trimesh.transform_points(m.vertices, x)[:, :2] for m, x in zip(placed, X)]
+    centres = [0.5 * (b.min(0) + b.max(0)) for b in boxes]
+    radii = [np.linalg.norm(b - c, axis=1).max() for b, c in zip(boxes, centres)]
+    for i in range(len(boxes)):
+        for j in range(i):
+            assert np.linalg.norm(centres[i] - centres[j]) >= radii[i] + radii[j] - 1e-9
+
+
+def test_bad_heap_settings_name_the_field():
+    from dexgen.scene.heap import HeapConfig
+
+    with pytest.raises(ValueError, match="kind"):
+        HeapConfig(kind="tower")
+    with pytest.raises(ValueError, match="objects"):
+        from_dict(HeapConfig, {"objects": 0}, "heap.yaml")
