@@ -99,3 +99,32 @@ def test_bad_heap_settings_name_the_field():
         HeapConfig(kind="tower")
     with pytest.raises(ValueError, match="objects"):
         from_dict(HeapConfig, {"objects": 0}, "heap.yaml")
+
+
+def test_heap_render_separates_two_boxes_side_by_side():
+    from dexgen.common.transforms import look_at, make_pose
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.heap import HeapRenderer
+    from dexgen.scene.render import DepthRenderer
+
+    boxes = [trimesh.creation.box(extents=[0.04, 0.06, 0.05]),
+             trimesh.creation.box(extents=[0.04, 0.06, 0.03])]
+    X_WO = np.array([make_pose(np.eye(3), [-0.03, 0.0, 0.025]),
+                     make_pose(np.eye(3), [0.03, 0.0, 0.015])])
+    X_WC = look_at([0.0, 0.0, 0.6], [0.0, 0.0, 0.0])
+    intr = Intrinsics()
+    depth, instance = HeapRenderer(boxes, X_WO).render(X_WC, intr)
+    cam = np.linalg.inv(X_WC)
+    for k, (X, top) in enumerate(zip(X_WO, (0.05, 0.03))):
+        p_C = cam[:3, :3] @ X[:3, 3] + cam[:3, 3]
+        col, row = np.round(intr.project(p_C[None])[0]).astype(int)
+        assert instance[row, col] == k
+        assert depth[row, col] == pytest.approx(0.6 - top, abs=1e-5)
+    assert instance[5, 5] == -1 and depth[5, 5] == pytest.approx(0.6, abs=1e-6)  # the table
+    assert (instance == 0).sum() > 500 and (instance == 1).sum() > 500
+    # One object alone: the heap renderer and the object's own agree.
+    d1, i1 = HeapRenderer(boxes[:1], X_WO[:1]).render(X_WC, intr)
+    d0, m0, f0 = DepthRenderer(boxes[0]).render_faces(X_WO[0], X_WC, intr)
+    assert np.allclose(d1, d0, atol=1e-6)
+    assert ((i1 == 0) != m0).mean() < 1e-3
+    assert np.all((f0 >= 0) == m0) and f0.max() < len(boxes[0].faces)

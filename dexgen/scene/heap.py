@@ -10,7 +10,8 @@ side ``workspace`` centred on the world origin):
 * ``bin``: as ``pile``, the walls (inner side ``bin_size``, height ``wall_height``) kept.
 
 Objects whose centre ends outside the workspace, or below the table, are removed. The same
-seed and config give the same heap.
+seed and config give the same heap. :class:`HeapRenderer` renders a heap's depth image and
+instance mask.
 """
 
 from __future__ import annotations
@@ -20,13 +21,16 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
+import trimesh
 
 from dexgen.common.config import NON_NEGATIVE, POSITIVE, Range
-from dexgen.common.transforms import make_pose, rot_z
+from dexgen.common.transforms import make_pose, rot_z, transform_points
+from dexgen.hardware.camera import Intrinsics
 from dexgen.meshes.intake import MeshEntry, load_entry_mesh
 from dexgen.physics.heap import HeapSimulation, heap_body
 from dexgen.physics.model import PhysicsConfig
 from dexgen.physics.trials import CACHE
+from dexgen.scene.render import DepthRenderer
 
 KINDS = ("pile", "packed", "bin")
 #: Packed objects start this far above their resting height (their convex pieces may reach a
@@ -153,3 +157,31 @@ def sample_heap(rng: np.random.Generator, mesh_dir: str | Path, entries: list[Me
     half = cfg.workspace / 2
     inside = (np.abs(X[:, :2, 3]).max(axis=1) <= half) & (X[:, 2, 3] > -0.01)
     return Heap(cfg.kind, chosen[inside], X[inside], chosen[~inside])
+
+
+class HeapRenderer:
+    """Depth images and instance masks of a settled heap: one Embree scene of every object in
+    the world frame (built once), the table plane z = 0 as in :class:`DepthRenderer`."""
+
+    def __init__(self, meshes: list[trimesh.Trimesh], X_WO: np.ndarray) -> None:
+        X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
+        if len(meshes) != len(X_WO) or not len(meshes):
+            raise ValueError(f"a heap needs one pose per mesh, got {len(meshes)} meshes and "
+                             f"{len(X_WO)} poses")
+        vertices, faces, owner, offset = [], [], [], 0
+        for k, (m, X) in enumerate(zip(meshes, X_WO)):
+            vertices.append(transform_points(X, np.asarray(m.vertices, dtype=np.float64)))
+            faces.append(np.asarray(m.faces, dtype=np.int64) + offset)
+            owner.append(np.full(len(m.faces), k, dtype=np.int64))
+            offset += len(m.vertices)
+        self.owner = np.concatenate(owner)  # (F,) the object of each face
+        self.renderer = DepthRenderer(trimesh.Trimesh(np.concatenate(vertices),
+                                                      np.concatenate(faces), process=False))
+
+    def render(self, X_WC: np.ndarray, intrinsics: Intrinsics
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Depth (H, W) float32 (0 where nothing is hit) and the instance (H, W) int16: the
+        heap index of the object seen at each pixel, -1 for the table or nothing."""
+        depth, _, face = self.renderer.render_faces(np.eye(4), X_WC, intrinsics)
+        instance = np.where(face >= 0, self.owner[np.maximum(face, 0)], -1).astype(np.int16)
+        return depth, instance

@@ -112,6 +112,13 @@ class DepthRenderer:
         c0, c1 = min(max(int(c0), 0), W), min(max(int(c1), 0), W)
         return r0, max(r1, r0), c0, max(c1, c0)
 
+    def render_faces(self, X_WO: np.ndarray, X_WC: np.ndarray, intrinsics: Intrinsics,
+                     table: bool = True, dtype: type = np.float32
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`render`, with the face seen at each pixel: (depth, mask, face (H, W) int64,
+        -1 where no face of the mesh is the nearest surface)."""
+        return self._render(X_WO, X_WC, intrinsics, table, dtype, True)
+
     def render(self, X_WO: np.ndarray, X_WC: np.ndarray, intrinsics: Intrinsics,
                table: bool = True, dtype: type = np.float32) -> tuple[np.ndarray, np.ndarray]:
         """Depth image and object mask of the mesh at ``X_WO`` seen by a camera at ``X_WC``.
@@ -137,6 +144,9 @@ class DepthRenderer:
         mask : (H, W) bool
             Pixels whose nearest surface is the object (nearer than the table).
         """
+        return self._render(X_WO, X_WC, intrinsics, table, dtype, False)
+
+    def _render(self, X_WO, X_WC, intrinsics, table, dtype, faces: bool):
         X_WO = _check_pose(X_WO, "X_WO")
         X_WC = _check_pose(X_WC, "X_WC")
         if not isinstance(intrinsics, Intrinsics):
@@ -149,6 +159,7 @@ class DepthRenderer:
         y = (np.arange(H, dtype=np.float64) - intrinsics.cy) / intrinsics.fy
 
         mask = np.zeros((H, W), dtype=bool)
+        face = np.full((H, W), -1, dtype=np.int64) if faces else None
         if table:
             # The world z of each ray, d_W.z = R_WC[2] . d_C = zx[col] + zy[row], and the ray
             # parameter (= camera z) where it meets z = 0. Only t in (0, inf) is a hit.
@@ -170,7 +181,7 @@ class DepthRenderer:
         X_OC = invert(X_WO) @ X_WC
         r0, r1, c0, c1 = self._cull_rect(invert(X_OC), intrinsics)
         if r1 <= r0 or c1 <= c0:
-            return depth, mask
+            return (depth, mask, face) if faces else (depth, mask)
         R_OC, o_O = X_OC[:3, :3], X_OC[:3, 3]
         # Ray directions in the object frame for the rectangle, component by component (each a
         # contiguous (h, w) plane; Embree reads the strided (n, 3) view): d_O = R_OC d_C.
@@ -185,7 +196,7 @@ class DepthRenderer:
 
         hit = np.flatnonzero(prim >= 0)
         if len(hit) == 0:
-            return depth, mask
+            return (depth, mask, face) if faces else (depth, mask)
         # Row and column in the rectangle; floor((i + 0.5) / w) in float64 is exact here (i + 0.5
         # is never a multiple of w) and several times faster than integer divmod.
         rows = ((hit + 0.5) * (1.0 / (c1 - c0))).astype(np.int64)
@@ -198,8 +209,13 @@ class DepthRenderer:
                 t_tab = -X_WC[2, 3] / (zy[rows + r0] + zx[cols + c0])
             near = (t_obj < t_tab) | ~(t_tab > 0)
             pixel, t_obj = pixel[near], t_obj[near]
+            if faces:
+                hit = hit[near]
         depth.ravel()[pixel] = t_obj  # depth and mask are contiguous: ravel() is a view
         mask.ravel()[pixel] = True
+        if faces:
+            face.ravel()[pixel] = prim[hit]
+            return depth, mask, face
         return depth, mask
 
     def _refine(self, face: np.ndarray, tfar: np.ndarray, X_OC: np.ndarray, x: np.ndarray,
