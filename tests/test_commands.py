@@ -35,6 +35,7 @@ COVERED = {
     ("dexgen", "meshes", "merge"): "test_commands.py",
     ("dexgen", "physics-check"): "test_physics.py",
     ("dexgen", "show-setup"): "test_setups.py",
+    ("dexgen", "show-scene"): "test_heap.py",
     ("dexgen", "show-state"): "test_config_cli.py",
     ("dexgen", "show-grasps"): "test_commands.py",
     ("dexgen", "label-stats"): "test_commands.py",

@@ -128,3 +128,20 @@ def test_heap_render_separates_two_boxes_side_by_side():
     assert np.allclose(d1, d0, atol=1e-6)
     assert ((i1 == 0) != m0).mean() < 1e-3
     assert np.all((f0 >= 0) == m0) and f0.max() < len(boxes[0].faces)
+
+
+def test_show_scene_draws_a_heap(convex_meshes, tmp_path, capsys):
+    import cv2
+
+    from dexgen.cli.main import main as dexgen
+
+    root, _ = convex_meshes
+    out = tmp_path / "heap.png"
+    assert dexgen(["show-scene", str(root), "--out", str(out), "--kind", "packed",
+                   "--objects", "3", "--seed", "1"]) == 0
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[1] > 1000
+    assert "objects settled" in capsys.readouterr().err
+    # A missing mesh folder is an error naming it, not a traceback.
+    assert dexgen(["show-scene", str(tmp_path / "none"), "--out", str(out)]) == 2
+    assert str(tmp_path / "none") in capsys.readouterr().err

@@ -7,6 +7,7 @@
     dexgen meshes merge OUT_DIR SRC_DIR...    one mesh folder from several
     dexgen physics-check SOURCE --out DIR     the labels executed in MuJoCo: how often they agree
     dexgen show-setup SETUP --out F.png       a setup's gripper and camera drawn
+    dexgen show-scene MESH_DIR --out F.png    a heap settled in MuJoCo, its depth and instances
     dexgen show-state CONFIG --seed S --out F a sampled state's depth image and mask
     dexgen show-grasps MESH --out F.png       a mesh's grasps coloured by robust epsilon
     dexgen label-stats MESH_DIR               positive rates of the grasp labels, per object
@@ -32,7 +33,15 @@ import sys
 import time
 
 from dexgen import __version__
-from dexgen.cli import dataset_cmd, grasps_cmd, meshes_cmd, physics_cmd, setup_cmd, snapshot_cmd
+from dexgen.cli import (
+    dataset_cmd,
+    grasps_cmd,
+    meshes_cmd,
+    physics_cmd,
+    scene_cmd,
+    setup_cmd,
+    snapshot_cmd,
+)
 from dexgen.cli.command import SEED, WORKERS, command_parser, fail, int_in, run_command
 
 log = logging.getLogger("dexgen")
@@ -250,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     meshes_cmd.register(sub)
     physics_cmd.register(sub)
     setup_cmd.register(sub)
+    scene_cmd.register(sub)
     show = sub.add_parser("show-state", help="draw a sampled state's depth image and mask")
     show.add_argument("config", help="YAML scene config (see configs/scene.yaml)")
     show.add_argument("--seed", type=SEED, default=0)
