@@ -145,3 +145,30 @@ def test_show_scene_draws_a_heap(convex_meshes, tmp_path, capsys):
     # A missing mesh folder is an error naming it, not a traceback.
     assert dexgen(["show-scene", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert str(tmp_path / "none") in capsys.readouterr().err
+
+
+def _top_grasp(x: float, z: float) -> np.ndarray:
+    """A grasp closing along world x at (x, 0, z), approached from straight above."""
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+    X[:3, 3] = [x, 0.0, z]
+    return X
+
+
+def test_a_grasp_between_two_boxes_side_by_side_is_a_collision():
+    from dexgen.common.transforms import make_pose
+    from dexgen.grasps.heap_labels import HeapObjects
+
+    boxes = [trimesh.creation.box(extents=[0.04, 0.06, 0.08]) for _ in range(2)]
+    beside = np.array([make_pose(np.eye(3), [-0.03, 0.0, 0.04]),
+                       make_pose(np.eye(3), [0.03, 0.0, 0.04])])
+    apart = beside.copy()
+    apart[1, 0, 3] = 0.25
+    X_WG = np.array([_top_grasp(-0.03, 0.06), _top_grasp(0.0, 0.06)])
+    rng = np.random.default_rng(0)
+    alone = HeapObjects(boxes, apart).outcomes(X_WG[:1], 0.5, rng)
+    # Box 0 alone: the jaws close on it, across its parallel faces, from a clear approach.
+    assert alone.target.tolist() == [0] and alone.collision_free.all() and alone.success.all()
+    heap = HeapObjects(boxes, beside).outcomes(X_WG, 0.5, rng)
+    # Between the two: the jaws come down inside both boxes, and close on two objects.
+    assert heap.target[1] == -1 and not heap.collision_free[1] and not heap.success[1]

@@ -159,24 +159,32 @@ def sample_heap(rng: np.random.Generator, mesh_dir: str | Path, entries: list[Me
     return Heap(cfg.kind, chosen[inside], X[inside], chosen[~inside])
 
 
+def heap_mesh(meshes: list[trimesh.Trimesh], X_WO: np.ndarray
+              ) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Every object of a heap in the world frame as one mesh, and the heap index (F,) of the
+    object each of its faces belongs to."""
+    X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
+    if len(meshes) != len(X_WO) or not len(meshes):
+        raise ValueError(f"a heap needs one pose per mesh, got {len(meshes)} meshes and "
+                         f"{len(X_WO)} poses")
+    vertices, faces, owner, offset = [], [], [], 0
+    for k, (m, X) in enumerate(zip(meshes, X_WO)):
+        vertices.append(transform_points(X, np.asarray(m.vertices, dtype=np.float64)))
+        faces.append(np.asarray(m.faces, dtype=np.int64) + offset)
+        owner.append(np.full(len(m.faces), k, dtype=np.int64))
+        offset += len(m.vertices)
+    world = trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), process=False)
+    return world, np.concatenate(owner)
+
+
 class HeapRenderer:
     """Depth images and instance masks of a settled heap: one Embree scene of every object in
     the world frame (built once), the table plane z = 0 as in :class:`DepthRenderer`."""
 
     def __init__(self, meshes: list[trimesh.Trimesh], X_WO: np.ndarray) -> None:
-        X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
-        if len(meshes) != len(X_WO) or not len(meshes):
-            raise ValueError(f"a heap needs one pose per mesh, got {len(meshes)} meshes and "
-                             f"{len(X_WO)} poses")
-        vertices, faces, owner, offset = [], [], [], 0
-        for k, (m, X) in enumerate(zip(meshes, X_WO)):
-            vertices.append(transform_points(X, np.asarray(m.vertices, dtype=np.float64)))
-            faces.append(np.asarray(m.faces, dtype=np.int64) + offset)
-            owner.append(np.full(len(m.faces), k, dtype=np.int64))
-            offset += len(m.vertices)
-        self.owner = np.concatenate(owner)  # (F,) the object of each face
-        self.renderer = DepthRenderer(trimesh.Trimesh(np.concatenate(vertices),
-                                                      np.concatenate(faces), process=False))
+        world, self.owner = heap_mesh(meshes, X_WO)
+        self.mesh_W = world
+        self.renderer = DepthRenderer(world)
 
     def render(self, X_WC: np.ndarray, intrinsics: Intrinsics
                ) -> tuple[np.ndarray, np.ndarray]:
