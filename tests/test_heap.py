@@ -172,3 +172,33 @@ def test_a_grasp_between_two_boxes_side_by_side_is_a_collision():
     heap = HeapObjects(boxes, beside).outcomes(X_WG, 0.5, rng)
     # Between the two: the jaws come down inside both boxes, and close on two objects.
     assert heap.target[1] == -1 and not heap.collision_free[1] and not heap.success[1]
+
+
+def test_the_policy_plans_on_a_heap_image(convex_meshes, trained_model):
+    """A GQ-CNN plans on a packed heap's image: the grasp centre lies on an object, and the heap
+    labeller finds the jaws closing on that object."""
+    from dexgen.common.transforms import make_pose
+    from dexgen.grasps.heap_labels import HeapObjects
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.heap import HeapConfig, HeapRenderer, sample_heap
+    from gqcnn.model import GraspQualityModel
+    from gqcnn.policy import CEMPolicy
+
+    root, entries = convex_meshes
+    heap = sample_heap(np.random.default_rng(2), root, entries,
+                       HeapConfig(kind="packed", objects=4))
+    meshes = [load_entry_mesh(root, entries[i]) for i in heap.object_indices]
+    X_WC = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.7])
+    intr = Intrinsics()
+    depth, instance = HeapRenderer(meshes, heap.X_WO).render(X_WC, intr)
+    policy = CEMPolicy(GraspQualityModel.load(trained_model))
+    labeller = HeapObjects(meshes, heap.X_WO)
+    on_target = 0
+    for seed in range(3):
+        plan = policy.plan(depth, intr, seed)
+        assert plan.found, plan.reason
+        k = instance[int(round(plan.row)), int(round(plan.col))]
+        assert k >= 0, "the grasp centre is not on an object"
+        out = labeller.outcomes((X_WC @ plan.X_CG)[None], 0.5, np.random.default_rng(seed))
+        on_target += int(out.target[0] == k)
+    assert on_target >= 2
