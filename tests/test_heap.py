@@ -202,3 +202,24 @@ def test_the_policy_plans_on_a_heap_image(convex_meshes, trained_model):
         out = labeller.outcomes((X_WC @ plan.X_CG)[None], 0.5, np.random.default_rng(seed))
         on_target += int(out.target[0] == k)
     assert on_target >= 2
+
+
+def test_trials_in_a_heap_judge_the_target_and_its_neighbours():
+    need("mujoco", "physics")
+    from dexgen.common.transforms import make_pose
+    from dexgen.physics.heap import HeapTrialScene, heap_body
+
+    boxes = [trimesh.creation.box(extents=[0.04, 0.06, 0.08]) for _ in range(2)]
+    bodies = [heap_body(b, PhysicsConfig()) for b in boxes]
+    apart = np.array([make_pose(np.eye(3), [-0.03, 0.0, 0.04]),
+                      make_pose(np.eye(3), [0.25, 0.0, 0.04])])
+    beside = apart.copy()
+    beside[1, 0, 3] = 0.03
+    held = HeapTrialScene(bodies, apart).trial_on(0, _top_grasp(-0.03, 0.06), 0.5)
+    assert held.held and held.strict and held.rise >= 0.1
+    scene = HeapTrialScene(bodies, beside)
+    between = scene.trial_on(0, _top_grasp(0.0, 0.06), 0.5)
+    assert between.approach_contact and not between.strict
+    # The same grasp on box 0 with box 1 beside it: a neighbour 2 cm away leaves it clear.
+    again = scene.trial_on(0, _top_grasp(-0.03, 0.06), 0.5)
+    assert again.strict, again

@@ -14,7 +14,15 @@ import numpy as np
 import trimesh
 
 from dexgen.common.transforms import pose_to_quaternion
-from dexgen.physics.model import PhysicsConfig, convex_parts, mass_properties, matrix_wxyz
+from dexgen.hardware.gripper import GripperConfig
+from dexgen.physics.model import (
+    PhysicsConfig,
+    convex_parts,
+    hand_xml,
+    mass_properties,
+    matrix_wxyz,
+)
+from dexgen.physics.trials import PhysicsScene
 
 #: Wall thickness (m).
 WALL = 0.01
@@ -131,3 +139,83 @@ class HeapSimulation:
         if steps > 0:
             self.mj.mj_step(self.model, self.data, nstep=steps)
         return self.poses()
+
+
+def heap_trial_xml(bodies: list[HeapBody], gripper: GripperConfig, cfg: PhysicsConfig,
+                   walls: tuple[float, float] | None = None) -> str:
+    """The MJCF of a heap (as :func:`heap_xml`) with the gripper of the grasp trials."""
+    scene = heap_xml(bodies, cfg, walls)
+    hand, control = hand_xml(gripper, cfg)
+    return scene.replace("</worldbody>\n</mujoco>", f"{hand}\n</worldbody>\n{control}\n</mujoco>")
+
+
+class HeapTrialScene(PhysicsScene):
+    """Grasp trials on one object of a settled heap (the others, the table and any walls around
+    it), with the protocol of :class:`dexgen.physics.trials.PhysicsScene`: approach, close,
+    lift, shake. Every trial starts from the heap's settled poses ``X_WO`` (N, 4, 4); a touch of
+    any object on the way in counts as an approach contact, a touch of a wall as the table's.
+    """
+
+    def __init__(self, bodies: list[HeapBody], X_WO: np.ndarray,
+                 gripper: GripperConfig | None = None, cfg: PhysicsConfig | None = None,
+                 walls: tuple[float, float] | None = None) -> None:
+        from dexgen.physics.trials import HAND, OBJECT, TABLE, require_physics
+
+        self.mj = require_physics()
+        self.cfg = (cfg or PhysicsConfig()).resolved()
+        self.gripper = gripper or GripperConfig()
+        self.X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
+        if len(self.X_WO) != len(bodies):
+            raise ValueError(f"a heap trial needs one pose per object, got {len(bodies)} "
+                             f"objects and {len(self.X_WO)} poses")
+        self.model = self.mj.MjModel.from_xml_string(
+            heap_trial_xml(bodies, self.gripper, self.cfg, walls))
+        self.data = self.mj.MjData(self.model)
+        m = self.model
+        self._palm_body = m.body("palm").id
+        self._geoms_of = [np.array([m.geom(f"o{k}p{i}").id for i in range(len(b.parts))])
+                          for k, b in enumerate(bodies)]
+        self._qpos_of = np.array([m.jnt_qposadr[m.joint(f"obj{k}").id]
+                                  for k in range(len(bodies))])
+        walls_ids = [m.geom(f"wall{i}").id for i in range(4)] if walls else []
+        self._table = m.geom("table").id
+        self._pads = (m.geom("pad_l").id, m.geom("pad_r").id)
+        self._hand_geoms = np.array([m.geom(n).id for n in ("palm", "pad_l", "pad_r")])
+        objects = np.concatenate(self._geoms_of)
+        self._contact_geoms = np.concatenate([objects, [self._table], walls_ids,
+                                              self._hand_geoms]).astype(np.int64)
+        self._group = np.zeros(m.ngeom, dtype=np.int64)
+        self._group[objects] = OBJECT
+        self._group[[self._table, *walls_ids]] = TABLE
+        self._group[self._hand_geoms] = HAND
+        self._hand_qpos = np.array([m.jnt_qposadr[m.joint(f"hand_{a}").id] for a in "xyz"])
+        self._finger_qpos = np.array([m.jnt_qposadr[m.joint(n).id]
+                                      for n in ("finger_l", "finger_r")])
+        self._settled = {}
+        self.target(0)
+
+    def target(self, k: int) -> None:
+        """Make object ``k`` the one the next trials grasp and judge."""
+        self._obj_geoms = self._geoms_of[k]
+        self._obj_qpos = int(self._qpos_of[k])
+        self._target = k
+
+    def settle(self, X_WO: np.ndarray, mu: float) -> tuple[np.ndarray, float]:
+        """The heap is settled already: the target's pose as given, no rotation."""
+        return np.asarray(X_WO, dtype=np.float64), 0.0
+
+    def _reset(self, mu: float, X_WO: np.ndarray) -> None:
+        """A fresh simulation with friction ``mu``, every object at its heap pose (the target
+        at X_WO)."""
+        self.mj.mj_resetData(self.model, self.data)
+        self._set_friction(mu)
+        for k, a in enumerate(self._qpos_of):
+            X = X_WO if k == self._target else self.X_WO[k]
+            self.data.qpos[a:a + 7] = pose_to_quaternion(X)
+
+    def trial_on(self, k: int, X_WG: np.ndarray, mu: float, frames: list | None = None):
+        """Execute the grasp X_WG (4, 4; world frame) on object ``k`` of the heap; a
+        :class:`dexgen.physics.trials.TrialResult` judged on that object."""
+        self.target(k)
+        X_OG = np.linalg.inv(self.X_WO[k]) @ np.asarray(X_WG, dtype=np.float64)
+        return self.trial(self.X_WO[k], X_OG, mu, frames)

@@ -134,17 +134,11 @@ def _floats(values) -> str:
     return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
 
 
-def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
-              gripper: GripperConfig, cfg: PhysicsConfig) -> str:
-    """The MJCF of one object (convex pieces (V_i, 3), mass kg, inertia (3, 3) about its centre
-    of mass at the object frame's origin), the table and the gripper at full opening."""
+def hand_xml(gripper: GripperConfig, cfg: PhysicsConfig) -> tuple[str, str]:
+    """The MJCF of the gripper at full opening: (its ``hand`` body for the worldbody, its
+    equality and actuator blocks)."""
     w = gripper.max_width
     jaw_l, jaw_r, palm = box_layout(gripper)
-    meshes = "\n".join(f'<mesh name="part{i}" vertex="{_floats(p)}"/>' for i, p in enumerate(parts))
-    geoms = "\n".join(f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="contact"/>'
-                      for i in range(len(parts)))
-    full = _floats([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
-                    inertia[1, 2]])
     kp, kv = cfg.hand_stiffness, cfg.hand_damping
     hand_joints = "\n".join(
         f'<joint name="hand_{a}" type="slide" axis="{ax}" damping="{kv}" range="-5 5"/>'
@@ -159,12 +153,46 @@ def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
     <inertial pos="0 0 0" mass="{cfg.finger_mass}" diaginertia="1e-5 1e-5 1e-5"/>
     <geom name="pad_{side}" type="box" size="{_floats(jaw.extents / 2)}" class="contact" mass="0"/>
   </body>''' for side, jaw, axis in (("l", jaw_l, 1), ("r", jaw_r, -1)))
-    return f"""<mujoco model="grasp_trial">
+    body = f"""<body name="hand" pos="0 0 0" gravcomp="1">
+{hand_joints}
+<body name="palm" gravcomp="1">
+  <inertial pos="0 0 0" mass="{cfg.hand_mass}" diaginertia="1e-3 1e-3 1e-3"/>
+  <geom name="palm" type="box" size="{_floats(palm.extents / 2)}" pos="{_floats(palm.centre)}"
+        class="contact" mass="0"/>
+{fingers}
+</body>
+</body>"""
+    equality = '<joint joint1="finger_l" joint2="finger_r" polycoef="0 1 0 0 0"/>'
+    control = f"""<equality>{equality}</equality>
+<actuator>
+{hand_act}
+<position name="close_l" joint="finger_l" kp="{finger_kp:.9g}" forcerange="{force}"/>
+<position name="close_r" joint="finger_r" kp="{finger_kp:.9g}" forcerange="{force}"/>
+</actuator>"""
+    return body, control
+
+
+def model_header(name: str, cfg: PhysicsConfig) -> str:
+    """The compiler, option and default blocks of the trials' MJCF models."""
+    return f"""<mujoco model="{name}">
 <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 <option timestep="{cfg.timestep}" cone="elliptic" impratio="{cfg.impratio}" gravity="0 0 -9.81"/>
 <default>
   <default class="contact"><geom condim="4" friction="0.5 0.003 0" solref="0.005 1"/></default>
-</default>
+</default>"""
+
+
+def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
+              gripper: GripperConfig, cfg: PhysicsConfig) -> str:
+    """The MJCF of one object (convex pieces (V_i, 3), mass kg, inertia (3, 3) about its centre
+    of mass at the object frame's origin), the table and the gripper at full opening."""
+    meshes = "\n".join(f'<mesh name="part{i}" vertex="{_floats(p)}"/>' for i, p in enumerate(parts))
+    geoms = "\n".join(f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="contact"/>'
+                      for i in range(len(parts)))
+    full = _floats([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+                    inertia[1, 2]])
+    hand, control = hand_xml(gripper, cfg)
+    return f"""{model_header("grasp_trial", cfg)}
 <asset>
 {meshes}
 </asset>
@@ -175,22 +203,9 @@ def scene_xml(parts: list[np.ndarray], mass: float, inertia: np.ndarray,
   <inertial pos="0 0 0" mass="{mass:.9g}" fullinertia="{full}"/>
 {geoms}
 </body>
-<body name="hand" pos="0 0 0" gravcomp="1">
-{hand_joints}
-<body name="palm" gravcomp="1">
-  <inertial pos="0 0 0" mass="{cfg.hand_mass}" diaginertia="1e-3 1e-3 1e-3"/>
-  <geom name="palm" type="box" size="{_floats(palm.extents / 2)}" pos="{_floats(palm.centre)}"
-        class="contact" mass="0"/>
-{fingers}
-</body>
-</body>
+{hand}
 </worldbody>
-<equality><joint joint1="finger_l" joint2="finger_r" polycoef="0 1 0 0 0"/></equality>
-<actuator>
-{hand_act}
-<position name="close_l" joint="finger_l" kp="{finger_kp:.9g}" forcerange="{force}"/>
-<position name="close_r" joint="finger_r" kp="{finger_kp:.9g}" forcerange="{force}"/>
-</actuator>
+{control}
 </mujoco>"""
 
 
