@@ -223,3 +223,43 @@ def test_trials_in_a_heap_judge_the_target_and_its_neighbours():
     # The same grasp on box 0 with box 1 beside it: a neighbour 2 cm away leaves it clear.
     again = scene.trial_on(0, _top_grasp(-0.03, 0.06), 0.5)
     assert again.strict, again
+
+
+def test_clutter_accounting_with_a_scripted_policy():
+    """GSR and DR counted by hand: the script's grasps, their outcomes and how each round ends."""
+    need("mujoco", "physics")
+    from dexgen.common.transforms import make_pose
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.heap import HeapRenderer
+    from gqcnn.clutter import clutter_round, rates
+
+    boxes = [trimesh.creation.box(extents=[0.04, 0.06, 0.08]) for _ in range(2)]
+    X_WO = np.array([make_pose(np.eye(3), [-0.03, 0.0, 0.04]),
+                     make_pose(np.eye(3), [0.08, 0.0, 0.04])])
+    X_WC = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.7])
+
+    def render(meshes, X):
+        return HeapRenderer(meshes, X).render(X_WC, Intrinsics())
+
+    def scripted(*grasps):
+        def policy(depth, instance, seed):
+            assert depth.shape == instance.shape == (480, 640)
+            step = seed % 1000
+            return grasps[step] if step < len(grasps) else None
+        return policy
+
+    on_a, on_b, empty = _top_grasp(-0.03, 0.06), _top_grasp(0.08, 0.06), _top_grasp(0.025, 0.06)
+    # Empty air (the jaws close on nothing), then box A held, then no grasp.
+    r1 = clutter_round(boxes, X_WO, render, scripted(empty, on_a))
+    assert (r1.attempts, r1.successes, r1.ended) == (2, 1, "no grasp")
+    assert r1.steps == [{"object": -1, "held": False}, {"object": 0, "held": True}]
+    # Two failures in a row end the round.
+    r2 = clutter_round(boxes, X_WO, render, scripted(empty, empty, on_a))
+    assert (r2.attempts, r2.successes, r2.ended) == (2, 0, "2 failures in a row")
+    # Both boxes: A, then B (index 0 of what is left).
+    r3 = clutter_round(boxes, X_WO, render, scripted(on_a, on_b))
+    assert (r3.attempts, r3.successes, r3.ended) == (2, 2, "cleared")
+    assert [s["object"] for s in r3.steps] == [0, 0]
+    total = rates([r1, r2, r3])
+    assert (total["attempts"], total["successes"], total["placed"]) == (6, 3, 6)
+    assert total["gsr"] == pytest.approx(0.5) and total["dr"] == pytest.approx(0.5)
