@@ -13,8 +13,10 @@ placed. Simplification: a failed grasp leaves the heap as it was (its trial runs
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -86,3 +88,94 @@ def rates(rounds: list[RoundResult]) -> dict:
     return {"rounds": len(rounds), "attempts": attempts, "successes": successes,
             "placed": placed, "gsr": successes / attempts if attempts else float("nan"),
             "dr": successes / placed if placed else float("nan")}
+
+
+def image_policies(model_dir, names=("gqcnn", "random")) -> tuple[dict, object, np.ndarray]:
+    """The policies ``names`` of the model ``model_dir`` as clutter policies on its setup's
+    camera looking straight down from the middle of its distance range: (name -> policy, the
+    camera's intrinsics, X_WC (4, 4)). Each policy puts the setup's image noise on the clean
+    depth (seeded per step), fills it as the evaluation does, and returns X_WG or None:
+    ``gqcnn`` the CEM plan, ``random`` a random candidate of the image sampler."""
+    from dexgen.common.transforms import make_pose
+    from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+    from dexgen.image_sampler.sampling import sample_antipodal_filled
+    from gqcnn.evaluate import EvalConfig
+    from gqcnn.held_out import model_labels, with_setup
+    from gqcnn.model import GraspQualityModel
+    from gqcnn.policy import CEMPolicy
+
+    cfg, setup = with_setup(EvalConfig(), model_dir)
+    labels = cfg.labels or model_labels(model_dir)
+    intr = cfg.state.intrinsics
+    height = 0.5 * (cfg.state.camera_radius[0] + cfg.state.camera_radius[1])
+    X_WC = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, height])
+    policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
+        cfg.policy.sampler, gripper=labels.gripper))
+    cem = CEMPolicy(GraspQualityModel.load(model_dir), policy_cfg)
+    sampler, projection = cem.cfg.sampler, cem.cfg.projection
+
+    def prepared(depth, instance, seed):
+        rng = np.random.default_rng([seed, 1])
+        image = cfg.noise.apply(depth, intr, rng)
+        d, m = check_depth_image(image, intr, instance >= 0)
+        return inpaint_depth(d, sampler.inpaint_scale), m, d > 0
+
+    def gqcnn_policy(depth, instance, seed):
+        filled, m, observed = prepared(depth, instance, seed)
+        plan = cem.plan_filled(filled, intr, np.random.default_rng([seed, 2]), m, observed)
+        return X_WC @ plan.X_CG if plan.found else None
+
+    def random_policy(depth, instance, seed):
+        filled, m, observed = prepared(depth, instance, seed)
+        rng = np.random.default_rng([seed, 3])
+        cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection,
+                                        observed=observed)
+        if not len(cands):
+            return None
+        return X_WC @ cands.poses(intr)[int(rng.integers(len(cands)))]
+
+    known = {"gqcnn": gqcnn_policy, "random": random_policy}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"unknown clutter policies {unknown}; expected some of {list(known)}")
+    return {n: known[n] for n in names}, intr, X_WC
+
+
+def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0,
+                names=("gqcnn", "random"), max_failures: int = 2) -> dict:
+    """``rounds`` rounds of clutter removal per policy on heaps of ``mesh_dir`` drawn by
+    ``scene`` (:class:`dexgen.scene.heap.HeapConfig`); every policy clears the same heaps.
+    Returns {"policies": {name: rates + "rounds": [per-round rows]}}."""
+    from dexgen.common.progress import progress_bar
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+    from dexgen.physics.trials import CACHE
+    from dexgen.scene.heap import HeapRenderer, sample_heap
+
+    policies, intr, X_WC = image_policies(model_dir, names)
+    entries = read_manifest(mesh_dir)
+    results: dict[str, list[RoundResult]] = {n: [] for n in policies}
+    cache = Path(mesh_dir) / CACHE
+
+    def render(meshes, X):
+        return HeapRenderer(meshes, X).render(X_WC, intr)
+
+    with progress_bar(rounds, "clutter", "round") as bar:
+        for r in range(rounds):
+            heap = sample_heap(np.random.default_rng([seed, r]), mesh_dir, entries, scene)
+            picked = [entries[i] for i in heap.object_indices]
+            meshes = [load_entry_mesh(mesh_dir, e) for e in picked]
+            bodies = [heap_body(m, scene.physics, cache, e.sha256)
+                      for m, e in zip(meshes, picked)]
+            for name, policy in policies.items():
+                results[name].append(clutter_round(
+                    meshes, heap.X_WO, render, policy, scene.friction, max_failures,
+                    scene.settle_time, scene.physics, seed=r, bodies=bodies))
+            bar.update(1)
+            bar.set_postfix(**{n: f"{rates(v)['gsr']:.0%}" for n, v in results.items()})
+    out = {}
+    for name, rs in results.items():
+        out[name] = rates(rs) | {"rounds_table": [
+            {"round": i, "placed": x.placed, "attempts": x.attempts, "successes": x.successes,
+             "ended": x.ended} for i, x in enumerate(rs)]}
+    return {"scene": scene.kind, "objects": scene.objects, "rounds": rounds, "seed": seed,
+            "policies": out}

@@ -263,3 +263,22 @@ def test_clutter_accounting_with_a_scripted_policy():
     total = rates([r1, r2, r3])
     assert (total["attempts"], total["successes"], total["placed"]) == (6, 3, 6)
     assert total["gsr"] == pytest.approx(0.5) and total["dr"] == pytest.approx(0.5)
+
+
+def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
+    """Two rounds on packed heaps of 3 objects per policy: the same heaps for every policy,
+    the pooled rates the rounds' own sums, and the same figures again for the same seed."""
+    from dexgen.scene.heap import HeapConfig
+    from gqcnn.clutter import run_clutter
+
+    root, _ = convex_meshes
+    scene = HeapConfig(kind="packed", objects=3)
+    report = run_clutter(trained_model, root, scene, rounds=2, seed=0)
+    for name, p in report["policies"].items():
+        table = p["rounds_table"]
+        assert [t["placed"] for t in table] == [t["placed"] for t in
+                                                 report["policies"]["gqcnn"]["rounds_table"]]
+        assert p["attempts"] == sum(t["attempts"] for t in table) >= p["successes"]
+        assert p["dr"] == pytest.approx(p["successes"] / p["placed"])
+        assert all(t["ended"] for t in table), name
+    assert run_clutter(trained_model, root, scene, rounds=2, seed=0) == report
