@@ -5,6 +5,7 @@
     gqcnn plan MODEL --depth D.npy --intrinsics F      plan a grasp on a depth image
     gqcnn baseline MODEL DATASET                       refit the logistic-regression baseline
     gqcnn evaluate MODEL --meshes DIR                  the policy and baselines on held-out meshes
+    gqcnn clutter MODEL --meshes DIR                   clear heaps grasp by grasp: GSR and DR
     gqcnn serve MODEL [--port 8000]                    the policy as a web service (FastAPI)
 
 The command modules import only argparse-level code at the top and torch, numpy, cv2 and the
@@ -24,7 +25,7 @@ from . import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     parser, sub = command_parser("gqcnn", __doc__, __version__)
-    from . import analyze_cmd, evaluate_cmd, plan_cmd, serve_cmd, train_cmd
+    from . import analyze_cmd, clutter_cmd, evaluate_cmd, plan_cmd, serve_cmd, train_cmd
 
     plan = sub.add_parser("plan", help="plan a parallel-jaw grasp on a depth image")
     plan_cmd.add_arguments(plan)
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.register(sub)
     analyze_cmd.register(sub)
     evaluate_cmd.register(sub)
+    clutter_cmd.register(sub)
     serve_cmd.register(sub)
     return parser
 

@@ -50,6 +50,7 @@ COVERED = {
     ("gqcnn", "baseline"): "test_commands_gqcnn.py",
     ("gqcnn", "analyze"): "test_commands_gqcnn.py",
     ("gqcnn", "evaluate"): "test_commands_gqcnn.py",
+    ("gqcnn", "clutter"): "test_heap.py",
     ("gqcnn", "serve"): "test_snapshot.py",
 }
 

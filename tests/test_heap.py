@@ -282,3 +282,22 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
         assert p["dr"] == pytest.approx(p["successes"] / p["placed"])
         assert all(t["ended"] for t in table), name
     assert run_clutter(trained_model, root, scene, rounds=2, seed=0) == report
+
+
+def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path, capsys):
+    import json
+
+    from gqcnn.cli import main as gqcnn
+
+    root, _ = convex_meshes
+    out = tmp_path / "clutter"
+    assert gqcnn(["clutter", str(trained_model), "--meshes", str(root), "--scene", "packed",
+                  "--rounds", "1", "--objects", "2", "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["policies"]) == {"gqcnn", "random"}
+    for p in report["policies"].values():
+        lo, hi = p["gsr_ci95"]
+        assert lo <= p["gsr"] <= hi or p["attempts"] == 0
+    assert "| gqcnn |" in (out / "report.md").read_text()
+    assert "GSR" in capsys.readouterr().err
+    assert gqcnn(["clutter", str(trained_model), "--meshes", str(tmp_path / "none")]) == 2
