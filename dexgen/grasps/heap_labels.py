@@ -11,6 +11,7 @@ table, as :func:`dexgen.grasps.collision.approach_clear` does for one object.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,17 +41,26 @@ class HeapGraspOutcomes:
 
 class HeapObjects:
     """The objects of a settled heap (meshes in their frames, poses X_WO (N, 4, 4)) for
-    labelling: each a :class:`GraspObject`, the heap as one world-frame ray caster and one
-    gripper collider (built once)."""
+    labelling: the heap as one world-frame ray caster, and, when outcomes are asked for, each
+    object as a :class:`GraspObject` and one gripper collider (each built once)."""
 
     def __init__(self, meshes: list[trimesh.Trimesh], X_WO: np.ndarray,
                  cfg: LabelConfig | None = None) -> None:
         self.cfg = cfg or LabelConfig()
         self.X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
-        self.objects = [GraspObject(m) for m in meshes]
-        world, self.owner = heap_mesh(meshes, self.X_WO)
-        self.caster = MeshRayCaster(world)
-        self.collider = GripperCollider(self.cfg.gripper, world, np.eye(4))
+        self.meshes = list(meshes)
+        self.world, self.owner = heap_mesh(self.meshes, self.X_WO)
+        self.caster = MeshRayCaster(self.world)
+
+    @functools.cached_property
+    def objects(self) -> list[GraspObject]:
+        """Each object in its own frame (built on the first labelling: targets need none)."""
+        return [GraspObject(m) for m in self.meshes]
+
+    @functools.cached_property
+    def collider(self) -> GripperCollider:
+        """The gripper against every object of the heap and the table (one world BVH)."""
+        return GripperCollider(self.cfg.gripper, self.world, np.eye(4))
 
     def targets(self, X_WG: np.ndarray) -> np.ndarray:
         """The heap index (n,) of the object each grasp's jaws close on, -1 for none."""

@@ -17,10 +17,12 @@ from dexgen.common.transforms import pose_to_quaternion
 from dexgen.hardware.gripper import GripperConfig
 from dexgen.physics.model import (
     PhysicsConfig,
+    _floats,
     convex_parts,
     hand_xml,
     mass_properties,
     matrix_wxyz,
+    model_header,
 )
 from dexgen.physics.trials import PhysicsScene
 
@@ -43,10 +45,6 @@ def heap_body(mesh: trimesh.Trimesh, cfg: PhysicsConfig, cache_dir=None,
     """The body of ``mesh`` (object frame, centre of mass at the origin) at ``cfg.density``."""
     mass, inertia = mass_properties(mesh, cfg.density)
     return HeapBody(tuple(convex_parts(mesh, cfg, cache_dir, key)), mass, inertia)
-
-
-def _floats(values) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
 
 
 def heap_xml(bodies: list[HeapBody], cfg: PhysicsConfig,
@@ -76,12 +74,7 @@ def heap_xml(bodies: list[HeapBody], cfg: PhysicsConfig,
         wall_xml = "\n".join(
             f'<geom name="wall{i}" type="box" pos="{x:.9g} {y:.9g} {height / 2:.9g}" '
             f'size="{_floats(size)}" class="contact"/>' for i, ((x, y), size) in enumerate(boxes))
-    return f"""<mujoco model="heap">
-<compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-<option timestep="{cfg.timestep}" cone="elliptic" impratio="{cfg.impratio}" gravity="0 0 -9.81"/>
-<default>
-  <default class="contact"><geom condim="4" friction="0.5 0.003 0" solref="0.005 1"/></default>
-</default>
+    return f"""{model_header("heap", cfg)}
 <asset>
 {chr(10).join(assets)}
 </asset>

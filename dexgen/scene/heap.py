@@ -78,10 +78,8 @@ class Heap:
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random rotation (3, 3) from a normalised Gaussian quaternion."""
-    w, x, y, z = (q := rng.standard_normal(4)) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    q = rng.standard_normal(4)
+    return trimesh.transformations.quaternion_matrix(q / np.linalg.norm(q))[:3, :3]
 
 
 def _drop_poses(rng: np.random.Generator, radii: np.ndarray, half: float, cfg: HeapConfig
@@ -183,7 +181,6 @@ class HeapRenderer:
 
     def __init__(self, meshes: list[trimesh.Trimesh], X_WO: np.ndarray) -> None:
         world, self.owner = heap_mesh(meshes, X_WO)
-        self.mesh_W = world
         self.renderer = DepthRenderer(world)
 
     def render(self, X_WC: np.ndarray, intrinsics: Intrinsics
