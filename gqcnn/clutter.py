@@ -2,18 +2,27 @@
 MuJoCo.
 
 A round starts from a settled heap (:func:`dexgen.scene.heap.sample_heap`). At each step the
-camera takes a depth image of what is left, the policy plans one grasp (X_WG, world frame) or
-none, the grasp is executed on the object its jaws close on (:class:`dexgen.physics.heap.
-HeapTrialScene`, the strict outcome: held, nothing touched on the way in); a grasp that holds
-removes its object and the rest settle again. A round ends when the heap is empty, when the
-policy finds no grasp, or after ``max_failures`` failures in a row. Over rounds, **GSR** is the
-successful grasps over the attempts and **DR** the objects removed by grasps over the objects
-placed. Simplification: a failed grasp leaves the heap as it was (its trial runs on a copy).
+camera takes a depth image of what is left and the policy plans one grasp (X_WG, world frame) or
+none. The grasp is executed in the heap (:class:`dexgen.physics.heap.HeapTrialScene`: approach,
+close, lift, shake) and judged on the object its jaws close on (the nearest object to the grasp
+centre when the jaws meet no single one) with the strict outcome: held, nothing touched on the
+way in. A grasp that holds removes its object; every other object stays where the trial left
+it, the heap settles again, and objects whose centre left the workspace are removed (``lost``).
+A round ends when the heap is empty, when the policy finds no grasp, or after ``max_failures``
+failures in a row. Over rounds, **GSR** is the successful grasps over the attempts and **DR** the
+objects removed by grasps over the objects placed.
+
+The policies of a model (:class:`ClutterBench`), on the setup's camera looking straight down:
+``gqcnn`` (the CEM plan), ``logistic`` (the image sampler's candidate with the best logistic
+baseline score), ``random`` (a random candidate) and ``oracle``, the physical oracle: the
+candidates of the image sampler tried in random order in a copy of the simulation (the heap as
+it is) until one holds, at most ``oracle_tries``; none holding is no grasp.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,61 +30,139 @@ from pathlib import Path
 import numpy as np
 
 from dexgen.grasps.heap_labels import HeapObjects
+from dexgen.grasps.labels import LabelConfig
 from dexgen.physics.heap import HeapSimulation, HeapTrialScene, heap_body
 from dexgen.physics.model import PhysicsConfig
+from dexgen.scene.heap import in_workspace
 
-#: A policy: (depth (H, W), instance mask (H, W), step seed) -> a grasp X_WG (4, 4) or None.
-Policy = Callable[[np.ndarray, np.ndarray, int], "np.ndarray | None"]
+POLICIES = ("gqcnn", "logistic", "random", "oracle")
+#: Candidates the physical oracle tries per step at most.
+ORACLE_TRIES = 16
+#: Steps of the GQ-CNN kept for the report's gallery (from the first rounds).
+GALLERY_STEPS = 12
+GALLERY_ROUNDS = 3
+
+
+@dataclass(frozen=True)
+class StepView:
+    """What a policy sees at one step: the depth (H, W) float32 and instance (H, W) int16
+    images of what is left, the step's seed, and ``trial(X_WG) -> bool``, the grasp's strict
+    outcome in a copy of the simulation (for oracles only)."""
+
+    depth: np.ndarray
+    instance: np.ndarray
+    seed: int
+    trial: Callable[[np.ndarray], bool]
+
+
+#: A policy: the step's view -> a grasp X_WG (4, 4) or None.
+Policy = Callable[[StepView], "np.ndarray | None"]
 
 
 @dataclass
 class RoundResult:
-    """One round: objects placed, attempts, successes, removed objects, how it ended, and per
-    step (object grasped or -1, held)."""
+    """One round: objects placed, attempts, successes, objects lost (left the workspace), how
+    it ended, and per step the object judged, whether it held and the planning seconds."""
 
     placed: int
     attempts: int = 0
     successes: int = 0
+    lost: int = 0
     ended: str = ""
     steps: list[dict] = field(default_factory=list)
+
+    def row(self) -> dict:
+        """The round without its pictures (for the report)."""
+        return {"placed": self.placed, "attempts": self.attempts, "successes": self.successes,
+                "lost": self.lost, "ended": self.ended,
+                "steps": [{k: v for k, v in s.items() if k not in ("depth", "X_WG")}
+                          for s in self.steps]}
+
+
+class HeapStep:
+    """The heap at one step: grasps executed on it in MuJoCo (each grasp once; the same grasp
+    asked again, by the oracle and then for real, is the same deterministic trial)."""
+
+    def __init__(self, meshes: list, bodies: list, X_WO: np.ndarray, labels: LabelConfig,
+                 physics: PhysicsConfig, friction: float) -> None:
+        self.meshes, self.bodies, self.X_WO = meshes, bodies, X_WO
+        self.labels, self.physics, self.friction = labels, physics, friction
+        self._done: dict[bytes, tuple[int, bool, np.ndarray]] = {}
+        self._scene: HeapTrialScene | None = None
+        self._objects = HeapObjects(meshes, X_WO, labels)
+
+    def judged(self, X_WG: np.ndarray) -> int:
+        """The object a grasp is judged on: the one its jaws close on, else the nearest to its
+        centre."""
+        k = int(self._objects.targets(X_WG[None])[0])
+        if k < 0:
+            k = int(np.argmin(np.linalg.norm(self.X_WO[:, :3, 3] - X_WG[:3, 3], axis=1)))
+        return k
+
+    def execute(self, X_WG: np.ndarray) -> tuple[int, bool, np.ndarray]:
+        """(the object judged, held strictly, every object's pose X_WO (N, 4, 4) after the
+        trial)."""
+        X_WG = np.asarray(X_WG, dtype=np.float64)
+        key = X_WG.tobytes()
+        if key not in self._done:
+            if self._scene is None:
+                self._scene = HeapTrialScene(self.bodies, self.X_WO, self.labels.gripper,
+                                             self.physics)
+            k = self.judged(X_WG)
+            held = self._scene.trial_on(k, X_WG, self.friction).strict
+            self._done[key] = (k, bool(held), self._scene.poses())
+        return self._done[key]
+
+    def held(self, X_WG: np.ndarray) -> bool:
+        return self.execute(X_WG)[1]
 
 
 def clutter_round(meshes: list, X_WO: np.ndarray, render: Callable, policy: Policy,
                   friction: float = 0.5, max_failures: int = 2, settle_time: float = 1.5,
                   physics: PhysicsConfig | None = None, seed: int = 0,
-                  bodies: list | None = None) -> RoundResult:
+                  bodies: list | None = None, workspace: float = 0.30,
+                  labels: LabelConfig | None = None, record: bool = False) -> RoundResult:
     """Clear the heap of ``meshes`` at X_WO (N, 4, 4) with ``policy``; ``render(meshes, X_WO)``
     gives the step's (depth, instance) images. ``bodies``, the meshes' MuJoCo bodies when
-    already built (:func:`dexgen.physics.heap.heap_body`), are reused."""
+    already built (:func:`dexgen.physics.heap.heap_body`), are reused; ``labels`` gives the
+    gripper; ``record`` keeps each step's depth image and grasp (for pictures)."""
     physics = physics or PhysicsConfig()
+    labels = labels or LabelConfig()
     meshes, X_WO = list(meshes), np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
     bodies = list(bodies) if bodies is not None else [heap_body(m, physics) for m in meshes]
     result = RoundResult(placed=len(meshes))
     failures = step = 0
     while meshes:
         depth, instance = render(meshes, X_WO)
-        X_WG = policy(depth, instance, seed * 1000 + step)
+        heap = HeapStep(meshes, bodies, X_WO, labels, physics, friction)
+        t0 = time.perf_counter()
+        X_WG = policy(StepView(depth, instance, seed * 1000 + step, heap.held))
+        seconds = time.perf_counter() - t0
         step += 1
         if X_WG is None:
             result.ended = "no grasp"
             return result
         result.attempts += 1
-        target = int(HeapObjects(meshes, X_WO).targets(np.asarray(X_WG)[None])[0])
-        held = target >= 0 and HeapTrialScene(bodies, X_WO, cfg=physics).trial_on(
-            target, X_WG, friction).strict
-        result.steps.append({"object": target, "held": bool(held)})
-        if held:
-            result.successes += 1
-            failures = 0
-            keep = [k for k in range(len(meshes)) if k != target]
-            meshes, bodies, X_WO = [meshes[k] for k in keep], [bodies[k] for k in keep], X_WO[keep]
-            if meshes:
-                X_WO = HeapSimulation(bodies, physics).settle(X_WO, settle_time, friction)
-        else:
-            failures += 1
-            if failures >= max_failures:
-                result.ended = f"{max_failures} failures in a row"
-                return result
+        k, held, after = heap.execute(X_WG)
+        row = {"object": k, "held": held, "seconds": seconds}
+        if record:
+            row.update(depth=depth, X_WG=np.asarray(X_WG, dtype=np.float64))
+        result.steps.append(row)
+        failures = 0 if held else failures + 1
+        result.successes += int(held)
+        if failures >= max_failures:
+            result.ended = f"{max_failures} failures in a row"
+            return result
+        keep = [j for j in range(len(meshes)) if not (held and j == k)]
+        meshes, bodies = [meshes[j] for j in keep], [bodies[j] for j in keep]
+        if not meshes:
+            break
+        X_WO = HeapSimulation(bodies, physics).settle(after[keep], settle_time, friction)
+        inside = in_workspace(X_WO, workspace)
+        result.lost += int((~inside).sum())
+        meshes = [m for m, i in zip(meshes, inside) if i]
+        bodies = [b for b, i in zip(bodies, inside) if i]
+        X_WO = X_WO[inside]
     result.ended = "cleared"
     return result
 
@@ -86,96 +173,193 @@ def rates(rounds: list[RoundResult]) -> dict:
     successes = sum(r.successes for r in rounds)
     placed = sum(r.placed for r in rounds)
     return {"rounds": len(rounds), "attempts": attempts, "successes": successes,
-            "placed": placed, "gsr": successes / attempts if attempts else float("nan"),
+            "placed": placed, "lost": sum(r.lost for r in rounds),
+            "gsr": successes / attempts if attempts else float("nan"),
             "dr": successes / placed if placed else float("nan")}
 
 
-def image_policies(model_dir, names=("gqcnn", "random")) -> tuple[dict, object, np.ndarray]:
-    """The policies ``names`` of the model ``model_dir`` as clutter policies on its setup's
-    camera looking straight down from the middle of its distance range: (name -> policy, the
-    camera's intrinsics, X_WC (4, 4)). Each policy puts the setup's image noise on the clean
-    depth (seeded per step), fills it as the evaluation does, and returns X_WG or None:
-    ``gqcnn`` the CEM plan, ``random`` a random candidate of the image sampler."""
-    from dexgen.common.transforms import make_pose
-    from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
-    from dexgen.image_sampler.sampling import sample_antipodal_filled
-    from gqcnn.evaluate import EvalConfig
-    from gqcnn.held_out import model_labels, with_setup
-    from gqcnn.model import GraspQualityModel
-    from gqcnn.policy import CEMPolicy
+class ClutterBench:
+    """What every round reads, built once per process: the model's policies ``names`` on its
+    setup's camera looking straight down from the middle of its distance range (``X_WC``,
+    ``intr``), the model's gripper, the mesh folder and the heap settings. Each policy puts the
+    setup's image noise on the clean depth (seeded per step) and fills it as the evaluation
+    does."""
 
-    cfg, setup = with_setup(EvalConfig(), model_dir)
-    labels = cfg.labels or model_labels(model_dir)
-    intr = cfg.state.intrinsics
-    height = 0.5 * (cfg.state.camera_radius[0] + cfg.state.camera_radius[1])
-    X_WC = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, height])
-    policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
-        cfg.policy.sampler, gripper=labels.gripper))
-    cem = CEMPolicy(GraspQualityModel.load(model_dir), policy_cfg)
-    sampler, projection = cem.cfg.sampler, cem.cfg.projection
+    def __init__(self, model_dir, mesh_dir, scene, names=POLICIES,
+                 oracle_tries: int = ORACLE_TRIES, max_failures: int = 2) -> None:
+        from dexgen.common.transforms import make_pose
+        from dexgen.meshes.intake import read_manifest
+        from dexgen.physics.trials import require_physics
+        from gqcnn.baseline import LogisticBaseline
+        from gqcnn.evaluate import EvalConfig
+        from gqcnn.held_out import model_labels, with_setup
+        from gqcnn.model import GraspQualityModel
+        from gqcnn.policy import CEMPolicy
 
-    def prepared(depth, instance, seed):
-        rng = np.random.default_rng([seed, 1])
-        image = cfg.noise.apply(depth, intr, rng)
-        d, m = check_depth_image(image, intr, instance >= 0)
-        return inpaint_depth(d, sampler.inpaint_scale), m, d > 0
+        unknown = [n for n in names if n not in POLICIES]
+        if unknown:
+            raise ValueError(f"unknown clutter policies {unknown}; expected some of "
+                             f"{list(POLICIES)}")
+        require_physics()
+        self.mesh_dir, self.scene, self.names = Path(mesh_dir), scene, tuple(names)
+        self.entries = read_manifest(mesh_dir)
+        self.oracle_tries, self.max_failures = oracle_tries, max_failures
+        cfg, _ = with_setup(EvalConfig(), model_dir)
+        self.noise, self.labels = cfg.noise, cfg.labels or model_labels(model_dir)
+        self.intr = cfg.state.intrinsics
+        height = 0.5 * (cfg.state.camera_radius[0] + cfg.state.camera_radius[1])
+        self.X_WC = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, height])
+        policy_cfg = dataclasses.replace(cfg.policy, sampler=dataclasses.replace(
+            cfg.policy.sampler, gripper=self.labels.gripper))
+        self.cem = CEMPolicy(GraspQualityModel.load(model_dir), policy_cfg)
+        self.baseline = LogisticBaseline.load(model_dir) if "logistic" in names else None
+        self.policies: dict[str, Policy] = {n: getattr(self, f"_{n}") for n in names}
 
-    def gqcnn_policy(depth, instance, seed):
-        filled, m, observed = prepared(depth, instance, seed)
-        plan = cem.plan_filled(filled, intr, np.random.default_rng([seed, 2]), m, observed)
-        return X_WC @ plan.X_CG if plan.found else None
+    # -- the policies --
+    def _prepared(self, view: StepView):
+        from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 
-    def random_policy(depth, instance, seed):
-        filled, m, observed = prepared(depth, instance, seed)
-        rng = np.random.default_rng([seed, 3])
-        cands = sample_antipodal_filled(filled, intr, rng, m, sampler, projection,
-                                        observed=observed)
+        rng = np.random.default_rng([view.seed, 1])
+        image = self.noise.apply(view.depth, self.intr, rng)
+        d, m = check_depth_image(image, self.intr, view.instance >= 0)
+        return inpaint_depth(d, self.cem.cfg.sampler.inpaint_scale), m, d > 0
+
+    def _candidates(self, view: StepView, stream: int):
+        from dexgen.image_sampler.sampling import sample_antipodal_filled
+
+        filled, m, observed = self._prepared(view)
+        rng = np.random.default_rng([view.seed, stream])
+        cands = sample_antipodal_filled(filled, self.intr, rng, m, self.cem.cfg.sampler,
+                                        self.cem.cfg.projection, observed=observed)
+        return filled, cands, rng
+
+    def _gqcnn(self, view: StepView):
+        filled, m, observed = self._prepared(view)
+        plan = self.cem.plan_filled(filled, self.intr, np.random.default_rng([view.seed, 2]),
+                                    m, observed)
+        return self.X_WC @ plan.X_CG if plan.found else None
+
+    def _random(self, view: StepView):
+        _, cands, rng = self._candidates(view, 3)
         if not len(cands):
             return None
-        return X_WC @ cands.poses(intr)[int(rng.integers(len(cands)))]
+        return self.X_WC @ cands.poses(self.intr)[int(rng.integers(len(cands)))]
 
-    known = {"gqcnn": gqcnn_policy, "random": random_policy}
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise ValueError(f"unknown clutter policies {unknown}; expected some of {list(known)}")
-    return {n: known[n] for n in names}, intr, X_WC
+    def _logistic(self, view: StepView):
+        from dexgen.grasps.project import grasp_crops
+
+        filled, cands, _ = self._candidates(view, 4)
+        if not len(cands):
+            return None
+        crops = grasp_crops(filled, cands.image_grasps(self.intr, self.labels.gripper.max_width),
+                            self.cem.cfg.projection, self.intr.fx)
+        q = self.baseline.predict(crops[..., 0], cands.depth)
+        return self.X_WC @ cands.poses(self.intr)[int(np.argmax(q))]
+
+    def _oracle(self, view: StepView):
+        _, cands, rng = self._candidates(view, 5)
+        if not len(cands):
+            return None
+        X_WG = self.X_WC[None] @ cands.poses(self.intr)
+        for i in rng.permutation(len(cands))[:self.oracle_tries]:
+            if view.trial(X_WG[i]):
+                return X_WG[i]
+        return None
+
+    # -- rounds --
+    def render(self, meshes, X_WO):
+        from dexgen.scene.heap import HeapRenderer
+
+        return HeapRenderer(meshes, X_WO).render(self.X_WC, self.intr)
+
+    def round(self, r: int, seed: int) -> dict[str, RoundResult]:
+        """Round ``r``: its heap (from ``seed`` and ``r``) cleared by every policy."""
+        from dexgen.meshes.intake import load_entry_mesh
+        from dexgen.physics.trials import CACHE
+        from dexgen.scene.heap import sample_heap
+
+        scene = self.scene
+        heap = sample_heap(np.random.default_rng([seed, r]), self.mesh_dir, self.entries, scene)
+        picked = [self.entries[i] for i in heap.object_indices]
+        meshes = [load_entry_mesh(self.mesh_dir, e) for e in picked]
+        cache = self.mesh_dir / CACHE
+        bodies = [heap_body(m, scene.physics, cache, e.sha256) for m, e in zip(meshes, picked)]
+        return {name: clutter_round(
+            meshes, heap.X_WO, self.render, policy, scene.friction, self.max_failures,
+            scene.settle_time, scene.physics, seed=r, bodies=bodies, workspace=scene.workspace,
+            labels=self.labels, record=name == "gqcnn" and r < GALLERY_ROUNDS)
+            for name, policy in self.policies.items()}
 
 
-def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0,
-                names=("gqcnn", "random"), max_failures: int = 2) -> dict:
+_BENCH: tuple[ClutterBench, int] | None = None
+
+
+def _start_worker(args: tuple, seed: int) -> None:
+    """Pool initializer: one torch thread and this process's own bench."""
+    import torch
+
+    from gqcnn.cpu import tune_cpu
+
+    global _BENCH
+    torch.set_num_threads(1)
+    tune_cpu()
+    _BENCH = (ClutterBench(*args), seed)
+
+
+def _worker_round(r: int) -> dict[str, RoundResult]:
+    bench, seed = _BENCH
+    return bench.round(r, seed)
+
+
+def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=POLICIES,
+                max_failures: int = 2, workers: int = 1, oracle_tries: int = ORACLE_TRIES
+                ) -> tuple[dict, list]:
     """``rounds`` rounds of clutter removal per policy on heaps of ``mesh_dir`` drawn by
-    ``scene`` (:class:`dexgen.scene.heap.HeapConfig`); every policy clears the same heaps.
-    Returns {"policies": {name: rates + "rounds": [per-round rows]}}."""
+    ``scene`` (:class:`dexgen.scene.heap.HeapConfig`), in ``workers`` processes (the same
+    report whatever their number); every policy clears the same heaps. Returns the report
+    ({"policies": {name: rates + "rounds_table"}, ...}) and the gallery's steps (the GQ-CNN's
+    first steps: dicts with depth, X_WG, object, held)."""
+    import torch
+
     from dexgen.common.progress import progress_bar
-    from dexgen.meshes.intake import load_entry_mesh, read_manifest
-    from dexgen.physics.trials import CACHE
-    from dexgen.scene.heap import HeapRenderer, sample_heap
+    from dexgen.common.workers import process_pool
+    from gqcnn.cpu import tune_cpu
 
-    policies, intr, X_WC = image_policies(model_dir, names)
-    entries = read_manifest(mesh_dir)
-    results: dict[str, list[RoundResult]] = {n: [] for n in policies}
-    cache = Path(mesh_dir) / CACHE
-
-    def render(meshes, X):
-        return HeapRenderer(meshes, X).render(X_WC, intr)
-
-    with progress_bar(rounds, "clutter", "round") as bar:
-        for r in range(rounds):
-            heap = sample_heap(np.random.default_rng([seed, r]), mesh_dir, entries, scene)
-            picked = [entries[i] for i in heap.object_indices]
-            meshes = [load_entry_mesh(mesh_dir, e) for e in picked]
-            bodies = [heap_body(m, scene.physics, cache, e.sha256)
-                      for m, e in zip(meshes, picked)]
-            for name, policy in policies.items():
-                results[name].append(clutter_round(
-                    meshes, heap.X_WO, render, policy, scene.friction, max_failures,
-                    scene.settle_time, scene.physics, seed=r, bodies=bodies))
-            bar.update(1)
-            bar.set_postfix(**{n: f"{rates(v)['gsr']:.0%}" for n, v in results.items()})
+    t_start = time.perf_counter()
+    tune_cpu()
+    args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures)
+    bench = ClutterBench(*args)  # loads and checks everything up front
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
+    results: dict[str, list[RoundResult]] = {n: [] for n in bench.policies}
+    pool = process_pool(workers, _start_worker, (args, seed)) if workers > 1 else None
+    rounds_iter = pool.map(_worker_round, range(rounds)) if pool else (
+        bench.round(r, seed) for r in range(rounds))
+    gallery: list[dict] = []
+    try:
+        with progress_bar(rounds, "clutter", "round") as bar:
+            for by_policy in rounds_iter:
+                for name, res in by_policy.items():
+                    results[name].append(res)
+                    if name == "gqcnn":
+                        gallery += [s | {"round": len(results[name]) - 1, "step": i}
+                                    for i, s in enumerate(res.steps) if "depth" in s]
+                bar.update(1)
+                bar.set_postfix(**{n: f"{rates(v)['gsr']:.0%}" for n, v in results.items()})
+    finally:
+        torch.set_num_threads(threads)
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     out = {}
     for name, rs in results.items():
-        out[name] = rates(rs) | {"rounds_table": [
-            {"round": i, "placed": x.placed, "attempts": x.attempts, "successes": x.successes,
-             "ended": x.ended} for i, x in enumerate(rs)]}
-    return {"scene": scene.kind, "objects": scene.objects, "rounds": rounds, "seed": seed,
-            "policies": out}
+        seconds = [s["seconds"] for r in rs for s in r.steps]
+        out[name] = rates(rs) | {
+            "plan_seconds_median": float(np.median(seconds)) if seconds else None,
+            "rounds_table": [r.row() for r in rs]}
+    report = {"scene": dataclasses.asdict(scene), "rounds": rounds, "seed": seed,
+              "model": str(model_dir), "meshes": str(mesh_dir), "workers": workers,
+              "max_failures": max_failures, "oracle_tries": oracle_tries,
+              "camera": bench.intr.to_dict(), "X_WC": bench.X_WC.tolist(),
+              "opening": bench.labels.gripper.max_width,
+              "seconds": time.perf_counter() - t_start, "policies": out}
+    return report, gallery[:GALLERY_STEPS]

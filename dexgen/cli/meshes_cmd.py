@@ -55,10 +55,11 @@ def _cmd_meshes_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_meshes_import_pybullet(args: argparse.Namespace) -> int:
-    from dexgen.meshes.pybullet import import_pybullet
+    from dexgen.meshes.pybullet import SPLITS, import_pybullet
 
     try:
-        manifests = import_pybullet(args.out_dir, _mesh_config(args), args.workers, args.limit)
+        manifests = import_pybullet(args.out_dir, _mesh_config(args), args.workers, args.limit,
+                                    tuple(args.split or SPLITS))
     except (RuntimeError, ValueError) as exc:
         return fail("dexgen", str(exc))
     codes = [_report_meshes(m, f"{args.out_dir}/{split}") for split, m in manifests.items()]
@@ -95,6 +96,8 @@ def register(sub) -> None:
                                  "(extra [pybullet]) into OUT_DIR/train and OUT_DIR/heldout")
     pyb.add_argument("out_dir")
     pyb.add_argument("--limit", type=int_in(1), default=None, help="only the first N objects")
+    pyb.add_argument("--split", action="append", choices=("train", "heldout"), default=None,
+                     help="import only this split (repeatable; default both)")
     pyb.set_defaults(func=_cmd_meshes_import_pybullet)
     mrg = meshes.add_parser("merge", help="one mesh folder from several (ids must be unique)")
     mrg.add_argument("out_dir")

@@ -121,16 +121,24 @@ def _pybullet_job(args) -> tuple[dict | None, dict | None]:
         return None, {"source": str(src), "reason": f"unexpected {type(exc).__name__}: {exc}"}
 
 
+SPLITS = ("train", "heldout")
+
+
 def import_pybullet(out_dir: str | Path, cfg: MeshConfig | None = None, workers: int = 1,
-                    limit: int | None = None) -> dict[str, dict]:
-    """Import the set into ``out_dir/train`` and ``out_dir/heldout``; returns both manifests."""
+                    limit: int | None = None, splits: tuple[str, ...] = SPLITS
+                    ) -> dict[str, dict]:
+    """Import the set's ``splits`` into ``out_dir/train`` and ``out_dir/heldout``; returns
+    their manifests."""
+    unknown = [s for s in splits if s not in SPLITS]
+    if unknown:
+        raise ValueError(f"pybullet_data splits are {SPLITS}, got {unknown}")
     cfg = cfg or MeshConfig()
     out = Path(out_dir)
     items = sources()
     if limit is not None:
         items = items[:limit]
     manifests = {}
-    for split in ("train", "heldout"):
+    for split in splits:
         jobs = [(str(p), i, str(out / split), cfg) for i, p, s in items if s == split]
         extra = {"source_dir": str(data_path()), "split": split,
                  "split_rule": f"random object NNN held out when NNN % {HELDOUT_EVERY} == 0; "

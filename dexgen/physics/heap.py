@@ -86,6 +86,17 @@ def heap_xml(bodies: list[HeapBody], cfg: PhysicsConfig,
 </mujoco>"""
 
 
+def free_poses(data, qpos_addresses: np.ndarray) -> np.ndarray:
+    """The poses X_WO (N, 4, 4) of the free bodies whose joints start at ``qpos_addresses``
+    (N,) in MuJoCo's ``data.qpos``."""
+    out = np.tile(np.eye(4), (len(qpos_addresses), 1, 1))
+    for k, a in enumerate(qpos_addresses):
+        q = data.qpos[a:a + 7]
+        out[k, :3, :3] = matrix_wxyz(q[3:])
+        out[k, :3, 3] = q[:3]
+    return out
+
+
 class HeapSimulation:
     """MuJoCo with ``bodies`` on the table, and ``walls`` (inner half-width, height) or none."""
 
@@ -109,12 +120,7 @@ class HeapSimulation:
 
     def poses(self) -> np.ndarray:
         """The objects' poses X_WO (N, 4, 4) now."""
-        out = np.tile(np.eye(4), (len(self._qpos), 1, 1))
-        for k, a in enumerate(self._qpos):
-            q = self.data.qpos[a:a + 7]
-            out[k, :3, :3] = matrix_wxyz(q[3:])
-            out[k, :3, 3] = q[:3]
-        return out
+        return free_poses(self.data, self._qpos)
 
     def settle(self, X_WO: np.ndarray, seconds: float, friction: float = 0.5) -> np.ndarray:
         """Release the objects at X_WO (N, 4, 4) at rest and simulate ``seconds``; their poses
@@ -205,6 +211,11 @@ class HeapTrialScene(PhysicsScene):
         for k, a in enumerate(self._qpos_of):
             X = X_WO if k == self._target else self.X_WO[k]
             self.data.qpos[a:a + 7] = pose_to_quaternion(X)
+
+    def poses(self) -> np.ndarray:
+        """Every object's pose X_WO (N, 4, 4) at this moment of the simulation (after a trial:
+        where the trial left them)."""
+        return free_poses(self.data, self._qpos_of)
 
     def trial_on(self, k: int, X_WG: np.ndarray, mu: float, frames: list | None = None):
         """Execute the grasp X_WG (4, 4; world frame) on object ``k`` of the heap; a

@@ -152,9 +152,15 @@ def sample_heap(rng: np.random.Generator, mesh_dir: str | Path, entries: list[Me
         if cfg.kind == "pile":
             sim.walls(False)
             X = sim.run(cfg.settle_time)
-    half = cfg.workspace / 2
-    inside = (np.abs(X[:, :2, 3]).max(axis=1) <= half) & (X[:, 2, 3] > -0.01)
+    inside = in_workspace(X, cfg.workspace)
     return Heap(cfg.kind, chosen[inside], X[inside], chosen[~inside])
+
+
+def in_workspace(X_WO: np.ndarray, workspace: float) -> np.ndarray:
+    """Which objects at X_WO (N, 4, 4) have their centre over the square workspace of side
+    ``workspace`` (m) centred on the origin and above the table (less 1 cm): (N,) bool."""
+    X_WO = np.asarray(X_WO, dtype=np.float64).reshape(-1, 4, 4)
+    return (np.abs(X_WO[:, :2, 3]).max(axis=1) <= workspace / 2) & (X_WO[:, 2, 3] > -0.01)
 
 
 def heap_mesh(meshes: list[trimesh.Trimesh], X_WO: np.ndarray
