@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test test-latest lint bench dataset train evaluate clean
+.PHONY: install test test-latest lint bench dataset train evaluate clutter clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -85,6 +85,17 @@ evaluate:
 	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
 	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --ground-truth physics --physics-candidates 8 --robust-samples 100 --out data/evaluations/$(RUN)
 	head -19 data/evaluations/$(RUN)/report.md
+
+# Clutter removal on the built-in held-out procedural objects: pile and packed heaps of 5,
+# CLUTTER_ROUNDS rounds each, every grasp executed in MuJoCo; the GQ-CNN beside the logistic
+# baseline, a random candidate and the physical oracle (GSR and DR). About 7 min on 2 cores.
+CLUTTER_ROUNDS ?= 50
+clutter:
+	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
+	for scene in pile packed; do \
+	  $(BIN)/gqcnn clutter $(MODEL) --meshes data/meshes/heldout --scene $$scene --objects 5 --rounds $(CLUTTER_ROUNDS) --seed 0 --workers $(WORKERS) --out data/clutter/$(RUN)_$$scene || exit 1; \
+	  sed -n 7,12p data/clutter/$(RUN)_$$scene/report.md; \
+	done
 
 clean:
 	rm -rf $(VENV) $(LATEST) build *.egg-info

@@ -34,10 +34,8 @@ from dexgen.grasps.labels import LabelConfig
 from dexgen.physics.heap import HeapSimulation, HeapTrialScene, heap_body
 from dexgen.physics.model import PhysicsConfig
 from dexgen.scene.heap import in_workspace
+from gqcnn.clutter_report import ORACLE_TRIES, POLICIES
 
-POLICIES = ("gqcnn", "logistic", "random", "oracle")
-#: Candidates the physical oracle tries per step at most.
-ORACLE_TRIES = 16
 #: Steps of the GQ-CNN kept for the report's gallery (from the first rounds).
 GALLERY_STEPS = 12
 GALLERY_ROUNDS = 3
@@ -91,14 +89,6 @@ class HeapStep:
         self._scene: HeapTrialScene | None = None
         self._objects = HeapObjects(meshes, X_WO, labels)
 
-    def judged(self, X_WG: np.ndarray) -> int:
-        """The object a grasp is judged on: the one its jaws close on, else the nearest to its
-        centre."""
-        k = int(self._objects.targets(X_WG[None])[0])
-        if k < 0:
-            k = int(np.argmin(np.linalg.norm(self.X_WO[:, :3, 3] - X_WG[:3, 3], axis=1)))
-        return k
-
     def execute(self, X_WG: np.ndarray) -> tuple[int, bool, np.ndarray]:
         """(the object judged, held strictly, every object's pose X_WO (N, 4, 4) after the
         trial)."""
@@ -108,7 +98,7 @@ class HeapStep:
             if self._scene is None:
                 self._scene = HeapTrialScene(self.bodies, self.X_WO, self.labels.gripper,
                                              self.physics)
-            k = self.judged(X_WG)
+            k = int(self._objects.judged(X_WG)[0])
             held = self._scene.trial_on(k, X_WG, self.friction).strict
             self._done[key] = (k, bool(held), self._scene.poses())
         return self._done[key]

@@ -6,11 +6,10 @@ import argparse
 import sys
 
 from dexgen.cli.command import SEED, WORKERS, fail, int_in
+from gqcnn.clutter_report import ORACLE_TRIES, POLICIES
 
 
 def _policies(text: str) -> tuple[str, ...]:
-    from gqcnn.clutter import POLICIES
-
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     unknown = [n for n in names if n not in POLICIES]
     if unknown or not names:
@@ -58,12 +57,11 @@ def register(sub) -> None:
     c.add_argument("--rounds", type=int_in(1, 100_000), default=100)
     c.add_argument("--objects", type=int_in(1, 25), default=5)
     c.add_argument("--seed", type=SEED, default=0)
-    c.add_argument("--policies", type=_policies, default=("gqcnn", "logistic", "random",
-                                                           "oracle"),
+    c.add_argument("--policies", type=_policies, default=POLICIES,
                    help="comma list of gqcnn, logistic, random, oracle (default all)")
     c.add_argument("--max-failures", type=int_in(1, 100), default=2,
                    help="failures in a row that end a round")
-    c.add_argument("--oracle-tries", type=int_in(1, 10_000), default=16,
+    c.add_argument("--oracle-tries", type=int_in(1, 10_000), default=ORACLE_TRIES,
                    help="candidates the physical oracle tries per step")
     c.add_argument("--workers", type=WORKERS, default=1)
     c.add_argument("--out", default=None,

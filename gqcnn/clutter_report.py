@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgen.common.stats import wilson_interval
-
+POLICIES = ("gqcnn", "logistic", "random", "oracle")
+#: Candidates the physical oracle tries per step at most.
+ORACLE_TRIES = 64
 NAMES = {"gqcnn": "gqcnn (CEM)", "logistic": "logistic", "random": "random",
          "oracle": "physical oracle"}
 #: The heights above the table the gallery's grey scale spans (m).
@@ -19,6 +20,8 @@ ENDED = {"cleared": "clear", "no grasp": "none"}
 
 def with_intervals(report: dict) -> dict:
     """The report with ``gsr_ci95`` and ``dr_ci95`` (95 % Wilson) on every policy."""
+    from dexgen.common.stats import wilson_interval
+
     for p in report["policies"].values():
         p["gsr_ci95"] = list(wilson_interval(p["successes"], p["attempts"]))
         p["dr_ci95"] = list(wilson_interval(p["successes"], p["placed"]))

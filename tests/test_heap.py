@@ -354,3 +354,34 @@ def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path,
     assert gqcnn(["clutter", str(trained_model), "--meshes", str(root), "--policies",
                   "best"]) == 2
     assert "--policies" in capsys.readouterr().err
+
+
+def test_plan_on_a_heap_snapshot_lands_on_an_object(convex_meshes, trained_model, tmp_path,
+                                                    capsys):
+    """`dexgen snapshot --scene` writes a sensor image of a heap with its masks; `gqcnn plan`
+    on it with the segmask returns a grasp whose centre lies on one of the heap's objects."""
+    import json
+
+    import cv2
+
+    from dexgen.cli.main import main as dexgen
+    from gqcnn.cli import main as gqcnn
+
+    root, _ = convex_meshes
+    snap = tmp_path / "snap"
+    assert dexgen(["snapshot", str(root), "--scene", "packed", "--objects", "3", "--seed", "1",
+                   "--out", str(snap)]) == 0
+    record = json.loads((snap / "snapshot.json").read_text())
+    instances = cv2.imread(str(snap / "instances.png"), cv2.IMREAD_UNCHANGED)
+    mask = cv2.imread(str(snap / "mask.png"), cv2.IMREAD_UNCHANGED)
+    assert set(np.unique(instances)) == set(range(len(record["objects"]) + 1))
+    assert np.array_equal(mask > 0, instances > 0)
+    capsys.readouterr()
+    assert gqcnn(["plan", str(trained_model), "--depth", str(snap / "depth.npy"),
+                  "--intrinsics", str(snap / "camera.intr"), "--segmask", str(snap / "mask.png"),
+                  "--any-setup"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["found"], plan
+    assert instances[int(round(plan["row"])), int(round(plan["col"]))] > 0
+    assert dexgen(["snapshot", str(root), "--scene", "pile", "--object", "x", "--out",
+                   str(tmp_path / "bad")]) == 2

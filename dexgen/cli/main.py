@@ -217,6 +217,15 @@ def _cmd_show(args: argparse.Namespace) -> int:
     stored = read_view_image(args.dir, k)
     if stored is not None:
         stored = stored[0]
+    elif views.object_indices is not None:  # a heap
+        from dexgen.scene.heap import HeapRenderer
+
+        entries = read_meshes(manifest["meshes_dir"])
+        keep = views.object_indices[k] >= 0
+        meshes = [load_entry_mesh(manifest["meshes_dir"], entries[int(i)])
+                  for i in views.object_indices[k][keep]]
+        stored = HeapRenderer(meshes, views.X_WO[k][keep]).render(views.X_WC[k],
+                                                                  cfg.state.intrinsics)[0]
     else:
         entries = read_meshes(manifest["meshes_dir"])
         mesh = load_entry_mesh(manifest["meshes_dir"], entries[int(views.obj_labels[k])])

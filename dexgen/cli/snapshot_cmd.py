@@ -1,5 +1,6 @@
 """``dexgen snapshot MESH_DIR --out DIR [--seed S] [--setup NAME_OR_FILE]
-[--noise sensor|dexnet|none] [--object ID]``: one image to plan on.
+[--noise sensor|dexnet|none] [--object ID | --scene pile|packed|bin [--objects N]]``: one image
+to plan on.
 
 Samples one state of an object of the mesh folder (:func:`dexgen.scene.state.sample_state` with
 the setup's camera, default ``dexnet2``), renders it with Embree and sees it through the image
@@ -11,6 +12,11 @@ noise (default ``sensor``, the structured-light model with the setup's constants
 * ``camera.intr`` — the camera's intrinsics in gqcnn's / perception's ``.intr`` JSON
 * ``snapshot.json`` — the mesh id, seed, setup, noise and the sampled state
 * ``depth.png`` — a picture of the depth image (near = bright, holes purple, the mask outlined)
+
+With ``--scene``, a heap of ``--objects`` objects settled in MuJoCo
+(:func:`dexgen.scene.heap.sample_heap`) takes the object's place, the camera drawn from the
+state sampler's distribution about the workspace centre; ``mask.png`` holds every object and
+``instances.png`` which one (8-bit: 0 none, k + 1 object k of ``snapshot.json``'s ``objects``).
 
 These are what ``gqcnn plan MODEL --depth DIR/depth.npy --intrinsics DIR/camera.intr
 --segmask DIR/mask.png`` and ``gqcnn serve``'s ``POST /plan`` (form fields ``depth``,
@@ -25,7 +31,7 @@ import argparse
 import json
 import sys
 
-from dexgen.cli.command import SEED, fail
+from dexgen.cli.command import SEED, fail, int_in
 
 #: The files a snapshot writes, in DIR.
 FILES = ("depth.npy", "mask.png", "camera.intr", "snapshot.json", "depth.png")
@@ -101,8 +107,53 @@ def take_snapshot(mesh_dir: str, seed: int = 0, setup_name: str = "dexnet2",
     return depth, mask, intr, record
 
 
+def take_heap_snapshot(mesh_dir: str, kind: str, objects: int, seed: int = 0,
+                       setup_name: str = "dexnet2", noise: str = "sensor"):
+    """The image of a heap snapshot: ``objects`` objects of the mesh folder settled as ``kind``
+    (:func:`dexgen.scene.heap.sample_heap`), seen by the setup's camera from the state
+    sampler's distribution about the workspace centre, through the image noise: (depth (H, W)
+    float32 m, the instance mask (H, W) int16 (-1 none), intrinsics, its record)."""
+    import numpy as np
+
+    from dexgen.dataset.setups import load_setup, setup_noise, setup_path, setup_state
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+    from dexgen.physics.trials import require_physics
+    from dexgen.scene.heap import HeapConfig, HeapRenderer, sample_heap
+    from dexgen.scene.noise import ImageNoiseConfig
+    from dexgen.scene.state import StateConfig, camera_pose
+
+    require_physics()
+    setup = load_setup(setup_name)
+    entries = read_manifest(mesh_dir)
+    cfg = HeapConfig(kind=kind, objects=objects)
+    state_cfg = setup_state(StateConfig(), setup)
+    noise_cfg = setup_noise(ImageNoiseConfig(kind=noise), setup)
+    r_heap, r_cam, r_noise = (np.random.default_rng(s)
+                              for s in np.random.SeedSequence(seed).spawn(3))
+    heap = sample_heap(r_heap, mesh_dir, entries, cfg)
+    if not len(heap):
+        raise ValueError(f"{mesh_dir}: no object of the {kind} stayed in the workspace")
+    meshes = [load_entry_mesh(mesh_dir, entries[i]) for i in heap.object_indices]
+    camera = [float(r_cam.uniform(*getattr(state_cfg, f"camera_{a}")))
+              for a in ("radius", "azimuth", "polar")]
+    X_WC = camera_pose(*camera)
+    intr = state_cfg.intrinsics
+    clean, instance = HeapRenderer(meshes, heap.X_WO).render(X_WC, intr)
+    depth = np.asarray(noise_cfg.apply(clean, intr, r_noise), dtype=np.float32)
+    record = {"mesh_dir": str(mesh_dir), "scene": kind, "seed": seed, "setup": setup.name,
+              "setup_file": str(setup_path(setup_name)), "noise": noise,
+              "objects": [entries[i].id for i in heap.object_indices],
+              "left_the_workspace": [entries[i].id for i in heap.removed],
+              "camera": dict(zip(("radius", "azimuth", "polar"), camera)),
+              "X_WO": np.asarray(heap.X_WO).tolist(), "X_WC": np.asarray(X_WC).tolist(),
+              "intrinsics": intr.to_dict(), "object_pixels": int((instance >= 0).sum()),
+              "files": list(FILES) + ["instances.png"]}
+    return depth, instance, intr, record
+
+
 def write_snapshot(out_dir, depth, mask, intrinsics, record) -> None:
-    """The files of :data:`FILES` in ``out_dir``, each written atomically."""
+    """The files of :data:`FILES` in ``out_dir``, each written atomically; with an instance
+    mask (int16, -1 none) for ``mask``, also ``instances.png`` (0 none, k + 1 object k)."""
     import cv2
     import numpy as np
 
@@ -112,8 +163,13 @@ def write_snapshot(out_dir, depth, mask, intrinsics, record) -> None:
     with atomic_path(out / "depth.npy") as tmp:
         with open(tmp, "wb") as fh:
             np.save(fh, depth, allow_pickle=False)
-    for name, image in (("mask.png", np.where(mask, 255, 0).astype(np.uint8)),
-                        ("depth.png", depth_picture(depth, mask))):
+    images = []
+    if mask.dtype != bool:  # an instance mask
+        images.append(("instances.png", (mask.astype(np.int32) + 1).astype(np.uint8)))
+        mask = mask >= 0
+    images += [("mask.png", np.where(mask, 255, 0).astype(np.uint8)),
+               ("depth.png", depth_picture(depth, mask))]
+    for name, image in images:
         ok, png = cv2.imencode(".png", image)
         if not ok:
             raise ValueError(f"{out / name}: cannot encode the image")
@@ -129,11 +185,23 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         output_dir(args.out, "snapshot folder", create=False)  # before the work
-        depth, mask, intr, record = take_snapshot(args.mesh_dir, args.seed, args.setup,
-                                                  args.noise, args.object)
+        if args.scene is not None:
+            if args.object is not None:
+                raise ValueError("--object picks one object; a --scene heap draws its own")
+            depth, mask, intr, record = take_heap_snapshot(args.mesh_dir, args.scene,
+                                                           args.objects, args.seed, args.setup,
+                                                           args.noise)
+        else:
+            depth, mask, intr, record = take_snapshot(args.mesh_dir, args.seed, args.setup,
+                                                      args.noise, args.object)
         write_snapshot(args.out, depth, mask, intr, record)
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, FileNotFoundError, ValueError, ImportError) as exc:
         return fail("dexgen", str(exc))
+    if args.scene is not None:
+        sys.stderr.write(f"wrote {args.out}: a {args.scene} of {len(record['objects'])} "
+                         f"objects, {intr.width} x {intr.height}, {record['object_pixels']} "
+                         f"object pixels, {args.noise} noise (setup {record['setup']})\n")
+        return 0
     sys.stderr.write(f"wrote {args.out}: {record['object']} pose {record['stable_pose']}, "
                      f"{intr.width} x {intr.height}, {record['object_pixels']} object pixels, "
                      f"{args.noise} noise (setup {record['setup']})\n")
@@ -155,4 +223,9 @@ def register(sub) -> None:
                         "evaluate's images), Dex-Net's training noise, or none")
     s.add_argument("--object", default=None, metavar="ID",
                    help="this object of the folder (its manifest id) instead of a random one")
+    s.add_argument("--scene", choices=("pile", "packed", "bin"), default=None,
+                   help="a heap of --objects objects settled in MuJoCo instead of one object "
+                        "(extra [physics]); adds instances.png (0 none, k + 1 object k)")
+    s.add_argument("--objects", type=int_in(1, 25), default=5,
+                   help="objects in a --scene heap (default 5)")
     s.set_defaults(func=run)

@@ -61,6 +61,8 @@ def check_sources(src_dirs: list[Path]) -> list[dict]:
     manifests, ids = [], {}
     for src in src_dirs:
         m = read_manifest(src)
+        if "scenes" in m:
+            raise ValueError(f"{src}: a clutter dataset (heaps) cannot be concatenated")
         damaged = verify_dataset(src)
         if damaged:
             raise ValueError(f"{src}: damaged ({damaged[0]}); run `dexgen inspect {src}`")

@@ -29,7 +29,13 @@ from dexgen.common.config import to_dict
 from dexgen.common.files import atomic_path, output_dir, sha256_file, write_json
 from dexgen.common.progress import progress_bar
 from dexgen.common.workers import process_pool
-from dexgen.dataset.on_policy import PHYSICS_COUNTS, physics_counts
+from dexgen.dataset.on_policy import (
+    NOT_EXECUTED,
+    PHYSICS_COUNTS,
+    PHYSICS_SUCCESS,
+    physics_counts,
+)
+from dexgen.dataset.scenes import generate_scene_unit, scene_splits
 from dexgen.dataset.shards import (
     FIELDS,
     MANIFEST,
@@ -58,6 +64,8 @@ __all__ = ["STAGES", "DatasetConfig", "Unit", "dataset_config", "generate_datase
 
 log = logging.getLogger(__name__)
 UNITS = ".units"
+#: The name part of a clutter dataset's unit files (``00012-scene.npz``).
+SCENE_UNIT = "scene"
 
 
 def _unit_path(out: Path, index: int, object_id: str) -> Path:
@@ -91,16 +99,18 @@ def load_unit(path: Path) -> Unit | None:
     return Unit(data, views, timings, grasps)
 
 
-def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: Path,
-               workers: int, backend: str, ray_address: str | None) -> None:
-    """Generate the missing units with the chosen backend, writing each as it finishes."""
-    bar = progress_bar(len(todo), "objects", "obj")
+def _run_units(todo: list[tuple[int, str, tuple]], job, cfg: DatasetConfig, out: Path,
+               workers: int, backend: str, ray_address: str | None, what: str = "objects"
+               ) -> None:
+    """Generate the missing units (index, name, ``job``'s arguments before ``cfg``) with the
+    chosen backend, writing each as it finishes."""
+    bar = progress_bar(len(todo), what, what[:3])
     done_points = 0
     t_start = time.perf_counter()
 
-    def finish(entry: MeshEntry, index: int, unit: Unit) -> None:
+    def finish(index: int, name: str, unit: Unit) -> None:
         nonlocal done_points
-        unit.timings["writing"] += save_unit(_unit_path(out, index, entry.id), unit)
+        unit.timings["writing"] += save_unit(_unit_path(out, index, name), unit)
         done_points += len(unit)
         rate = done_points / max(time.perf_counter() - t_start, 1e-9)
         bar.set_postfix(datapoints=done_points, rate=f"{rate:.0f}/s")
@@ -114,25 +124,23 @@ def _run_units(todo: list[tuple[str, MeshEntry, int]], cfg: DatasetConfig, out: 
             ray.init(address=ray_address, num_cpus=None if ray_address else workers,
                      include_dashboard=False, log_to_driver=False)
         try:
-            task = ray.remote(generate_unit)
-            refs = {task.remote(d, e, i, cfg): (e, i) for d, e, i in todo}
+            task = ray.remote(job)
+            refs = {task.remote(*args, cfg): (i, name) for i, name, args in todo}
             pending = list(refs)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
-                e, i = refs[ready[0]]
-                finish(e, i, ray.get(ready[0]))
+                finish(*refs[ready[0]], ray.get(ready[0]))
         finally:
             if started:
                 ray.shutdown()
     elif workers <= 1:
-        for d, e, i in todo:
-            finish(e, i, generate_unit(d, e, i, cfg))
+        for i, name, args in todo:
+            finish(i, name, job(*args, cfg))
     else:
         with process_pool(workers) as pool:
-            futures = {pool.submit(generate_unit, d, e, i, cfg): (e, i) for d, e, i in todo}
+            futures = {pool.submit(job, *args, cfg): (i, name) for i, name, args in todo}
             for fut in as_completed(futures):
-                e, i = futures[fut]
-                finish(e, i, fut.result())
+                finish(*futures[fut], fut.result())
     bar.close()
 
 
@@ -186,6 +194,16 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
                                      cfg.labels.threshold)))
         objects.append({"id": entry.id, "index": index, "datapoints": n, "positives": pos,
                         "grasps": unit.grasps, **physics_counts(fields)})
+    return _finish_manifest(out, entries, cfg, cfg_dict, writer, view_rows, objects, timings,
+                            t0, total_grasps, image_offset, setup)
+
+
+def _finish_manifest(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict,
+                     writer: ShardWriter, view_rows: dict, objects: list[dict], timings: dict,
+                     t0: float, total_grasps: int, images: int, setup: dict | None,
+                     extra: dict | None = None) -> dict:
+    """Close the shards, write views.h5 and the manifest (objects with their split)."""
+    names = cfg.fields()
     shards = writer.close()
     write_views(out / VIEWS, view_rows)
     views_sha = sha256_file(out / VIEWS)
@@ -200,18 +218,67 @@ def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict:
     manifest["fields"]["depth_ims_tf_table"]["shape"] = [cfg.projection.out_size] * 2 + [1]
     for name, (shape, dtype) in names.items():  # the on-policy rows' fields
         manifest["fields"].setdefault(name, {"shape": list(shape), "dtype": dtype})
-    if cfg.on_policy.physics:
+    if cfg.on_policy.physics or (cfg.scene is not None and cfg.scene.physics):
         manifest["physics"] = {k: sum(o[k] for o in objects) for k in PHYSICS_COUNTS}
     manifest.update({"meshes_dir": cfg.meshes_dir, "datapoints": total, "positives": positives,
                      "positive_rate": positives / total if total else float("nan"),
-                     "grasps": total_grasps, "images": image_offset, "shards": shards,
+                     "grasps": total_grasps, "images": images, "shards": shards,
                      "views_file": VIEWS, "views_sha256": views_sha, "objects": objects,
                      "split": split,
                      "stage_seconds": timings})
+    manifest.update(extra or {})
     if setup is not None:
         manifest["setup"] = setup
     write_manifest(out, manifest)
     return manifest
+
+
+def _assemble_scenes(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict,
+                     validation: np.ndarray, setup: dict | None = None) -> dict:
+    """Concatenate the scene units in scene order into shards, views.h5 and the manifest
+    (per object its rows over every scene; per scene its split, objects and rows)."""
+    t0 = time.perf_counter()
+    for stale in out.glob("shard_*.h5"):
+        stale.unlink()
+    names = cfg.fields()
+    writer = ShardWriter(out, cfg.shard_size, lambda i: entries[i].id)
+    timings = dict.fromkeys(STAGES, 0.0)
+    view_rows: dict[str, list[np.ndarray]] = {}
+    counts = {k: np.zeros(len(entries), np.int64) for k in ("datapoints", "positives",
+                                                             *PHYSICS_COUNTS)}
+    scenes = []
+    for i in range(cfg.scene.scenes):
+        unit = load_unit(_unit_path(out, i, SCENE_UNIT))
+        if unit is None:
+            raise RuntimeError(f"unit of scene {i} is missing or unreadable after generation")
+        fields = unit.fields
+        writer.add({k: fields[k] for k in names})
+        for key, value in unit.views.items():
+            view_rows.setdefault(key, []).append(value)
+        for s in STAGES:
+            timings[s] += unit.timings.get(s, 0.0)
+        obj = fields["obj_labels"].astype(np.int64)
+        pos = is_positive(fields["robust_ferrari_canny"], fields["collision_free"],
+                          cfg.labels.threshold)
+        np.add.at(counts["datapoints"], obj, 1)
+        np.add.at(counts["positives"], obj, pos.astype(np.int64))
+        if cfg.scene.physics:
+            ps = fields[PHYSICS_SUCCESS]
+            np.add.at(counts["physics_executed"], obj, (ps != NOT_EXECUTED).astype(np.int64))
+            np.add.at(counts["physics_held"], obj, (ps == 1).astype(np.int64))
+        placed = unit.views["object_indices"][0] if len(unit.views["object_indices"]) else []
+        scenes.append({"index": i, "split": "validation" if validation[i] else "train",
+                       "objects": [entries[k].id for k in placed if k >= 0],
+                       "datapoints": len(unit), "positives": int(pos.sum())})
+    physics = cfg.scene.physics is not None
+    objects = [{"id": e.id, "index": k, "datapoints": int(counts["datapoints"][k]),
+                "positives": int(counts["positives"][k]), "grasps": 0,
+                **({c: int(counts[c][k]) for c in PHYSICS_COUNTS} if physics else {})}
+               for k, e in enumerate(entries)]
+    rows = sum(o["datapoints"] for o in objects)
+    return _finish_manifest(out, entries, cfg, cfg_dict, writer, view_rows, objects, timings,
+                            t0, rows, cfg.scene.scenes * cfg.scene.views_per_scene, setup,
+                            {"scenes": scenes})
 
 
 def _same_config(recorded: dict | None, cfg_dict: dict) -> bool:
@@ -258,12 +325,23 @@ def generate_dataset(cfg: DatasetConfig, out_dir: str | Path, workers: int = 1,
         write_json(stamp, cfg_dict)
     for tmp in units.glob(".*.tmp*"):
         tmp.unlink()
-    todo = [(cfg.meshes_dir, e, i) for i, e in enumerate(entries)
-            if load_unit(_unit_path(out, i, e.id)) is None]
-    if len(todo) < len(entries):
-        log.info("resuming: %d of %d objects already done", len(entries) - len(todo),
-                 len(entries))
-    _run_units(todo, cfg, out, workers, backend, ray_address)
-    manifest = _assemble(out, entries, cfg, cfg_dict, setup)
+    if cfg.scene is not None:
+        split, validation = scene_splits([e.id for e in entries], cfg.seed,
+                                         cfg.validation_fraction, cfg.scene.scenes)
+        units_all = [(i, SCENE_UNIT, (cfg.meshes_dir, i, bool(validation[i]), split))
+                     for i in range(cfg.scene.scenes)]
+        job, what = generate_scene_unit, "scenes"
+    else:
+        units_all = [(i, e.id, (cfg.meshes_dir, e, i)) for i, e in enumerate(entries)]
+        job, what = generate_unit, "objects"
+    todo = [u for u in units_all if load_unit(_unit_path(out, u[0], u[1])) is None]
+    if len(todo) < len(units_all):
+        log.info("resuming: %d of %d %s already done", len(units_all) - len(todo),
+                 len(units_all), what)
+    _run_units(todo, job, cfg, out, workers, backend, ray_address, what)
+    if cfg.scene is not None:
+        manifest = _assemble_scenes(out, entries, cfg, cfg_dict, validation, setup)
+    else:
+        manifest = _assemble(out, entries, cfg, cfg_dict, setup)
     shutil.rmtree(units)
     return manifest

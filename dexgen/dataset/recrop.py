@@ -174,6 +174,9 @@ def recrop_dataset(src_dir: str | Path, out_dir: str | Path, crop_size: int | No
     if (out / MANIFEST).exists():
         raise ValueError(f"{out}: holds a dataset already; use a new folder")
     manifest = read_manifest(src)
+    if "scenes" in manifest:
+        raise ValueError(f"{src}: a clutter dataset (heaps) cannot be recropped; generate it "
+                         "again with the new projection")
     problems = verify_dataset(src)
     if problems:
         raise ValueError(f"{src}: " + "; ".join(problems))

@@ -300,19 +300,24 @@ def write_views(path: str | Path, rows: dict[str, list[np.ndarray]]) -> None:
 
 @dataclass(frozen=True)
 class Views:
-    """The rendered views of a dataset, (V, ...) each: image and pose labels, object index,
-    object and camera poses X_WO, X_WC (V, 4, 4), friction mu, intrinsics (fx, fy, cx, cy); the
-    depth images and masks (V, H, W) when the dataset stored them (else None)."""
+    """The rendered views of a dataset, (V, ...) each: image labels, object and camera poses
+    X_WO, X_WC (V, 4, 4), friction mu, intrinsics (fx, fy, cx, cy); the depth images and masks
+    (V, H, W) when the dataset stored them (else None). Single objects: the pose labels and
+    object index. Heaps (a clutter dataset): the scene labels, the heap's objects (V, K) (mesh
+    indices, -1 past the heap's size), their poses X_WO (V, K, 4, 4) (NaN past it) and counts."""
 
     image_labels: np.ndarray
-    pose_labels: np.ndarray
-    obj_labels: np.ndarray
     X_WO: np.ndarray
     X_WC: np.ndarray
     mu: np.ndarray
     camera_intrs: np.ndarray
+    pose_labels: np.ndarray | None = None
+    obj_labels: np.ndarray | None = None
     depth: np.ndarray | None = None
     mask: np.ndarray | None = None
+    scene_labels: np.ndarray | None = None
+    object_indices: np.ndarray | None = None
+    objects: np.ndarray | None = None
 
     def index(self, image: int) -> int:
         """The row of image label ``image``."""

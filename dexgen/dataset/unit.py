@@ -19,6 +19,7 @@ import numpy as np
 
 from dexgen.common.config import AT_LEAST_ONE, NON_NEGATIVE, Range, from_dict
 from dexgen.dataset.on_policy import OnPolicyConfig, mesh_sampled_extras, view_datapoints
+from dexgen.dataset.scenes import SceneDatasetConfig
 from dexgen.dataset.shards import FIELDS, MANIFEST, datapoint_rows
 from dexgen.grasps.labels import LabelConfig
 from dexgen.grasps.project import ProjectionConfig, grasp_crops, project_grasps
@@ -49,11 +50,20 @@ class DatasetConfig:
     #: Datapoints on the image sampler's grasps per view (:mod:`dexgen.dataset.on_policy`); off by
     #: default.
     on_policy: OnPolicyConfig = field(default_factory=OnPolicyConfig)
+    #: Heaps instead of single objects (:mod:`dexgen.dataset.scenes`); None: single objects.
+    scene: SceneDatasetConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.scene is not None and self.on_policy.per_view:
+            raise ValueError("scene: a clutter dataset's rows are the image sampler's already; "
+                             "on_policy.per_view must be 0 with a scene block")
 
     def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """The shard fields of this dataset: :data:`dexgen.dataset.shards.FIELDS`, and the grasp
-        source (and the physical labels with ``on_policy.physics``) when it has on-policy rows."""
-        return {**FIELDS, **self.on_policy.fields()}
+        source (and the physical labels with ``on_policy.physics``) when it has on-policy rows,
+        or the scene's fields for a clutter dataset."""
+        extra = self.scene.fields() if self.scene is not None else self.on_policy.fields()
+        return {**FIELDS, **extra}
 
 
 def dataset_config(manifest: dict, source: str = MANIFEST) -> DatasetConfig:

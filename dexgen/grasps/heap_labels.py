@@ -30,13 +30,17 @@ from dexgen.scene.raycast import MeshRayCaster
 @dataclass(frozen=True)
 class HeapGraspOutcomes:
     """Per grasp (n,): the heap index of the object the jaws close on (-1: none), its robust
-    epsilon (0 where none), whether the approach is clear of the heap and the table, and
+    epsilon with its standard deviation, the unperturbed epsilon and force closure (0 where
+    none), whether the approach is clear of the heap and the table, and
     :func:`dexgen.grasps.labels.is_positive` of the two."""
 
     target: np.ndarray
     robust_epsilon: np.ndarray
     collision_free: np.ndarray
     success: np.ndarray
+    robust_epsilon_std: np.ndarray
+    epsilon: np.ndarray
+    force_closure: np.ndarray
 
 
 class HeapObjects:
@@ -73,21 +77,33 @@ class HeapObjects:
         left, right = hit[:len(c)], hit[len(c):]
         return np.where((left == right) & (left >= 0), left, -1)
 
+    def judged(self, X_WG: np.ndarray) -> np.ndarray:
+        """The heap index (n,) of the object each grasp is judged on: the one its jaws close
+        on, else the object whose centre is nearest the grasp centre (what a trial in MuJoCo
+        may still lift)."""
+        X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
+        k = self.targets(X_WG)
+        gap = np.linalg.norm(X_WG[:, None, :3, 3] - self.X_WO[None, :, :3, 3], axis=2)
+        return np.where(k >= 0, k, np.argmin(gap, axis=1))
+
     def outcomes(self, X_WG: np.ndarray, mu: float, rng: np.random.Generator
                  ) -> HeapGraspOutcomes:
         """The outcomes of grasps X_WG (n, 4, 4) at friction ``mu``."""
         X_WG = np.asarray(X_WG, dtype=np.float64).reshape(-1, 4, 4)
         cfg = self.cfg
         target = self.targets(X_WG)
-        eps = np.zeros(len(X_WG))
+        n = len(X_WG)
+        eps, std, eps0, fc = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
         for k in np.unique(target[target >= 0]):
             idx = np.flatnonzero(target == k)
             X_OW = invert(self.X_WO[k])
             centres = transform_points(X_OW, X_WG[idx, :3, 3])
             axes = rotate_vectors(X_OW, X_WG[idx, :3, 0])
-            eps[idx] = robust_epsilon(self.objects[k].caster, centres, axes, mu,
-                                      cfg.gripper.max_width, rng, cfg.robust).robust_epsilon
+            r = robust_epsilon(self.objects[k].caster, centres, axes, mu, cfg.gripper.max_width,
+                               rng, cfg.robust)
+            eps[idx], std[idx] = r.robust_epsilon, r.robust_epsilon_std
+            eps0[idx], fc[idx] = r.epsilon, r.force_closure
         free = np.array([approach_clear(self.collider, X, cfg.collision.approach_dist,
                                         cfg.collision.approach_step) for X in X_WG], dtype=bool)
         success = is_positive(eps, free, cfg.threshold) & (target >= 0)
-        return HeapGraspOutcomes(target, eps, free, success)
+        return HeapGraspOutcomes(target, eps, free, success, std, eps0, fc)

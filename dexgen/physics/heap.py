@@ -26,8 +26,11 @@ from dexgen.physics.model import (
 )
 from dexgen.physics.trials import PhysicsScene
 
-#: Wall thickness (m).
-WALL = 0.01
+#: Wall thickness (m): thick enough that a falling object cannot pass through in one step.
+WALL = 0.05
+#: Where objects wait for their turn in a drop (m along x, apart by PARK_GAP): far from the
+#: heap, resting on the table.
+PARK, PARK_GAP = 10.0, 1.0
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,7 @@ class HeapSimulation:
         self.data = self.mj.MjData(self.model)
         m = self.model
         self._qpos = np.array([m.jnt_qposadr[m.joint(f"obj{k}").id] for k in range(len(bodies))])
+        self._dof = np.array([m.jnt_dofadr[m.joint(f"obj{k}").id] for k in range(len(bodies))])
         self._walls = np.array([m.geom(f"wall{i}").id for i in range(4)]) if walls else None
 
     def walls(self, on: bool) -> None:
@@ -131,6 +135,22 @@ class HeapSimulation:
             self.data.qpos[a:a + 7] = pose_to_quaternion(X_WO[k])
         self.mj.mj_forward(self.model, self.data)
         return self.run(seconds)
+
+    def drop(self, X_WO: np.ndarray, seconds_each: float, friction: float = 0.5) -> np.ndarray:
+        """Drop the objects one after the other: object k released at rest at X_WO[k] (N, 4,
+        4) once the ones before it have had ``seconds_each`` (the objects still waiting rest
+        far away); their poses (N, 4, 4) when the last has had its time."""
+        mj, m, d = self.mj, self.model, self.data
+        mj.mj_resetData(m, d)
+        m.geom_friction[:, 0] = friction
+        for k, a in enumerate(self._qpos):
+            d.qpos[a:a + 7] = [PARK + PARK_GAP * k, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+        for k, a in enumerate(self._qpos):
+            d.qpos[a:a + 7] = pose_to_quaternion(X_WO[k])
+            d.qvel[self._dof[k]:self._dof[k] + 6] = 0.0
+            mj.mj_forward(m, d)
+            self.run(seconds_each)
+        return self.poses()
 
     def run(self, seconds: float) -> np.ndarray:
         """Simulate ``seconds`` more from the current state; the poses (N, 4, 4) at the end."""

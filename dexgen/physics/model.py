@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated
@@ -15,6 +16,8 @@ import trimesh
 
 from dexgen.common.config import NON_NEGATIVE, POSITIVE, Range
 from dexgen.hardware.gripper import GripperConfig, box_layout
+
+log = logging.getLogger(__name__)
 
 PROTOCOLS = ("default", "fast")
 
@@ -114,13 +117,16 @@ def convex_parts(mesh: trimesh.Trimesh, cfg: PhysicsConfig,
                 return [z[f"part{i}"] for i in range(int(z["count"]))]
         except (OSError, ValueError, KeyError):
             pass  # a damaged cache file is redone
-    import coacd
-
-    coacd.set_log_level("error")
-    pieces = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-                             threshold=cfg.coacd_threshold, max_convex_hull=cfg.max_convex_hulls,
-                             seed=0)
-    parts = [np.asarray(v, dtype=np.float64) for v, _ in pieces if len(v) >= 4]
+    parts = None
+    for seed in COACD_SEEDS:
+        parts = _coacd_isolated(np.asarray(mesh.vertices), np.asarray(mesh.faces),
+                                cfg.coacd_threshold, cfg.max_convex_hulls, seed)
+        if parts is not None:
+            break
+    if parts is None:  # CoACD aborted on every seed: the hull, said once per mesh
+        log.warning("CoACD failed on the mesh %s (seeds %s); its convex hull stands in",
+                    key or "(unnamed)", list(COACD_SEEDS))
+        parts = [np.asarray(mesh.convex_hull.vertices, dtype=np.float64)]
     if path is not None:
         from dexgen.common.files import atomic_path
 
@@ -128,6 +134,40 @@ def convex_parts(mesh: trimesh.Trimesh, cfg: PhysicsConfig,
         with atomic_path(path, ".npz") as tmp, open(tmp, "wb") as fh:
             np.savez(fh, count=len(parts), **{f"part{i}": p for i, p in enumerate(parts)})
     return parts
+
+
+#: The CoACD seeds tried in turn when one aborts.
+COACD_SEEDS = (0, 1, 2)
+
+
+def _run_coacd(conn, vertices, faces, threshold, max_hulls, seed) -> None:
+    import coacd
+
+    coacd.set_log_level("error")
+    pieces = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=threshold,
+                             max_convex_hull=max_hulls, seed=seed)
+    conn.send([np.asarray(v, dtype=np.float64) for v, _ in pieces if len(v) >= 4])
+    conn.close()
+
+
+def _coacd_isolated(vertices: np.ndarray, faces: np.ndarray, threshold: float, max_hulls: int,
+                    seed: int) -> list[np.ndarray] | None:
+    """CoACD's convex pieces (V_i, 3) of a mesh, run in a forked child process: None when it
+    dies (CoACD aborts the process on some degenerate triangles instead of raising)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_run_coacd, args=(send, vertices, faces, threshold, max_hulls,
+                                                 seed))
+    child.start()
+    send.close()
+    try:
+        parts = recv.recv()
+    except EOFError:
+        parts = None
+    child.join()
+    return parts if child.exitcode == 0 else None
 
 
 def _floats(values) -> str:

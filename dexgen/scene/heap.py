@@ -3,8 +3,9 @@
 Three kinds, as the clutter benchmarks use them (lengths in metres, the workspace a square of
 side ``workspace`` centred on the world origin):
 
-* ``pile``: the objects, turned at random, are dropped one above the other into a box of inner
-  side ``box_size``; once they have settled the box is lifted away and they settle again;
+* ``pile``: the objects, turned at random, are dropped one after the other from
+  ``drop_height`` into a box of inner side ``box_size``, each settling ``drop_settle`` before
+  the next; then the box is lifted away and they settle again;
 * ``packed``: each object stands in one of its stable poses (drawn by probability) with a random
   yaw, placed where its footprint clears the others', then all settle;
 * ``bin``: as ``pile``, the walls (inner side ``bin_size``, height ``wall_height``) kept.
@@ -48,9 +49,10 @@ class HeapConfig:
     box_size: Annotated[float, POSITIVE] = 0.15
     bin_size: Annotated[float, POSITIVE] = 0.30
     wall_height: Annotated[float, POSITIVE] = 0.12
-    #: Height of the lowest object's centre at the drop, and the gap between dropped objects.
+    #: Height of a dropped object's lowest possible point (its centre less its bounding
+    #: radius) when it is released, and how long it settles before the next is dropped.
     drop_height: Annotated[float, POSITIVE] = 0.2
-    drop_gap: Annotated[float, NON_NEGATIVE] = 0.01
+    drop_settle: Annotated[float, POSITIVE] = 0.5
     settle_time: Annotated[float, POSITIVE] = 1.5
     friction: Annotated[float, NON_NEGATIVE] = 0.5
     #: Placement tries per object of a packed scene before it is left out.
@@ -84,17 +86,15 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 def _drop_poses(rng: np.random.Generator, radii: np.ndarray, half: float, cfg: HeapConfig
                 ) -> np.ndarray:
-    """Random orientations, one object above the other, inside a box of inner half-width
-    ``half``; ``radii`` (N,) the objects' bounding radii about their centres."""
+    """Random orientations and places inside a box of inner half-width ``half``, each object
+    ``drop_height`` above the table (its bounding radius below its centre); ``radii`` (N,) the
+    objects' bounding radii about their centres."""
     X = np.tile(np.eye(4), (len(radii), 1, 1))
-    z = cfg.drop_height
     for k, r in enumerate(radii):
         X[k, :3, :3] = _random_rotation(rng)
         reach = max(half - r, 0.0)
         X[k, :2, 3] = rng.uniform(-reach, reach, size=2)
-        z += r if k else 0.0
-        X[k, 2, 3] = max(z, r)
-        z += r + cfg.drop_gap
+        X[k, 2, 3] = cfg.drop_height + r
     return X
 
 
@@ -148,10 +148,9 @@ def sample_heap(rng: np.random.Generator, mesh_dir: str | Path, entries: list[Me
         size = cfg.box_size if cfg.kind == "pile" else cfg.bin_size
         radii = np.array([float(np.linalg.norm(m.vertices, axis=1).max()) for m in meshes])
         sim = HeapSimulation(bodies, cfg.physics, (size / 2, cfg.wall_height))
-        X = sim.settle(_drop_poses(rng, radii, size / 2, cfg), cfg.settle_time, cfg.friction)
-        if cfg.kind == "pile":
-            sim.walls(False)
-            X = sim.run(cfg.settle_time)
+        X = sim.drop(_drop_poses(rng, radii, size / 2, cfg), cfg.drop_settle, cfg.friction)
+        sim.walls(cfg.kind == "bin")
+        X = sim.run(cfg.settle_time)
     inside = in_workspace(X, cfg.workspace)
     return Heap(cfg.kind, chosen[inside], X[inside], chosen[~inside])
 
