@@ -85,13 +85,13 @@ class HeapStep:
                  physics: PhysicsConfig, friction: float) -> None:
         self.meshes, self.bodies, self.X_WO = meshes, bodies, X_WO
         self.labels, self.physics, self.friction = labels, physics, friction
-        self._done: dict[bytes, tuple[int, bool, np.ndarray]] = {}
+        self._done: dict[bytes, tuple[int, str, np.ndarray]] = {}
         self._scene: HeapTrialScene | None = None
         self._objects = HeapObjects(meshes, X_WO, labels)
 
-    def execute(self, X_WG: np.ndarray) -> tuple[int, bool, np.ndarray]:
-        """(the object judged, held strictly, every object's pose X_WO (N, 4, 4) after the
-        trial)."""
+    def execute(self, X_WG: np.ndarray) -> tuple[int, str, np.ndarray]:
+        """(the object judged, the trial's :func:`outcome`, every object's pose X_WO (N, 4, 4)
+        after the trial)."""
         X_WG = np.asarray(X_WG, dtype=np.float64)
         key = X_WG.tobytes()
         if key not in self._done:
@@ -99,12 +99,29 @@ class HeapStep:
                 self._scene = HeapTrialScene(self.bodies, self.X_WO, self.labels.gripper,
                                              self.physics)
             k = int(self._objects.judged(X_WG)[0])
-            held = self._scene.trial_on(k, X_WG, self.friction).strict
-            self._done[key] = (k, bool(held), self._scene.poses())
+            result = self._scene.trial_on(k, X_WG, self.friction)
+            self._done[key] = (k, outcome(result), self._scene.poses())
         return self._done[key]
 
     def held(self, X_WG: np.ndarray) -> bool:
-        return self.execute(X_WG)[1]
+        return self.execute(X_WG)[1] == HELD
+
+
+HELD = "held"
+#: How a trial ends, in the order :func:`outcome` checks.
+OUTCOMES = (HELD, "touched an object on the way in", "touched the table on the way in",
+            "not lifted", "dropped")
+
+
+def outcome(result) -> str:
+    """One of :data:`OUTCOMES` for a :class:`dexgen.physics.trials.TrialResult`."""
+    if result.strict:
+        return HELD
+    if result.approach_contact:
+        return OUTCOMES[1]
+    if result.approach_table:
+        return OUTCOMES[2]
+    return OUTCOMES[3] if not result.lifted else OUTCOMES[4]
 
 
 def clutter_round(meshes: list, X_WO: np.ndarray, render: Callable, policy: Policy,
@@ -133,8 +150,9 @@ def clutter_round(meshes: list, X_WO: np.ndarray, render: Callable, policy: Poli
             result.ended = "no grasp"
             return result
         result.attempts += 1
-        k, held, after = heap.execute(X_WG)
-        row = {"object": k, "held": held, "seconds": seconds}
+        k, how, after = heap.execute(X_WG)
+        held = how == HELD
+        row = {"object": k, "held": held, "outcome": how, "seconds": seconds}
         if record:
             row.update(depth=depth, X_WG=np.asarray(X_WG, dtype=np.float64))
         result.steps.append(row)
@@ -343,8 +361,10 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
     out = {}
     for name, rs in results.items():
         seconds = [s["seconds"] for r in rs for s in r.steps]
+        hows = [s["outcome"] for r in rs for s in r.steps]
         out[name] = rates(rs) | {
             "plan_seconds_median": float(np.median(seconds)) if seconds else None,
+            "outcomes": {o: hows.count(o) for o in OUTCOMES},
             "rounds_table": [r.row() for r in rs]}
     report = {"scene": dataclasses.asdict(scene), "rounds": rounds, "seed": seed,
               "model": str(model_dir), "meshes": str(mesh_dir), "workers": workers,

@@ -58,6 +58,12 @@ def markdown(report: dict) -> str:
         gq = pol["gqcnn"]
         lines.append(f"\nGQ-CNN / physical oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
                      f"{gq['dr'] / oracle['dr']:.2f}.\n")
+    kinds = list(next(iter(pol.values()))["outcomes"]) if pol else []
+    lines += ["\nHow the attempts ended:\n\n| policy | " + " | ".join(kinds) + " |\n",
+              "|---|" + "---|" * len(kinds) + "\n"]
+    for name, p in pol.items():
+        lines.append(f"| {NAMES.get(name, name)} | " + " | ".join(
+            str(p["outcomes"][k]) for k in kinds) + " |\n")
     lines += ["\n![GSR and DR](rates.png)\n\n![The GQ-CNN's first steps](gallery.png)\n\n",
               "## Rounds\n\nPer policy: successes / attempts, how the round ended (clear, none "
               "= no grasp found, 2 fail = failures in a row), objects lost.\n\n",

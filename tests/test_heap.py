@@ -323,6 +323,8 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
         assert p["attempts"] == sum(t["attempts"] for t in table) >= p["successes"]
         assert p["dr"] == pytest.approx(p["successes"] / p["placed"])
         assert all(t["ended"] for t in table), name
+        assert sum(p["outcomes"].values()) == p["attempts"]
+        assert p["outcomes"]["held"] == p["successes"]
     oracle = report["policies"]["oracle"]
     assert oracle["successes"] == oracle["attempts"]  # it executes only what held in its copy
     assert 0 < len(gallery) == sum(len(t["steps"]) for t in
@@ -347,7 +349,7 @@ def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path,
         lo, hi = p["gsr_ci95"]
         assert lo <= p["gsr"] <= hi or p["attempts"] == 0
     text = (out / "report.md").read_text()
-    assert "| gqcnn (CEM) |" in text and "| 0 | 2 |" in text
+    assert "| gqcnn (CEM) |" in text and "| 0 | 2 |" in text and "How the attempts ended" in text
     assert (out / "rates.png").stat().st_size and (out / "gallery.png").stat().st_size
     assert "GSR" in capsys.readouterr().err
     assert gqcnn(["clutter", str(trained_model), "--meshes", str(tmp_path / "none")]) == 2

@@ -53,6 +53,7 @@ from dexgen.dataset.unit import (
     Unit,
     dataset_config,
     generate_unit,
+    object_split,
     unit_seed,
 )
 from dexgen.grasps.labels import is_positive
@@ -142,15 +143,6 @@ def _run_units(todo: list[tuple[int, str, tuple]], job, cfg: DatasetConfig, out:
             for fut in as_completed(futures):
                 finish(*futures[fut], fut.result())
     bar.close()
-
-
-def object_split(ids: list[str], seed: int, validation_fraction: float) -> dict[str, list[str]]:
-    """Object-wise train/validation split, by a seeded permutation of the sorted ids."""
-    ordered = sorted(ids)
-    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x5B117])).permutation(len(ids))
-    n_val = int(round(validation_fraction * len(ids)))
-    val = sorted(ordered[i] for i in perm[:n_val])
-    return {"train": sorted(set(ordered) - set(val)), "validation": val}
 
 
 def _assemble(out: Path, entries: list[MeshEntry], cfg: DatasetConfig, cfg_dict: dict,

@@ -28,44 +28,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
 
-from dexgen.common.config import AT_LEAST_ONE, Range
-from dexgen.dataset.on_policy import IMAGE_SAMPLED, PHYSICS_FIELDS, PHYSICS_SUCCESS, SOURCE_FIELD
+from dexgen.dataset.on_policy import IMAGE_SAMPLED, PHYSICS_SUCCESS, SOURCE_FIELD
+from dexgen.dataset.scene_config import SCENE_FIELDS, SceneDatasetConfig
 from dexgen.dataset.shards import datapoint_rows
-from dexgen.image_sampler.sampling import SamplerConfig
-from dexgen.physics.model import PhysicsConfig
-from dexgen.scene.heap import HeapConfig
-from dexgen.scene.noise import ImageNoiseConfig
+from dexgen.dataset.unit import STAGES, Unit, object_split
 
-#: The fields every clutter dataset adds to the shards' usual ones.
-SCENE_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {
-    SOURCE_FIELD: ((), "uint8"), "scene_labels": ((), "uint32"), "scene_objects": ((), "uint8")}
-
-
-@dataclass(frozen=True)
-class SceneDatasetConfig:
-    """The scene block of a dataset config: heaps instead of single objects."""
-
-    scenes: Annotated[int, Range(ge=1, le=10_000_000)] = 100
-    views_per_scene: Annotated[int, AT_LEAST_ONE] = 2
-    #: The image sampler's candidates per view (about 70 % become rows).
-    candidates: Annotated[int, Range(ge=1, le=100_000)] = 100
-    heap: HeapConfig = field(default_factory=HeapConfig)
-    #: The image noise the sampler and the crops see (the sensor model by default).
-    noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
-    sampler: SamplerConfig = field(default_factory=SamplerConfig)
-    #: Execute every row in the heap in MuJoCo with these settings (None: analytic labels only).
-    physics: PhysicsConfig | None = None
-
-    def fields(self) -> dict[str, tuple[tuple[int, ...], str]]:
-        """The fields these rows add to :data:`dexgen.dataset.shards.FIELDS`."""
-        return {**SCENE_FIELDS, **(PHYSICS_FIELDS if self.physics else {})}
-
+__all__ = ["SCENE_FIELDS", "SceneDatasetConfig", "generate_scene_unit", "scene_seed",
+           "scene_splits"]
 
 def scene_seed(seed: int, scene: int, *more: int) -> np.random.SeedSequence:
     """The random stream of scene ``scene`` (and its sub-streams)."""
@@ -76,8 +49,6 @@ def scene_splits(ids: list[str], seed: int, validation_fraction: float, scenes: 
                  ) -> tuple[dict[str, list[str]], np.ndarray]:
     """The object split of the mesh folder's ``ids`` and which of the ``scenes`` (scenes,) bool
     are validation scenes (drawn from the validation objects)."""
-    from dexgen.dataset.pipeline import object_split
-
     split = object_split(ids, seed, validation_fraction)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5CE7E, 0x5B117]))
     validation = rng.random(scenes) < validation_fraction
@@ -99,7 +70,6 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     """Every row of heap ``scene`` (a :class:`dexgen.dataset.unit.Unit`) of the dataset config
     ``cfg`` (its ``scene`` block set), drawn from the objects of its split (``split``: the
     object ids per split; ``validation`` which one)."""
-    from dexgen.dataset.unit import Unit
     from dexgen.grasps.heap_labels import HeapObjects
     from dexgen.grasps.project import grasp_crops
     from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
@@ -111,8 +81,6 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     from dexgen.scene.state import camera_pose, sample_friction
 
     sc, lc, st = cfg.scene, cfg.labels, cfg.state
-    from dexgen.dataset.unit import STAGES
-
     # the stages as for single objects: the heap is the state; the sampler and the trials
     # are the on-policy work, the analytic labels the labels'
     timings = dict.fromkeys(STAGES, 0.0)

@@ -19,7 +19,7 @@ import numpy as np
 
 from dexgen.common.config import AT_LEAST_ONE, NON_NEGATIVE, Range, from_dict
 from dexgen.dataset.on_policy import OnPolicyConfig, mesh_sampled_extras, view_datapoints
-from dexgen.dataset.scenes import SceneDatasetConfig
+from dexgen.dataset.scene_config import SceneDatasetConfig
 from dexgen.dataset.shards import FIELDS, MANIFEST, datapoint_rows
 from dexgen.grasps.labels import LabelConfig
 from dexgen.grasps.project import ProjectionConfig, grasp_crops, project_grasps
@@ -226,3 +226,11 @@ def generate_unit(mesh_dir: str, entry: MeshEntry, object_index: int,
                      else np.zeros((0, *shape), dtype=dtype))
     return Unit(out, {k: np.asarray(v) for k, v in views.items()}, timings, len(grasps))
 
+
+def object_split(ids: list[str], seed: int, validation_fraction: float) -> dict[str, list[str]]:
+    """Object-wise train/validation split, by a seeded permutation of the sorted ids."""
+    ordered = sorted(ids)
+    perm = np.random.default_rng(np.random.SeedSequence([seed, 0x5B117])).permutation(len(ids))
+    n_val = int(round(validation_fraction * len(ids)))
+    val = sorted(ordered[i] for i in perm[:n_val])
+    return {"train": sorted(set(ordered) - set(val)), "validation": val}

@@ -1,0 +1,14 @@
+# Heap rows for training (docs/studies/clutter-training.md): piles of 5 of the first 200
+# training objects (their CoACD decompositions ~25 min on 2 cores the first time), 600 scenes,
+# 2 views each, the image sampler's candidates labelled analytically on the heap:
+#   dexgen generate configs/studies/clutter_rows.yaml --out data/studies/datasets/clutter_rows \
+#     --workers 2
+meshes_dir: data/meshes/train
+max_objects: 200
+scene:
+  scenes: 600
+  views_per_scene: 2
+  candidates: 100
+  heap:
+    kind: pile
+    objects: 5
