@@ -20,9 +20,10 @@ import cv2
 import numpy as np
 
 from dexgen.common.config import with_overrides
-from dexgen.dataset.setups import misfits, setup_policy
+from dexgen.dataset.setups import misfits, other_focal_lengths, setup_policy
 from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.depth_image import check_depth_image
+from dexgen.image_sampler.resample import resample_to_focal, source_pixels
 from gqcnn.held_out import model_setup
 from gqcnn.model import GraspQualityModel
 from gqcnn.policy import CEMPolicy, PlanResult, PolicyConfig
@@ -146,9 +147,42 @@ class Planner:
     def plan(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None,
              seed: int = 0, names: Names = Names()) -> PlanResult:
         """The plan of one image (see :meth:`gqcnn.policy.CEMPolicy.plan`), after
-        :meth:`check`."""
+        :meth:`check`; an image of other focal lengths than the setup camera's is planned on
+        resampled to them (:mod:`dexgen.image_sampler.resample`) and the plan returned in its
+        own pixels (``--any-setup``: planned as it is)."""
         self.check(depth, intrinsics, mask, names)
+        other = None if self.setup is None or self.any_setup else other_focal_lengths(
+            self.setup, intrinsics)
         try:
-            return self.policy.plan(depth, intrinsics, seed, mask)
+            if other is None:
+                return self.policy.plan(depth, intrinsics, seed, mask)
+            want = self.setup.camera.intrinsics
+            log.info("%s: %s: resampled to the setup's focal lengths", names.depth, other)
+            d, intr, m = resample_to_focal(np.asarray(depth, dtype=np.float32), intrinsics,
+                                           want.fx, want.fy, mask)
+            return in_source_pixels(self.policy.plan(d, intr, seed, m), intrinsics, intr)
         except ValueError as exc:
             raise InputError("depth", f"{names.depth}: {exc}") from None
+
+
+def in_source_pixels(plan: PlanResult, source: Intrinsics, resampled: Intrinsics
+                     ) -> PlanResult:
+    """A plan made on a resampled image (:func:`dexgen.image_sampler.resample.
+    resample_to_focal`) in the source image's pixels: centre, jaw endpoints, angle and opening
+    in pixels; the 3-D grasp X_CG, the same rays, unchanged."""
+    import dataclasses
+    import math
+
+    if not plan.found:
+        return plan
+    (r, r1, r2), (c, c1, c2) = source_pixels([plan.row, plan.p1[0], plan.p2[0]],
+                                             [plan.col, plan.p1[1], plan.p2[1]], source,
+                                             resampled)
+    angle = math.atan2(r2 - r1, c2 - c1)  # wrapped to (-pi/2, pi/2] as the planner's
+    if angle > math.pi / 2:
+        angle -= math.pi
+    elif angle <= -math.pi / 2:
+        angle += math.pi
+    return dataclasses.replace(plan, row=float(r), col=float(c), angle=angle,
+                               p1=np.array([r1, c1]), p2=np.array([r2, c2]),
+                               width_px=plan.width_px * source.fx / resampled.fx)

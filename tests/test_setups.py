@@ -109,10 +109,9 @@ def test_a_model_records_its_setup(smoke_model):
 
 
 @pytest.mark.parametrize("change, reason", [
-    ({"fx": 600.0}, "fx = 600 px, the setup's 525"),
-    ({"width": 320, "height": 240, "cx": 159.5, "cy": 119.5},
-     "the image is 320 x 240 px, the setup's camera 640 x 480"),
     ({"depth": 2.0}, "the median depth 2.000 m is outside the setup's camera distances 0.65-0.75"),
+    ({"depth": 0.3, "fx": 300.0, "fy": 300.0},
+     "the median depth 0.300 m is outside the setup's camera distances 0.65-0.75"),
 ])
 def test_a_plan_on_an_image_that_does_not_fit_the_setup_exits_2_unless_told(
         smoke_model, tmp_path, capsys, change, reason):
@@ -273,3 +272,69 @@ def test_evaluate_keeps_the_configs_own_camera_unless_given_a_setup(smoke_model,
     other = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "b",
                      dataclasses.replace(cfg, setup="robotiq_d435"))
     assert other["camera_radius"] == [0.4, 0.6]
+
+
+def test_another_cameras_image_is_resampled_to_the_models_focal_lengths(smoke_model):
+    """A box seen by a camera of other focal lengths and size: resampled to the setup's
+    focal lengths it matches a render through the resampled intrinsics (nearest pixels: within
+    1 mm on 97 % of the pixels), and the plan made on it maps back to the image's own pixels,
+    where its centre, angle and depth give the same 3-D grasp."""
+    import numpy as np
+    import trimesh
+
+    from dexgen.common.transforms import look_at, make_pose
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.image_sampler.candidates import grasp_pose
+    from dexgen.image_sampler.resample import resample_to_focal
+    from dexgen.scene.render import DepthRenderer
+    from gqcnn.model import GraspQualityModel
+    from gqcnn.planner import in_source_pixels
+    from gqcnn.policy import CEMPolicy
+
+    box = trimesh.creation.box(extents=[0.03, 0.07, 0.04])
+    X_WO = make_pose(np.eye(3), [0.0, 0.0, 0.02])
+    X_WC = look_at([0.05, 0.02, 0.7], [0.0, 0.0, 0.0])
+    source = Intrinsics(fx=446.8, fy=433.0, cx=423.5, cy=239.5, width=848, height=480)
+    renderer = DepthRenderer(box)
+    depth, mask = renderer.render(X_WO, X_WC, source)
+    d, intr, m = resample_to_focal(depth, source, 525.0, 525.0, mask)
+    assert abs(intr.fx - 525.0) < 1.0 and abs(intr.fy - 525.0) < 1.0
+    assert d.shape == (intr.height, intr.width) == m.shape
+    direct, direct_mask = renderer.render(X_WO, X_WC, intr)
+    close = np.abs(d - direct) < 1e-3
+    assert close.mean() > 0.97 and np.mean(m == direct_mask) > 0.97
+    policy = CEMPolicy(GraspQualityModel.load(smoke_model))
+    resampled = policy.plan(d, intr, 0, m)
+    assert resampled.found
+    back = in_source_pixels(resampled, source, intr)
+    X = grasp_pose(back.row, back.col, back.angle, back.depth, source)
+    assert np.linalg.norm(X[:3, 3] - resampled.X_CG[:3, 3]) < 2e-3
+    assert abs(X[:3, 0] @ resampled.X_CG[:3, 0]) > np.cos(np.radians(3))
+    assert mask[int(round(back.row)), int(round(back.col))]
+
+
+def test_a_plan_on_another_cameras_image_comes_back_in_its_pixels(smoke_model, tmp_path, capsys,
+                                                                  caplog):
+    """`gqcnn plan` on a D435-like image of a box at the model's distance: resampled (said in
+    the log), planned, and the grasp centre reported in the image's own pixels, on the box."""
+    import numpy as np
+    import trimesh
+
+    from dexgen.common.transforms import look_at, make_pose
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.render import DepthRenderer
+    from gqcnn.cli import main as gqcnn
+
+    source = Intrinsics(fx=446.8, fy=433.0, cx=423.5, cy=239.5, width=848, height=480)
+    depth, mask = DepthRenderer(trimesh.creation.box(extents=[0.03, 0.07, 0.04])).render(
+        make_pose(np.eye(3), [0.0, 0.0, 0.02]), look_at([0.0, 0.03, 0.7], [0.0, 0.0, 0.0]),
+        source)
+    np.save(tmp_path / "depth.npy", depth)
+    (tmp_path / "cam.json").write_text(json.dumps(source.to_dict()))
+    with caplog.at_level("INFO", logger="gqcnn.planner"):
+        assert gqcnn(["plan", str(smoke_model), "--depth", str(tmp_path / "depth.npy"),
+                      "--intrinsics", str(tmp_path / "cam.json")]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert "resampled to the setup's focal lengths" in caplog.text
+    assert "fx = 446.8 px" in caplog.text
+    assert mask[int(round(plan["row"])), int(round(plan["col"]))]

@@ -194,19 +194,22 @@ DEPTH_SLACK = 0.25
 
 
 def misfits(setup: SetupConfig, intrinsics: Intrinsics, median_depth: float) -> list[str]:
-    """Why an image (its intrinsics, its median depth in metres) does not fit ``setup``: the
-    intrinsics differ (beyond 0.1 %), or the median depth lies outside the camera distances
-    by more than :data:`DEPTH_SLACK`. Empty when it fits."""
-    want, out = setup.camera.intrinsics, []
-    if (want.width, want.height) != (intrinsics.width, intrinsics.height):
-        out.append(f"the image is {intrinsics.width} x {intrinsics.height} px, the setup's "
-                   f"camera {want.width} x {want.height}")
-    for key in ("fx", "fy", "cx", "cy"):
-        a, b = getattr(intrinsics, key), getattr(want, key)
-        if abs(a - b) > 1e-3 * max(abs(b), 1.0):
-            out.append(f"{key} = {a:g} px, the setup's {b:g}")
+    """Why an image (its intrinsics, its median depth in metres) cannot be planned on with a
+    model of ``setup``: the median depth lies outside the camera distances by more than
+    :data:`DEPTH_SLACK`. Empty when it fits. Other focal lengths are no misfit: the planner
+    resamples the image to the setup's (:func:`other_focal_lengths`); the size and principal
+    point do not matter to the network, which sees crops."""
     lo, hi = setup.camera.radius
     if not lo * (1 - DEPTH_SLACK) <= median_depth <= hi * (1 + DEPTH_SLACK):
-        out.append(f"the median depth {median_depth:.3f} m is outside the setup's camera "
-                   f"distances {lo:g}-{hi:g} m (+/- {DEPTH_SLACK:.0%})")
-    return out
+        return [f"the median depth {median_depth:.3f} m is outside the setup's camera "
+                f"distances {lo:g}-{hi:g} m (+/- {DEPTH_SLACK:.0%})"]
+    return []
+
+
+def other_focal_lengths(setup: SetupConfig, intrinsics: Intrinsics) -> str | None:
+    """How the image's focal lengths differ from the setup camera's (beyond 0.1 %), or None."""
+    want = setup.camera.intrinsics
+    out = [f"{k} = {getattr(intrinsics, k):g} px, the setup's {getattr(want, k):g}"
+           for k in ("fx", "fy")
+           if abs(getattr(intrinsics, k) - getattr(want, k)) > 1e-3 * abs(getattr(want, k))]
+    return "; ".join(out) or None
