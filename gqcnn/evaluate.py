@@ -46,7 +46,9 @@ from dexgen.grasps.antipodal import Grasps, sample_antipodal
 from dexgen.grasps.labels import LabelConfig, grasp_outcomes, graspable, with_robust_samples
 from dexgen.grasps.objects import ObjectCache
 from dexgen.grasps.project import grasp_crops
+from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.resample import resample_to_focal
 from dexgen.image_sampler.sampling import sample_antipodal_filled
 from dexgen.meshes.intake import read_manifest as read_meshes
 from dexgen.physics.trials import PhysicsConfig
@@ -106,6 +108,11 @@ class EvalConfig:
     #: trial images and whose gripper the ground truth and the sampler use; None: the model's own.
     #: Its values replace the state's camera, the sensor constants and the labels' gripper.
     setup: str | None = None
+    #: The camera that takes the trial images instead of the state's (same poses, other
+    #: intrinsics); each image is resampled to the state camera's focal lengths before any
+    #: policy plans on it, as ``gqcnn plan`` resamples another camera's image
+    #: (:mod:`dexgen.image_sampler.resample`). None: the state's camera.
+    camera: Intrinsics | None = None
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -218,9 +225,12 @@ class TrialBench:
                                                                  for s in ss.spawn(7))
         state = sample_state(r_state, self.entries, cfg.state)
         obj = self.objects[state.object_index]
-        intr = state.intrinsics
+        intr = cfg.camera or state.intrinsics
         depth, mask = obj.render(state.X_WO, state.X_WC, intr)
         image = cfg.noise.apply(depth, intr, r_noise)
+        if cfg.camera is not None:  # to the model's pixel grid, as gqcnn plan does
+            image, intr, mask = resample_to_focal(image, intr, state.intrinsics.fx,
+                                                  state.intrinsics.fy, mask)
         row = {"trial": t, "object": state.object_id, "mu": state.mu}
         t0 = time.perf_counter()
         d, m = check_depth_image(image, intr, mask)
@@ -368,6 +378,7 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     report["near_duplicates"] = near_duplicates
     report["setup"] = setup.name if setup is not None else None
     report["camera"] = dataclasses.asdict(cfg.state.intrinsics)
+    report["trial_camera"] = None if cfg.camera is None else dataclasses.asdict(cfg.camera)
     report["camera_radius"] = list(cfg.state.camera_radius)
     report["opening"] = labels.gripper.max_width
     write_json(out / "report.json", {**report, "trials": trials})

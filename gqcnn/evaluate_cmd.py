@@ -22,6 +22,10 @@ def _evaluate(args: argparse.Namespace) -> int:
                                        ("setup", args.setup)) if v is not None}
         if args.noise is not None:
             overrides["noise"] = {"kind": args.noise}
+        if args.camera is not None:
+            from dexgen.hardware.camera import Intrinsics
+
+            overrides["camera"] = Intrinsics.from_file(args.camera).to_dict()
         cfg = with_overrides(cfg, overrides)
     except (ConfigError, ValueError) as exc:
         return fail("gqcnn", str(exc))
@@ -91,6 +95,9 @@ def register(sub) -> None:
     e.add_argument("--setup", default=None, metavar="NAME_OR_FILE",
                    help="take the trial images with this setup's camera and judge them with "
                         "its gripper (a shipped name or a file; default: the model's setup)")
+    e.add_argument("--camera", default=None, metavar="INTRINSICS",
+                   help="take the trial images with these intrinsics (our JSON or a .intr), "
+                        "resampled to the model camera's focal lengths before planning")
     e.add_argument("--workers", type=WORKERS, default=1,
                    help="trial processes (the same report whatever their number; default 1)")
     e.add_argument("--out", default="data/evaluations/default")

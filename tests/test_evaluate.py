@@ -110,3 +110,23 @@ def test_same_seed_same_report_whatever_the_workers(tiny_model, tmp_path):
                  dataclasses.replace(cfg, robust_samples=60))
     assert c["robust_samples"] == 60 and a["robust_samples"] == 0
     assert c["ranking"]["candidates"] == rank["candidates"]
+
+
+def test_trial_images_from_another_camera_are_resampled(tiny_model, tmp_path):
+    """``camera``: the same states seen through D435-like intrinsics, resampled to the model's
+    focal lengths before planning; the plans' images are the model camera's scale, and the
+    trials' objects and frictions are those of the native run."""
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.meshes.procedural import generate_meshes
+
+    generate_meshes(tmp_path / "heldout", 2, seed=9)
+    cfg = dataclasses.replace(EvalConfig(trials=3, seed=3),
+                              policy=PolicyConfig(num_gmm_samples=20, num_iters=1))
+    d435 = Intrinsics(fx=446.8, fy=433.0, cx=423.5, cy=239.5, width=848, height=480)
+    native = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "a", cfg)
+    other = evaluate(tiny_model, tmp_path / "heldout", tmp_path / "b",
+                     dataclasses.replace(cfg, camera=d435))
+    assert other["trial_camera"]["fx"] == 446.8 and native["trial_camera"] is None
+    a, b = (json.loads((tmp_path / x / "report.json").read_text())["trials"] for x in "ab")
+    assert [(t["object"], t["mu"]) for t in a] == [(t["object"], t["mu"]) for t in b]
+    assert sum(t["candidates"] for t in b) > 0
