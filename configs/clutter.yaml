@@ -12,3 +12,6 @@ scene:
   heap:
     kind: pile
     objects: 5
+# The crops as the default dataset cuts them (configs/default.yaml), so a model trained there
+# can be fine-tuned here.
+projection: {crop_size: 64}

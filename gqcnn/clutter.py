@@ -335,6 +335,13 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
 
     t_start = time.perf_counter()
     tune_cpu()
+    from dexgen.meshes.intake import read_manifest
+    from gqcnn.held_out import HeldOutError, check_held_out
+
+    try:
+        near = check_held_out(model_dir, read_manifest(mesh_dir), mesh_dir)
+    except HeldOutError as exc:
+        raise ValueError(f"refusing to clear heaps of {mesh_dir}: {exc}") from None
     args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures)
     bench = ClutterBench(*args)  # loads and checks everything up front
     threads = torch.get_num_threads()
@@ -371,5 +378,6 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
               "max_failures": max_failures, "oracle_tries": oracle_tries,
               "camera": bench.intr.to_dict(), "X_WC": bench.X_WC.tolist(),
               "opening": bench.labels.gripper.max_width,
-              "seconds": time.perf_counter() - t_start, "policies": out}
+              "near_duplicates": near, "seconds": time.perf_counter() - t_start,
+              "policies": out}
     return report, gallery[:GALLERY_STEPS]

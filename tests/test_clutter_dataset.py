@@ -163,3 +163,13 @@ def test_training_reads_a_clutter_dataset(scene_cfg, one_worker):
     free = np.concatenate([read_shard(folder / s["file"])["collision_free"]
                            for s in manifest["shards"]]) > 0
     assert len(valid) == int(np.sum(np.isin(rows, list(val)) & free))
+
+
+def test_show_draws_a_clutter_dataset(one_worker, tmp_path):
+    import matplotlib.image as mpimg
+
+    from dexgen.cli.main import main
+
+    _, folder = one_worker
+    assert main(["show", str(folder), "--out", str(tmp_path / "rows.png"), "--count", "8"]) == 0
+    assert mpimg.imread(tmp_path / "rows.png").shape[1] > 500

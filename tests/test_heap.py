@@ -387,3 +387,11 @@ def test_plan_on_a_heap_snapshot_lands_on_an_object(convex_meshes, trained_model
     assert instances[int(round(plan["row"])), int(round(plan["col"]))] > 0
     assert dexgen(["snapshot", str(root), "--scene", "pile", "--object", "x", "--out",
                    str(tmp_path / "bad")]) == 2
+
+
+def test_clutter_refuses_the_models_training_objects(trained_model, smoke_dataset, capsys):
+    from gqcnn.cli import main as gqcnn
+
+    meshes = smoke_dataset[1]
+    assert gqcnn(["clutter", str(trained_model), "--meshes", str(meshes), "--rounds", "1"]) == 2
+    assert "refusing to clear heaps of" in capsys.readouterr().err
