@@ -6,8 +6,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
 #: Candidates the physical oracle tries per step at most.
 ORACLE_TRIES = 64
