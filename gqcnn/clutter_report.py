@@ -82,6 +82,7 @@ def save_plots(out: Path, report: dict, gallery: list[dict]) -> None:
     """``rates.png`` (GSR and DR per policy) and ``gallery.png`` (the steps in ``gallery``:
     the depth image with the grasp's jaws drawn, green when it held)."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
