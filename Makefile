@@ -88,7 +88,7 @@ evaluate:
 
 # Clutter removal on the built-in held-out procedural objects: pile and packed heaps of 5,
 # CLUTTER_ROUNDS rounds each, every grasp executed in MuJoCo; the GQ-CNN beside the logistic
-# baseline, a random candidate and the physical oracle (GSR and DR). About 7 min on 2 cores.
+# baseline, a random candidate and the physical oracle (GSR and DR). About 10 min on 2 cores.
 CLUTTER_ROUNDS ?= 50
 clutter:
 	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
