@@ -105,7 +105,7 @@ def _run_units(todo: list[tuple[int, str, tuple]], job, cfg: DatasetConfig, out:
                ) -> None:
     """Generate the missing units (index, name, ``job``'s arguments before ``cfg``) with the
     chosen backend, writing each as it finishes."""
-    bar = progress_bar(len(todo), what, what[:3])
+    bar = progress_bar(len(todo), what, "obj" if what == "objects" else "scene")
     done_points = 0
     t_start = time.perf_counter()
 
