@@ -120,7 +120,7 @@ def take_heap_snapshot(mesh_dir: str, kind: str, objects: int, seed: int = 0,
     from dexgen.physics.trials import require_physics
     from dexgen.scene.heap import HeapConfig, HeapRenderer, sample_heap
     from dexgen.scene.noise import ImageNoiseConfig
-    from dexgen.scene.state import StateConfig, camera_pose
+    from dexgen.scene.state import StateConfig, camera_pose, sample_camera
 
     require_physics()
     setup = load_setup(setup_name)
@@ -134,8 +134,7 @@ def take_heap_snapshot(mesh_dir: str, kind: str, objects: int, seed: int = 0,
     if not len(heap):
         raise ValueError(f"{mesh_dir}: no object of the {kind} stayed in the workspace")
     meshes = [load_entry_mesh(mesh_dir, entries[i]) for i in heap.object_indices]
-    camera = [float(r_cam.uniform(*getattr(state_cfg, f"camera_{a}")))
-              for a in ("radius", "azimuth", "polar")]
+    camera = sample_camera(r_cam, state_cfg)
     X_WC = camera_pose(*camera)
     intr = state_cfg.intrinsics
     clean, instance = HeapRenderer(meshes, heap.X_WO).render(X_WC, intr)

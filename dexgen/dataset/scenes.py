@@ -78,7 +78,7 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     from dexgen.physics.heap import HeapTrialScene, heap_body
     from dexgen.physics.trials import CACHE
     from dexgen.scene.heap import HeapRenderer, sample_heap
-    from dexgen.scene.state import camera_pose, sample_friction
+    from dexgen.scene.state import camera_pose, sample_camera, sample_friction
 
     sc, lc, st = cfg.scene, cfg.labels, cfg.state
     # the stages as for single objects: the heap is the state; the sampler and the trials
@@ -109,8 +109,7 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
         t0 = time.perf_counter()
         rng = np.random.default_rng(scene_seed(cfg.seed, scene, 1, v))
         mu = sample_friction(rng, st)
-        X_WC = camera_pose(rng.uniform(*st.camera_radius), rng.uniform(*st.camera_azimuth),
-                           rng.uniform(*st.camera_polar))
+        X_WC = camera_pose(*sample_camera(rng, st))
         intr = st.intrinsics
         image = scene * sc.views_per_scene + v
         for key, value in (("image_labels", image), ("scene_labels", scene), ("X_WC", X_WC),

@@ -110,6 +110,15 @@ def camera_pose(radius: float, azimuth: float, polar: float) -> np.ndarray:
     return look_at(eye, np.zeros(3))
 
 
+def sample_camera(rng: np.random.Generator, cfg: StateConfig) -> tuple[float, float, float]:
+    """(radius, azimuth, polar) of a camera from the state distribution, drawn in that order;
+    :func:`camera_pose` gives its X_WC."""
+    radius = rng.uniform(*cfg.camera_radius)
+    azimuth = rng.uniform(*cfg.camera_azimuth)
+    polar = rng.uniform(*cfg.camera_polar)
+    return float(radius), float(azimuth), float(polar)
+
+
 def sample_view(rng: np.random.Generator, entry: MeshEntry, object_index: int, pose: int,
                 cfg: StateConfig) -> State:
     """Draw the friction, planar pose and camera of a state whose object and pose are given."""
@@ -118,13 +127,9 @@ def sample_view(rng: np.random.Generator, entry: MeshEntry, object_index: int, p
     x, y = rng.uniform(-t, t, size=2)
     theta = rng.uniform(0.0, 2.0 * np.pi)
     X_WO = make_pose(rot_z(theta), np.array([x, y, 0.0])) @ entry.stable_poses[pose]
-    radius = rng.uniform(*cfg.camera_radius)
-    azimuth = rng.uniform(*cfg.camera_azimuth)
-    polar = rng.uniform(*cfg.camera_polar)
-    intr = cfg.intrinsics
+    camera = sample_camera(rng, cfg)
     return State(mu, object_index, entry.id, pose, (float(x), float(y), float(theta)),
-                 (float(radius), float(azimuth), float(polar)), X_WO,
-                 camera_pose(radius, azimuth, polar), intr)
+                 camera, X_WO, camera_pose(*camera), cfg.intrinsics)
 
 
 def sample_state(rng: np.random.Generator, meshes: list[MeshEntry], cfg: StateConfig) -> State:
