@@ -16,7 +16,9 @@ noise (default ``sensor``, the structured-light model with the setup's constants
 With ``--scene``, a heap of ``--objects`` objects settled in MuJoCo
 (:func:`dexgen.scene.heap.sample_heap`) takes the object's place, the camera drawn from the
 state sampler's distribution about the workspace centre; ``mask.png`` holds every object and
-``instances.png`` which one (8-bit: 0 none, k + 1 object k of ``snapshot.json``'s ``objects``).
+``instances.png`` which one (8-bit: 0 none, k + 1 object k of ``snapshot.json``'s ``objects``);
+``tsdf.npy`` holds the image fused into the workspace's truncated signed distance volume
+(:mod:`dexgen.scene.tsdf`; values and weights, (2, 40, 40, 40)) and ``tsdf.png`` two slices of it.
 
 These are what ``gqcnn plan MODEL --depth DIR/depth.npy --intrinsics DIR/camera.intr
 --segmask DIR/mask.png`` and ``gqcnn serve``'s ``POST /plan`` (form fields ``depth``,
@@ -146,13 +148,15 @@ def take_heap_snapshot(mesh_dir: str, kind: str, objects: int, seed: int = 0,
               "camera": dict(zip(("radius", "azimuth", "polar"), camera)),
               "X_WO": np.asarray(heap.X_WO).tolist(), "X_WC": np.asarray(X_WC).tolist(),
               "intrinsics": intr.to_dict(), "object_pixels": int((instance >= 0).sum()),
-              "files": list(FILES) + ["instances.png"]}
+              "files": list(FILES) + ["instances.png", "tsdf.npy", "tsdf.png"]}
     return depth, instance, intr, record
 
 
 def write_snapshot(out_dir, depth, mask, intrinsics, record) -> None:
     """The files of :data:`FILES` in ``out_dir``, each written atomically; with an instance
-    mask (int16, -1 none) for ``mask``, also ``instances.png`` (0 none, k + 1 object k)."""
+    mask (int16, -1 none) for ``mask`` (a heap), also ``instances.png`` (0 none, k + 1 object
+    k), ``tsdf.npy`` (2, 40, 40, 40) float32 (the image fused into the workspace's volume,
+    :mod:`dexgen.scene.tsdf`: its values and weights) and ``tsdf.png`` (two slices)."""
     import cv2
     import numpy as np
 
@@ -163,9 +167,16 @@ def write_snapshot(out_dir, depth, mask, intrinsics, record) -> None:
         with open(tmp, "wb") as fh:
             np.save(fh, depth, allow_pickle=False)
     images = []
-    if mask.dtype != bool:  # an instance mask
+    if mask.dtype != bool:  # an instance mask: a heap, also its volume
+        from dexgen.scene.tsdf import fuse, tsdf_picture
+
         images.append(("instances.png", (mask.astype(np.int32) + 1).astype(np.uint8)))
         mask = mask >= 0
+        vol = fuse([depth], intrinsics, [np.asarray(record["X_WC"])])
+        with atomic_path(out / "tsdf.npy") as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, np.stack([vol.tsdf, vol.weight]), allow_pickle=False)
+        images.append(("tsdf.png", tsdf_picture(vol)))
     images += [("mask.png", np.where(mask, 255, 0).astype(np.uint8)),
                ("depth.png", depth_picture(depth, mask))]
     for name, image in images:

@@ -135,3 +135,31 @@ def fuse(depths: list[np.ndarray], intrinsics: Intrinsics, X_WCs: list[np.ndarra
     for depth, X_WC in zip(depths, X_WCs):
         vol.integrate(depth, intrinsics, X_WC)
     return vol
+
+
+def tsdf_picture(vol: TSDFVolume, height: float = 0.02, scale: int = 8) -> np.ndarray:
+    """(H, W, 3) uint8 BGR: two slices of a volume side by side, the horizontal one at
+    ``height`` (m) above the volume's floor (seen from above, x_W to the right, y_W up) and the
+    vertical one through the volume's middle along x_W (z_W up); red in front of the surface,
+    blue behind, white at it, grey where no view reached; each voxel ``scale`` pixels."""
+    import cv2
+
+    R = vol.cfg.resolution
+    k = int(np.clip(height / vol.cfg.voxel, 0, R - 1))
+    panels = []
+    for name, t, w in ((f"z = {height * 100:.1f} cm", vol.tsdf[:, :, k], vol.weight[:, :, k]),
+                       ("y = middle", vol.tsdf[:, R // 2, :], vol.weight[:, R // 2, :])):
+        # rows top to bottom: the second index falling (y_W or z_W up), columns along x_W
+        t, w = np.flipud(t.T), np.flipud(w.T)
+        a = np.clip(t, -1.0, 1.0)[..., None]
+        white = np.ones(3)
+        red, blue = np.array([40.0, 40.0, 220.0]) / 255, np.array([200.0, 80.0, 30.0]) / 255
+        rgb = np.where(a > 0, white + a * (red - white), white - a * (blue - white))
+        rgb[w == 0] = 0.55
+        img = cv2.resize((rgb * 255).astype(np.uint8), (R * scale, R * scale),
+                         interpolation=cv2.INTER_NEAREST)
+        cv2.putText(img, name, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        panels.append(img)
+    gap = np.full((R * scale, 6, 3), 255, np.uint8)
+    return np.concatenate([panels[0], gap, panels[1]], axis=1)
