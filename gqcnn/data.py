@@ -2,7 +2,8 @@
 
 * Splits (80/20 by default) from the dataset manifest: ``object`` (the manifest's object-wise
   split), ``pose`` (stable poses of an object, by a seeded hash) or ``image`` (rendered views);
-  optionally only the rows of one ``grasp_source`` (mesh- or image-sampled), and training on
+  optionally only the rows of one ``grasp_source`` (mesh- or image-sampled; rows drawn on a
+  clutter dataset's volumes, which have no crop, never), and training on
   only ``train_objects`` of the training objects (nested subsets, for scale studies).
 * Batches stream shard by shard: each epoch visits the shards in a seeded order, holding at most
   ``max_shards`` of them in memory, and shuffles within that window, so a dataset larger than
@@ -30,7 +31,7 @@ import h5py
 import numpy as np
 
 from dexgen.common.config import FRACTION, NON_NEGATIVE, POSITIVE
-from dexgen.dataset.on_policy import NOT_EXECUTED, PHYSICS_FRACTION, SOURCE_FIELD
+from dexgen.dataset.on_policy import NOT_EXECUTED, PHYSICS_FRACTION, SOURCE_FIELD, VOLUME_SAMPLED
 from dexgen.dataset.on_policy import PHYSICS_SUCCESS as PHYSICS_LABEL
 from dexgen.dataset.shards import HAND_POSE, read_manifest, verify_shard
 from dexgen.grasps.labels import dataset_labels, is_positive
@@ -116,6 +117,8 @@ class ShardDataset:
             with h5py.File(path, "r") as f:
                 obj = f["obj_labels"][()]
                 keep = f[SOURCE_FIELD][()] == source if source is not None else True
+                if SOURCE_FIELD in f:  # grasps drawn on a volume have no image crop
+                    keep = keep & (f[SOURCE_FIELD][()] != VOLUME_SAMPLED)
                 if self.physical:
                     keep = keep & (f[PHYSICS_LABEL][()] != NOT_EXECUTED)
                 if split_kind == "object":

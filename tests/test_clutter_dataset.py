@@ -173,3 +173,70 @@ def test_show_draws_a_clutter_dataset(one_worker, tmp_path):
     _, folder = one_worker
     assert main(["show", str(folder), "--out", str(tmp_path / "rows.png"), "--count", "8"]) == 0
     assert mpimg.imread(tmp_path / "rows.png").shape[1] > 500
+
+
+def test_volumes_and_volume_grasps(scene_cfg, tmp_path):
+    """With a volume: each view fused alone into the workspace's TSDF (NaN unseen) in views.h5,
+    free space positive and the objects' insides never so, grasps drawn on the scene's volume
+    executed in the heap (rows of grasp_source 2, no crop, the jaws' closed opening), every row's
+    pose in the world frame; the same files with two workers; the GQ-CNN's reader skips the
+    volume rows."""
+    import h5py
+
+    from dexgen.common.transforms import invert, transform_points
+    from dexgen.dataset.scene_config import VolumeDataConfig
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+    from dexgen.physics.model import PhysicsConfig
+    from dexgen.scene.tsdf import voxel_centres
+    from gqcnn.data import ShardDataset
+
+    root, cfg = scene_cfg
+    block = dataclasses.replace(cfg.scene, scenes=2, views_per_scene=2, candidates=6,
+                                physics=PhysicsConfig(),
+                                volume=VolumeDataConfig(grasps=6))
+    vcfg = dataclasses.replace(cfg, scene=block)
+    manifest = generate_dataset(vcfg, tmp_path / "v1")
+    generate_dataset(vcfg, tmp_path / "v2", workers=2)
+    assert _digests(tmp_path / "v2") == _digests(tmp_path / "v1")
+    rows = {k: np.concatenate([read_shard(tmp_path / "v1" / s["file"])[k]
+                               for s in manifest["shards"]])
+            for k in ("grasp_source", "depth_ims_tf_table", "grasp_pose_W", "physics_width",
+                      "physics_success", "scene_labels")}
+    vol = rows["grasp_source"] == 2
+    assert 0 < vol.sum() <= 12 and (~vol).sum() > 0
+    assert not rows["depth_ims_tf_table"][vol].any()
+    q = rows["grasp_pose_W"][:, 3:]
+    assert np.allclose(np.linalg.norm(q, axis=1), 1, atol=1e-5)
+    assert np.all(np.abs(rows["grasp_pose_W"][:, :2]) < 0.15)
+    w = rows["physics_width"]
+    assert np.all((w > -0.002) & (w <= cfg.labels.gripper.max_width + 1e-6))
+    with h5py.File(tmp_path / "v1" / "views.h5") as f:
+        tsdf, X_WO, index = f["tsdf"][()], f["X_WO"][()], f["object_indices"][()]
+    assert tsdf.shape == (4, 40, 40, 40) and tsdf.dtype == np.float16
+    seen = ~np.isnan(tsdf)
+    assert 0.5 < seen.mean() < 1 and np.nanmax(np.abs(tsdf)) <= 1
+    entries = read_manifest(cfg.meshes_dir)
+    p = voxel_centres(vol_cfg := block.volume.tsdf).reshape(-1, 3)
+    for v in (0, 2):  # the first view of each scene
+        k = index[v][index[v] >= 0]
+        # the fixture's objects are convex: depth inside = the least distance to a face plane
+        depth = np.full(len(p), -np.inf)
+        for i, X in zip(k, X_WO[v][:len(k)]):
+            mesh = load_entry_mesh(cfg.meshes_dir, entries[i])
+            p_O = transform_points(invert(X), p)
+            d = (np.einsum("fj,fj->f", mesh.face_normals, mesh.triangles[:, 0])[None]
+                 - p_O @ mesh.face_normals.T).min(axis=1)
+            depth = np.maximum(depth, d)
+        deep = np.flatnonzero(depth > vol_cfg.voxel)  # a voxel or more inside an object
+        top = max(float(transform_points(X, load_entry_mesh(cfg.meshes_dir, entries[i]).vertices
+                                         )[:, 2].max()) for i, X in zip(k, X_WO[v]))
+        t = tsdf[v].reshape(-1).astype(np.float32)
+        assert len(deep) > 10
+        assert not np.any(t[deep] > 0)
+        high = p[:, 2] > top + 2 * vol_cfg.truncation
+        assert np.all(t[high & ~np.isnan(t)] == 1)
+    train = ShardDataset(tmp_path / "v1", "train")
+    valid = ShardDataset(tmp_path / "v1", "validation")
+    assert len(train) + len(valid) <= (~vol).sum()
+    with pytest.raises(ValueError, match="need scene.physics"):
+        from_dict(DatasetConfig, {"scene": {"volume": {"grasps": 4}}}, "test")

@@ -116,3 +116,40 @@ def test_voxel_indexing_round_trips() -> None:
     c = voxel_centres(vol.cfg).reshape(-1, 3)
     idx = np.stack(np.meshgrid(*[np.arange(8)] * 3, indexing="ij"), -1).reshape(-1, 3)
     assert np.array_equal(vol.voxel_of(c), idx)
+
+
+def test_volume_grasps_straddle_what_fits_and_skip_what_does_not() -> None:
+    """Top-down grasps drawn on the fused volume of a 3 cm post land over it, pointing down,
+    their centres 0.5-4 cm below its top and the opened gripper clear of it and the table; a
+    12 cm square slab, wider than the 5 cm opening across its sides, offers grasps only across
+    its corners; six-DoF grasps approach
+    against the surface normal, never more than the tilt allowed from straight down."""
+    from dexgen.grasps.volume_sampling import VolumeSamplerConfig, sample_volume_grasps
+
+    views = [TOP, *SIDES]
+    post = trimesh.creation.box((0.03, 0.03, 0.08), make_pose(np.eye(3), [0.0, 0.0, 0.04]))
+    vol = fuse([_render(post, X) for X in views], INTR, views, CFG)
+    rng = np.random.default_rng(0)
+    X = sample_volume_grasps(vol, 20, rng)
+    assert len(X) == 20
+    assert np.allclose(X[:, :3, 2], [0.0, 0.0, -1.0])
+    assert np.all(np.abs(X[:, :2, 3]) < 0.015 + CFG.voxel)
+    below_top = 0.08 - X[:, 2, 3]
+    assert np.all((below_top > 0.005 - CFG.voxel) & (below_top < 0.04 + CFG.voxel))
+    slab = trimesh.creation.box((0.12, 0.12, 0.04), make_pose(np.eye(3), [0.0, 0.0, 0.02]))
+    vol = fuse([_render(slab, X) for X in views], INTR, views, CFG)
+    X = sample_volume_grasps(vol, 20, rng)
+    corners = np.array([[sx * 0.06, sy * 0.06] for sx in (-1, 1) for sy in (-1, 1)])
+    # only across a corner, where a chord of the slab is narrower than the opening
+    assert np.all(np.linalg.norm(X[:, None, :2, 3] - corners[None], axis=2).min(axis=1) < 0.03)
+    sphere = fuse([_render(SPHERE, X) for X in views], INTR, views, CFG)
+    cfg = VolumeSamplerConfig(orientation="six_dof", max_tilt_deg=45.0)
+    X = sample_volume_grasps(sphere, 20, rng, cfg)
+    assert len(X) > 0
+    assert np.all(X[:, 2, 2] <= -np.cos(np.radians(45.0)) + 1e-9)
+    # each approach points at the sphere's centre, as its surface normal does (within 25 deg)
+    to_centre = SPHERE_C - (X[:, :3, 3] - 0.02 * X[:, :3, 2])
+    to_centre /= np.linalg.norm(to_centre, axis=1, keepdims=True)
+    assert np.all(np.einsum("ni,ni->n", to_centre, X[:, :3, 2]) > np.cos(np.radians(25)))
+    with pytest.raises(ValueError, match="orientation"):
+        VolumeSamplerConfig(orientation="sideways")

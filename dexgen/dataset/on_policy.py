@@ -51,9 +51,11 @@ from dexgen.physics.model import PhysicsConfig
 from dexgen.scene.noise import ImageNoiseConfig
 from dexgen.scene.state import State
 
-#: The field that tells the two kinds of rows apart (only in datasets with on-policy rows).
+#: The field that tells the kinds of rows apart (only in datasets with on-policy rows): grasps
+#: sampled on the mesh, in the image, or on a fused volume's surface (clutter datasets with a
+#: volume; those rows have no image crop).
 SOURCE_FIELD = "grasp_source"
-MESH_SAMPLED, IMAGE_SAMPLED = 0, 1
+MESH_SAMPLED, IMAGE_SAMPLED, VOLUME_SAMPLED = 0, 1, 2
 #: The physical labels' fields (only in datasets made with ``on_policy.physics``).
 PHYSICS_SUCCESS = "physics_success"
 PHYSICS_FIELDS: dict[str, tuple[tuple[int, ...], str]] = {

@@ -32,13 +32,26 @@ from pathlib import Path
 
 import numpy as np
 
-from dexgen.dataset.on_policy import IMAGE_SAMPLED, PHYSICS_SUCCESS, SOURCE_FIELD
+from dexgen.common.transforms import pose_to_quaternion
+from dexgen.dataset.on_policy import IMAGE_SAMPLED, PHYSICS_SUCCESS, SOURCE_FIELD, VOLUME_SAMPLED
 from dexgen.dataset.scene_config import SCENE_FIELDS, SceneDatasetConfig
 from dexgen.dataset.shards import datapoint_rows
 from dexgen.dataset.unit import STAGES, Unit, object_split
 
 __all__ = ["SCENE_FIELDS", "SceneDatasetConfig", "generate_scene_unit", "scene_seed",
            "scene_splits"]
+
+def _trial_rows(rows: dict, trials, judged: np.ndarray, X_WG: np.ndarray, mu: float,
+                widths: bool) -> None:
+    """Execute grasps X_WG (n, 4, 4) in the heap, each on its judged object, into ``rows``:
+    the strict outcome, a settle of 0 (the heap is settled already) and with ``widths`` the
+    jaws' opening once closed."""
+    results = [trials.trial_on(int(k), X, mu) for k, X in zip(judged, X_WG)]
+    rows[PHYSICS_SUCCESS] = np.array([r.strict for r in results], np.uint8)
+    rows["physics_settle_deg"] = np.zeros(len(results))
+    if widths:
+        rows["physics_width"] = np.array([r.closed_width for r in results], np.float32)
+
 
 def scene_seed(seed: int, scene: int, *more: int) -> np.random.SeedSequence:
     """The random stream of scene ``scene`` (and its sub-streams)."""
@@ -72,6 +85,7 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     object ids per split; ``validation`` which one)."""
     from dexgen.grasps.heap_labels import HeapObjects
     from dexgen.grasps.project import grasp_crops
+    from dexgen.grasps.volume_sampling import sample_volume_grasps
     from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
     from dexgen.image_sampler.sampling import sample_antipodal_filled
     from dexgen.meshes.intake import load_entry_mesh
@@ -79,6 +93,7 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     from dexgen.physics.trials import CACHE
     from dexgen.scene.heap import HeapRenderer, sample_heap
     from dexgen.scene.state import camera_pose, sample_camera, sample_friction
+    from dexgen.scene.tsdf import TSDFVolume
 
     sc, lc, st = cfg.scene, cfg.labels, cfg.state
     # the stages as for single objects: the heap is the state; the sampler and the trials
@@ -105,6 +120,10 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
     records: dict[str, list] = {}
     views: dict[str, list] = {k: [] for k in ("image_labels", "scene_labels", "X_WC", "mu",
                                               "camera_intrs", "objects")}
+    volume = sc.volume
+    if volume is not None:
+        views["tsdf"] = []
+        scene_volume = TSDFVolume.empty(volume.tsdf)
     for v in range(sc.views_per_scene if len(meshes) else 0):
         t0 = time.perf_counter()
         rng = np.random.default_rng(scene_seed(cfg.seed, scene, 1, v))
@@ -119,6 +138,11 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
         clean, instance = renderer.render(X_WC, intr)
         t1 = time.perf_counter()
         d, m = check_depth_image(sc.noise.apply(clean, intr, rng), intr, instance >= 0)
+        if volume is not None:
+            own = TSDFVolume.empty(volume.tsdf)
+            own.integrate(d, intr, X_WC)
+            scene_volume.integrate(d, intr, X_WC)
+            views["tsdf"].append(np.where(own.weight > 0, own.tsdf, np.nan).astype(np.float16))
         filled = inpaint_depth(d, sampler.inpaint_scale)
         cands = sample_antipodal_filled(filled, intr, rng, m, sampler, cfg.projection,
                                         observed=d > 0)
@@ -142,13 +166,46 @@ def generate_scene_unit(mesh_dir: str, scene: int, validation: bool, split: dict
                      "scene_objects": np.full(n, len(meshes))})
         t3 = time.perf_counter()
         timings["grasps_labels"] += t3 - t2
+        if volume is not None:
+            rows["grasp_pose_W"] = np.stack([pose_to_quaternion(X) for X in X_WG])
         if trials is not None:
-            rows[PHYSICS_SUCCESS] = np.array(
-                [trials.trial_on(int(k), X, mu).strict for k, X in zip(judged, X_WG)], np.uint8)
-            rows["physics_settle_deg"] = np.zeros(n)
+            _trial_rows(rows, trials, judged, X_WG, mu, volume is not None)
             timings["on_policy"] += time.perf_counter() - t3
         for key, value in rows.items():
             records.setdefault(key, []).append(value)
+    if volume is not None and volume.grasps and trials is not None:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(scene_seed(cfg.seed, scene, 2))
+        mu = sample_friction(rng, st)
+        X_WG = sample_volume_grasps(scene_volume, volume.grasps, rng, volume.sampler,
+                                    lc.gripper)
+        n = len(X_WG)
+        t1 = time.perf_counter()
+        timings["on_policy"] += t1 - t0
+        if n:
+            truth = objects.outcomes(X_WG, mu, rng)
+            judged = objects.judged(X_WG)
+            rows = {"robust_ferrari_canny": truth.robust_epsilon,
+                    "robust_ferrari_canny_std": truth.robust_epsilon_std,
+                    "ferrari_canny": truth.epsilon, "force_closure": truth.force_closure,
+                    "collision_free": truth.collision_free, "obj_labels": index[judged],
+                    "pose_labels": np.zeros(n), "image_labels": np.full(n, scene *
+                                                                        sc.views_per_scene),
+                    SOURCE_FIELD: np.full(n, VOLUME_SAMPLED), "scene_labels": np.full(n, scene),
+                    "scene_objects": np.full(n, len(meshes)),
+                    "grasp_pose_W": np.stack([pose_to_quaternion(X) for X in X_WG])}
+            t2 = time.perf_counter()
+            timings["grasps_labels"] += t2 - t1
+            _trial_rows(rows, trials, judged, X_WG, mu, True)
+            timings["on_policy"] += time.perf_counter() - t2
+            # no image: zeros in the image's fields (the crop, the image grasp, the camera)
+            size = cfg.projection.out_size
+            for name, (shape, dtype) in cfg.fields().items():
+                if name not in rows:
+                    shape = (size, size, 1) if name == "depth_ims_tf_table" else shape
+                    rows[name] = np.zeros((n, *shape), dtype=dtype)
+            for key, value in rows.items():
+                records.setdefault(key, []).append(value)
     out = {}
     size = cfg.projection.out_size
     for name, (shape, dtype) in cfg.fields().items():

@@ -82,7 +82,9 @@ class TrialResult:
     table_contact : the hand touched the table at any time;
     settle_deg : how far the object turned while settling; unstable : above ``unstable_deg``;
     slip : the object's displacement relative to the hand from closed to the end (m);
-    rise : the object's final height above its settled height (m).
+    rise : the object's final height above its settled height (m);
+    closed_width : the jaws' opening once closed, before the lift (m; the gripper's opening
+        when nothing stopped them).
     """
 
     held: bool
@@ -94,6 +96,7 @@ class TrialResult:
     unstable: bool
     slip: float
     rise: float
+    closed_width: float = float("nan")
 
     @property
     def strict(self) -> bool:
@@ -275,6 +278,7 @@ class PhysicsScene:
         snap("closed")
         X_closed = self._object_pose()
         hand_closed = d.qpos[self._hand_qpos].copy()
+        closed_width = self.gripper.max_width - float(np.sum(d.qpos[self._finger_qpos]))
         top = X_WG[:3, 3] + np.array([0.0, 0.0, c.lift_height])
         run(c.lift_height / c.lift_speed,
             lambda s: X_WG[:3, 3] + np.array([0.0, 0.0, s * c.lift_height]))
@@ -300,7 +304,8 @@ class PhysicsScene:
                            approach_contact=bool(approach_contact),
                            approach_table=bool(approach_table),
                            table_contact=bool(table_contact), settle_deg=float(settle_deg),
-                           unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise)
+                           unstable=bool(unstable), slip=float(np.linalg.norm(moved)), rise=rise,
+                           closed_width=closed_width)
 
     def strict_outcomes(self, X_WO: np.ndarray, X_OG: np.ndarray, mu: float
                         ) -> tuple[np.ndarray | None, float]:
