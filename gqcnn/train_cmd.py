@@ -12,10 +12,42 @@ def _fail(message: str) -> int:
     return fail("gqcnn", message)
 
 
+def _config_kind(path: str) -> str | None:
+    """The ``kind`` a training YAML names (None: a GQ-CNN run, or a file load_config will
+    refuse by name)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(open(path).read())
+    except (OSError, yaml.YAMLError):
+        return None
+    return data.get("kind") if isinstance(data, dict) else None
+
+
+def _train_volume(args: argparse.Namespace) -> int:
+    from dexgen.common.config import ConfigError, load_config
+    from gqcnn.volume_train import VolumeTrainConfig, train_volume
+
+    try:
+        if args.init_from is not None:
+            raise ValueError("--init-from fine-tunes a GQ-CNN; a volumetric run starts afresh")
+        cfg = load_config(VolumeTrainConfig, args.config)
+        history = train_volume(cfg, args.dataset, args.out, resume=args.resume)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    last = history[-1] if history else {}
+    sys.stderr.write(f"{args.out}: {len(history)} epochs of the volumetric network, validation "
+                     f"AUC {last.get('val_auc', float('nan')):.3f}, AP "
+                     f"{last.get('val_ap', float('nan')):.3f}\n")
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from dexgen.common.config import ConfigError, load_config, with_overrides
     from gqcnn.train import TrainConfig, train
 
+    if _config_kind(args.config) == "volumetric":
+        return _train_volume(args)
     try:
         cfg = load_config(TrainConfig, args.config)
         if args.init_from is not None:
@@ -45,8 +77,11 @@ def _baseline(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    t = sub.add_parser("train", help="train a GQ-CNN on a dexgen dataset")
-    t.add_argument("config", help="YAML training config (configs/train.yaml)")
+    t = sub.add_parser("train", help="train a GQ-CNN on a dexgen dataset, or the volumetric "
+                       "network (a config with kind: volumetric) on a clutter dataset with "
+                       "volumes")
+    t.add_argument("config", help="YAML training config (configs/train.yaml; "
+                   "configs/volume_train.yaml for the volumetric network)")
     t.add_argument("--dataset", required=True)
     t.add_argument("--out", required=True, help="model directory")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")

@@ -18,12 +18,15 @@ from gqcnn.train import TrainConfig
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 #: file (relative to configs/) -> kind: "dataset" (`dexgen generate`), "train" (`gqcnn train`),
-#: "scene" (`dexgen show-state`) or "setup" (`--setup`).
+#: "volume_train" (`gqcnn train` of the volumetric network), "scene" (`dexgen show-state`) or
+#: "setup" (`--setup`).
 KINDS = {
     "default.yaml": "dataset",
     "smoke.yaml": "dataset",
     "physics_labels.yaml": "dataset",
     "clutter.yaml": "dataset",
+    "clutter_volume.yaml": "dataset",
+    "volume_train.yaml": "volume_train",
     "train.yaml": "train",
     "finetune.yaml": "train",
     "finetune_physics.yaml": "train",
@@ -39,6 +42,8 @@ KINDS = {
     "studies/physics_mixed_b.yaml": "dataset",
     "studies/scale.yaml": "dataset",
     "studies/clutter_rows.yaml": "dataset",
+    "studies/clutter_physics.yaml": "dataset",
+    "studies/finetune_clutter_physics.yaml": "train",
     "studies/finetune_clutter.yaml": "train",
     "studies/finetune_on_policy.yaml": "train",
     "studies/scale/train_69.yaml": "train",
@@ -57,6 +62,7 @@ STARTS_FROM = {
     "finetune_physics.yaml": "finetune.yaml",
     "studies/finetune_on_policy.yaml": "train.yaml",
     "studies/finetune_clutter.yaml": "finetune.yaml",
+    "studies/finetune_clutter_physics.yaml": "finetune.yaml",
     "studies/scale/finetune_277.yaml": "studies/scale/train_277.yaml",
     "studies/scale/finetune_1106.yaml": "studies/scale/train_1106.yaml",
 }
@@ -85,6 +91,10 @@ def test_shipped_config_loads(name):
     elif kind == "train":
         cfg = load_config(TrainConfig, path)
         assert (cfg.init_from is not None) == (name in STARTS_FROM), name
+    elif kind == "volume_train":
+        from gqcnn.volume_train import VolumeTrainConfig
+
+        assert load_config(VolumeTrainConfig, path).kind == "volumetric"
     elif kind == "scene":
         load_config(SceneConfig, path)
     else:

@@ -1,0 +1,155 @@
+"""The volumetric network, its data and its training: quaternion algebra and the quarter-turn
+augmentation against rotation matrices, the loss's symmetries, the network's shapes, and a
+training run on a small clutter dataset with volumes that resumes to the same weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from extras import need
+
+from dexgen.common.transforms import make_pose, pose_to_quaternion, rot_z
+from dexgen.scene.tsdf import TSDFConfig, voxel_centres
+from gqcnn.volume_data import SceneGrasps, fuse_views, quarter_turn
+from gqcnn.volume_net import (
+    HALF_TURN_Z,
+    VolumeGraspNet,
+    at_voxels,
+    network_input,
+    quaternion_multiply,
+    volume_loss,
+)
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _random_poses(rng, n):
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(n, random_state=int(rng.integers(1 << 30))).as_matrix()
+    return [make_pose(R[k], rng.uniform(-0.14, 0.14, 3) + [0, 0, 0.15]) for k in range(n)]
+
+
+def test_quaternions_and_quarter_turns_agree_with_rotation_matrices():
+    """The product composes rotations; a quarter-turned scene's grasps are the grasps turned:
+    the voxel holding each grasp centre and the orientation both turn about the workspace's
+    vertical axis, and the volume's value at the grasp's voxel goes with it."""
+    rng = np.random.default_rng(0)
+    a, b = (pose_to_quaternion(X)[3:] for X in _random_poses(rng, 2))
+    ab = quaternion_multiply(torch.tensor(a), torch.tensor(b)).numpy()
+    assert np.allclose(_rotation(ab), _rotation(a) @ _rotation(b))
+    cfg = TSDFConfig(resolution=8)
+    poses = _random_poses(rng, 20)
+    p = np.array([X[:3, 3] for X in poses])
+    voxel = np.floor((p - cfg.origin_W()) / cfg.voxel).astype(np.int64)
+    grasps = SceneGrasps(voxel, np.array([pose_to_quaternion(X)[3:] for X in poses],
+                                         np.float32), np.zeros(20, np.float32),
+                         np.ones(20, np.float32))
+    tsdf = rng.uniform(-1, 1, (8, 8, 8)).astype(np.float32)
+    centres = voxel_centres(cfg)
+    for k in range(4):
+        turned, g = quarter_turn(tsdf, grasps, k)
+        Rz = rot_z(k * np.pi / 2)[:3, :3]
+        for n, X in enumerate(poses):
+            assert np.allclose(_rotation(g.quaternion[n]), Rz @ X[:3, :3], atol=1e-5)
+            assert turned[tuple(g.voxel[n])] == tsdf[tuple(voxel[n])]
+            # the voxel's centre is the turned centre of the original voxel
+            assert np.allclose(centres[tuple(g.voxel[n])], Rz @ centres[tuple(voxel[n])])
+
+
+def test_fusing_stored_views_is_the_seen_mean():
+    a = np.array([[[[0.5, np.nan]]], [[[0.1, np.nan]]]], np.float32).reshape(2, 1, 1, 2)
+    b = np.array([np.nan, -0.4], np.float32).reshape(1, 1, 1, 2)
+    fused = fuse_views(np.concatenate([a, b]))
+    assert np.allclose(fused.ravel(), [0.3, -0.4])
+    assert np.isnan(fuse_views(a)[0, 0, 1])
+
+
+def test_the_network_and_its_loss():
+    """Outputs at every voxel, unit quaternions; the loss is the BCE alone for a failed grasp,
+    the same for a held grasp's orientation and its half-turn about the approach, and grows
+    with the orientation and width errors."""
+    torch.manual_seed(0)
+    net = VolumeGraspNet().eval()
+    x = network_input(torch.from_numpy(np.where(
+        np.random.default_rng(0).random((2, 16, 16, 16)) < 0.1, np.nan, 0.5).astype(np.float32)))
+    q, r, w = net(x)
+    assert q.shape == (2, 16, 16, 16) and r.shape == (2, 4, 16, 16, 16) and w.shape == q.shape
+    assert torch.allclose(r.norm(dim=1), torch.ones(1), atol=1e-5)
+    with pytest.raises(ValueError, match="multiple of 8"):
+        net(torch.zeros(1, 2, 12, 12, 12))
+    logit, quat, width = at_voxels((q, r, w), torch.tensor([0, 1]),
+                                   torch.tensor([[1, 2, 3], [4, 5, 6]]))
+    assert torch.equal(logit, q[[0, 1], [1, 4], [2, 5], [3, 6]])
+    target = torch.nn.functional.normalize(torch.tensor([[0.3, 0.5, -0.2, 0.7]] * 2), dim=1)
+    turned = quaternion_multiply(target, torch.tensor(HALF_TURN_Z).expand_as(target))
+    z = torch.zeros(2)
+    fail = volume_loss(z, quat, width, torch.zeros(2), target, z)
+    assert torch.isclose(fail, torch.nn.functional.binary_cross_entropy_with_logits(z, z))
+    exact = volume_loss(z, target, z, torch.ones(2), target, z)
+    assert torch.isclose(exact, volume_loss(z, turned, z, torch.ones(2), target, z))
+    assert torch.isclose(exact, torch.log(torch.tensor(2.0)))  # BCE of logit 0 alone
+    off = torch.nn.functional.normalize(target + torch.tensor([0.3, 0, 0.2, 0]), dim=1)
+    assert volume_loss(z, off, z, torch.ones(2), target, z) > exact
+    assert volume_loss(z, target, z + 0.5, torch.ones(2), target, z) > exact
+
+
+@pytest.fixture(scope="module")
+def volume_dataset(tmp_path_factory):
+    need("mujoco", "physics")
+    from dexgen.common.config import from_dict
+    from dexgen.dataset.pipeline import DatasetConfig, generate_dataset
+    from dexgen.meshes.procedural import generate_meshes
+
+    root = tmp_path_factory.mktemp("volumes")
+    generate_meshes(root / "meshes", 8, seed=5, family="convex")
+    cfg = from_dict(DatasetConfig, {
+        "meshes_dir": str(root / "meshes"), "validation_fraction": 0.34,
+        "labels": {"robust": {"num_samples": 3}},
+        "scene": {"scenes": 3, "views_per_scene": 1, "candidates": 4,
+                  "heap": {"kind": "packed", "objects": 3, "settle_time": 0.5},
+                  "physics": {}, "volume": {"grasps": 6}}}, "test")
+    generate_dataset(cfg, root / "data")
+    return root / "data"
+
+
+def test_training_reads_the_heaps_and_resumes(volume_dataset, smoke_dataset, tmp_path, capsys):
+    """Two epochs in one run equal one epoch, a stop and a resume; the model folder loads back
+    with its weights verified; `gqcnn train` runs a volumetric config and refuses a dataset
+    without volumes."""
+    from gqcnn.cli import main as gqcnn
+    from gqcnn.volume_data import VolumeDataset
+    from gqcnn.volume_train import VolumeTrainConfig, load_volume_model, train_volume
+
+    ds = VolumeDataset(volume_dataset, "train")
+    assert len(ds) > 0
+    tsdf, g = ds.sample(0)
+    assert tsdf.shape == (40, 40, 40) and len(g) > 0
+    assert np.all((g.width >= 0) & (g.width <= 1)) and set(np.unique(g.label)) <= {0.0, 1.0}
+    cfg = VolumeTrainConfig(epochs=2, batch_scenes=2, channels=(4, 8, 8), threads=1)
+    full = train_volume(cfg, volume_dataset, tmp_path / "full")
+    train_volume(cfg, volume_dataset, tmp_path / "cut", stop_after_epoch=1)
+    resumed = train_volume(cfg, volume_dataset, tmp_path / "cut", resume=True)
+    assert [r["train_loss"] for r in resumed] == [r["train_loss"] for r in full]
+    a, meta = load_volume_model(tmp_path / "full")
+    b, _ = load_volume_model(tmp_path / "cut")
+    assert meta["kind"] == "volumetric" and meta["epochs_done"] == 2
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
+                                                  b.state_dict().values()))
+    (tmp_path / "full" / "volume_model.pt").write_bytes(b"broken")
+    with pytest.raises(ValueError, match="not the weights"):
+        load_volume_model(tmp_path / "full")
+    config = tmp_path / "v.yaml"
+    config.write_text("kind: volumetric\nepochs: 1\nbatch_scenes: 2\nchannels: [4, 8, 8]\n")
+    assert gqcnn(["train", str(config), "--dataset", str(volume_dataset), "--out",
+                  str(tmp_path / "cli")]) == 0
+    assert "volumetric network" in capsys.readouterr().err
+    assert gqcnn(["train", str(config), "--dataset", str(smoke_dataset[0]), "--out",
+                  str(tmp_path / "x")]) == 2
+    assert "not a clutter dataset" in capsys.readouterr().err
