@@ -16,7 +16,9 @@ The policies of a model (:class:`ClutterBench`), on the setup's camera looking s
 ``gqcnn`` (the CEM plan), ``logistic`` (the image sampler's candidate with the best logistic
 baseline score), ``random`` (a random candidate) and ``oracle``, the physical oracle: the
 candidates of the image sampler tried in random order in a copy of the simulation (the heap as
-it is) until one holds, at most ``oracle_tries``; none holding is no grasp.
+it is) until one holds, at most ``oracle_tries``; none holding is no grasp. With a volumetric
+model, ``volumetric``: the step's image fused into the workspace's TSDF and the volumetric
+network's best clear grasp (:class:`gqcnn.volume_policy.VolumePolicy`).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from dexgen.grasps.labels import LabelConfig
 from dexgen.physics.heap import HeapSimulation, HeapTrialScene, heap_body
 from dexgen.physics.model import PhysicsConfig
 from dexgen.scene.heap import in_workspace
-from gqcnn.clutter_report import ORACLE_TRIES, POLICIES
+from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES
 
 #: Steps of the GQ-CNN kept for the report's gallery (from the first rounds).
 GALLERY_STEPS = 12
@@ -194,7 +196,8 @@ class ClutterBench:
     does."""
 
     def __init__(self, model_dir, mesh_dir, scene, names=POLICIES,
-                 oracle_tries: int = ORACLE_TRIES, max_failures: int = 2) -> None:
+                 oracle_tries: int = ORACLE_TRIES, max_failures: int = 2,
+                 volume_model=None) -> None:
         from dexgen.common.transforms import make_pose
         from dexgen.meshes.intake import read_manifest
         from dexgen.physics.trials import require_physics
@@ -204,10 +207,12 @@ class ClutterBench:
         from gqcnn.model import GraspQualityModel
         from gqcnn.policy import CEMPolicy
 
-        unknown = [n for n in names if n not in POLICIES]
+        unknown = [n for n in names if n not in POLICIES + EXTRA_POLICIES]
         if unknown:
             raise ValueError(f"unknown clutter policies {unknown}; expected some of "
-                             f"{list(POLICIES)}")
+                             f"{list(POLICIES + EXTRA_POLICIES)}")
+        if ("volumetric" in names) != (volume_model is not None):
+            raise ValueError("the volumetric policy and a volumetric model go together")
         require_physics()
         self.mesh_dir, self.scene, self.names = Path(mesh_dir), scene, tuple(names)
         self.entries = read_manifest(mesh_dir)
@@ -221,6 +226,11 @@ class ClutterBench:
             cfg.policy.sampler, gripper=self.labels.gripper))
         self.cem = CEMPolicy(GraspQualityModel.load(model_dir), policy_cfg)
         self.baseline = LogisticBaseline.load(model_dir) if "logistic" in names else None
+        self.volume = None
+        if volume_model is not None:
+            from gqcnn.volume_policy import VolumePolicy
+
+            self.volume = VolumePolicy(volume_model, gripper=self.labels.gripper)
         self.policies: dict[str, Policy] = {n: getattr(self, f"_{n}") for n in names}
 
     # -- the policies --
@@ -263,6 +273,14 @@ class ClutterBench:
                             self.cem.cfg.projection, self.intr.fx)
         q = self.baseline.predict(crops[..., 0], cands.depth)
         return self.X_WC @ cands.poses(self.intr)[int(np.argmax(q))]
+
+    def _volumetric(self, view: StepView):
+        from dexgen.image_sampler.depth_image import check_depth_image
+
+        rng = np.random.default_rng([view.seed, 1])  # the same noisy image as the others'
+        d, _ = check_depth_image(self.noise.apply(view.depth, self.intr, rng), self.intr, None)
+        plan = self.volume.plan([d], self.intr, [self.X_WC])
+        return plan.X_WG if plan.found else None
 
     def _oracle(self, view: StepView):
         _, cands, rng = self._candidates(view, 5)
@@ -320,8 +338,8 @@ def _worker_round(r: int) -> dict[str, RoundResult]:
 
 
 def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=POLICIES,
-                max_failures: int = 2, workers: int = 1, oracle_tries: int = ORACLE_TRIES
-                ) -> tuple[dict, list]:
+                max_failures: int = 2, workers: int = 1, oracle_tries: int = ORACLE_TRIES,
+                volume_model=None) -> tuple[dict, list]:
     """``rounds`` rounds of clutter removal per policy on heaps of ``mesh_dir`` drawn by
     ``scene`` (:class:`dexgen.scene.heap.HeapConfig`), in ``workers`` processes (the same
     report whatever their number); every policy clears the same heaps. Returns the report
@@ -340,9 +358,12 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
 
     try:
         near = check_held_out(model_dir, read_manifest(mesh_dir), mesh_dir)
+        if volume_model is not None:
+            near += check_held_out(volume_model, read_manifest(mesh_dir), mesh_dir)
     except HeldOutError as exc:
         raise ValueError(f"refusing to clear heaps of {mesh_dir}: {exc}") from None
-    args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures)
+    args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures,
+            None if volume_model is None else str(volume_model))
     bench = ClutterBench(*args)  # loads and checks everything up front
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
@@ -375,6 +396,7 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
             "rounds_table": [r.row() for r in rs]}
     report = {"scene": dataclasses.asdict(scene), "rounds": rounds, "seed": seed,
               "model": str(model_dir), "meshes": str(mesh_dir), "workers": workers,
+              "volume_model": None if volume_model is None else str(volume_model),
               "max_failures": max_failures, "oracle_tries": oracle_tries,
               "camera": bench.intr.to_dict(), "X_WC": bench.X_WC.tolist(),
               "opening": bench.labels.gripper.max_width,

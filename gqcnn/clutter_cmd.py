@@ -6,14 +6,15 @@ import argparse
 import sys
 
 from dexgen.cli.command import SEED, WORKERS, fail, int_in
-from gqcnn.clutter_report import ORACLE_TRIES, POLICIES
+from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES
 
 
 def _policies(text: str) -> tuple[str, ...]:
     names = tuple(n.strip() for n in text.split(",") if n.strip())
-    unknown = [n for n in names if n not in POLICIES]
+    known = POLICIES + EXTRA_POLICIES
+    unknown = [n for n in names if n not in known]
     if unknown or not names:
-        raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(POLICIES)}, "
+        raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(known)}, "
                                          f"got {text!r}")
     return names
 
@@ -27,9 +28,15 @@ def _clutter(args: argparse.Namespace) -> int:
     try:
         out = output_dir(args.out, "clutter report folder") if args.out else None
         scene = HeapConfig(kind=args.scene, objects=args.objects)
+        names = args.policies
+        if args.volume_model is not None and "volumetric" not in names:
+            names = (*names, "volumetric")
+        if "volumetric" in names and args.volume_model is None:
+            raise ValueError("the volumetric policy needs --volume-model DIR (gqcnn train "
+                             "with a kind: volumetric config)")
         report, gallery = run_clutter(args.model, args.meshes, scene, args.rounds, args.seed,
-                                      args.policies, args.max_failures, args.workers,
-                                      args.oracle_tries)
+                                      names, args.max_failures, args.workers,
+                                      args.oracle_tries, args.volume_model)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         return fail("gqcnn", str(exc))
     with_intervals(report)
@@ -58,7 +65,11 @@ def register(sub) -> None:
     c.add_argument("--objects", type=int_in(1, 25), default=5)
     c.add_argument("--seed", type=SEED, default=0)
     c.add_argument("--policies", type=_policies, default=POLICIES,
-                   help="comma list of gqcnn, logistic, random, oracle (default all)")
+                   help="comma list of gqcnn, logistic, random, oracle, volumetric (default "
+                        "the first four; volumetric with --volume-model)")
+    c.add_argument("--volume-model", default=None, metavar="DIR",
+                   help="a volumetric model folder: adds the volumetric policy (the image "
+                        "fused into the workspace's TSDF, the network's best clear grasp)")
     c.add_argument("--max-failures", type=int_in(1, 100), default=2,
                    help="failures in a row that end a round")
     c.add_argument("--oracle-tries", type=int_in(1, 10_000), default=ORACLE_TRIES,

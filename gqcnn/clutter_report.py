@@ -7,10 +7,12 @@ import math
 from pathlib import Path
 
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
+#: Policies run only when asked for: the volumetric network (a volumetric model folder).
+EXTRA_POLICIES = ("volumetric",)
 #: Candidates the physical oracle tries per step at most.
 ORACLE_TRIES = 64
 NAMES = {"gqcnn": "gqcnn (CEM)", "logistic": "logistic", "random": "random",
-         "oracle": "physical oracle"}
+         "oracle": "physical oracle", "volumetric": "volumetric"}
 #: The heights above the table the gallery's grey scale spans (m).
 HEIGHTS = 0.12
 ENDED = {"cleared": "clear", "no grasp": "none"}
@@ -52,10 +54,12 @@ def markdown(report: dict) -> str:
                      f"{_pct(p['dr'])} ({d[0]:.1%}–{d[1]:.1%}) | {p['attempts']} | "
                      f"{p['placed']} | {p['lost']} | {'–' if t is None else f'{t:.2f}'} |\n")
     oracle = pol.get("oracle")
-    if oracle and "gqcnn" in pol and oracle["successes"]:
-        gq = pol["gqcnn"]
-        lines.append(f"\nGQ-CNN / physical oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
-                     f"{gq['dr'] / oracle['dr']:.2f}.\n")
+    for name in ("gqcnn", "volumetric"):
+        if oracle and name in pol and oracle["successes"]:
+            gq = pol[name]
+            lines.append(f"\n{'GQ-CNN' if name == 'gqcnn' else 'Volumetric'} / physical "
+                         f"oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
+                         f"{gq['dr'] / oracle['dr']:.2f}.\n")
     kinds = list(next(iter(pol.values()))["outcomes"]) if pol else []
     lines += ["\nHow the attempts ended:\n\n| policy | " + " | ".join(kinds) + " |\n",
               "|---|" + "---|" * len(kinds) + "\n"]

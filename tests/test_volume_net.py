@@ -153,3 +153,75 @@ def test_training_reads_the_heaps_and_resumes(volume_dataset, smoke_dataset, tmp
     assert gqcnn(["train", str(config), "--dataset", str(smoke_dataset[0]), "--out",
                   str(tmp_path / "x")]) == 2
     assert "not a clutter dataset" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def volume_model(volume_dataset, tmp_path_factory):
+    from gqcnn.volume_train import VolumeTrainConfig, train_volume
+
+    out = tmp_path_factory.mktemp("volume_model") / "m"
+    train_volume(VolumeTrainConfig(epochs=1, batch_scenes=2, channels=(4, 8, 8), threads=1),
+                 volume_dataset, out)
+    return out
+
+
+def test_the_volumetric_policy_plans_clear_grasps_on_a_heap(volume_model, volume_dataset):
+    """On a heap image (fused as the clutter protocol does), with every maximum admitted and the
+    network's heads set to grasp straight down, the plan points down, is a proper rotation
+    centred in the workspace whose opened gripper is clear in the volume, and reports its
+    time; no maximum passes a threshold of 1."""
+    import json
+
+    from dexgen.common.transforms import look_at
+    from dexgen.grasps.volume_sampling import clear_in_volume, free_space, gripper_points
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.meshes.intake import load_entry_mesh, read_manifest
+    from dexgen.scene.heap import HeapConfig, HeapRenderer, sample_heap
+    from gqcnn.volume_policy import VolumePolicy, VolumePolicyConfig
+
+    manifest = json.loads((volume_dataset / "manifest.json").read_text())
+    mesh_dir = manifest["meshes_dir"]
+    entries = read_manifest(mesh_dir)
+    heap = sample_heap(np.random.default_rng(3), mesh_dir, entries,
+                       HeapConfig(kind="packed", objects=3, settle_time=0.5))
+    meshes = [load_entry_mesh(mesh_dir, entries[i]) for i in heap.object_indices]
+    X_WC = look_at(np.array([0.0, 0.0, 0.65]), np.zeros(3))
+    intr = Intrinsics()
+    depth, _ = HeapRenderer(meshes, heap.X_WO).render(X_WC, intr)
+    policy = VolumePolicy(volume_model, VolumePolicyConfig(threshold=0.0, max_tests=100_000))
+    # a network too briefly trained to point anywhere: its heads set to grasp straight down
+    # (half a turn about x_W), so that clear grasps exist among the maxima
+    with torch.no_grad():
+        policy.net.heads.weight.zero_()
+        policy.net.heads.bias.copy_(torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.3]))
+    plan = policy.plan([depth], intr, [X_WC])
+    assert plan.found and plan.maxima > 0
+    R = plan.X_WG[:3, :3]
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.isclose(np.linalg.det(R), 1)
+    assert np.all(np.abs(plan.X_WG[:2, 3]) < 0.15) and 0 < plan.X_WG[2, 3] < 0.3
+    assert np.allclose(plan.X_WG[:3, 2], [0, 0, -1], atol=1e-6)
+    vol = policy.fuse([depth], intr, [X_WC])
+    points = gripper_points(policy.gripper, 0.05, vol.cfg.voxel / 2)
+    assert clear_in_volume(vol, free_space(vol), plan.X_WG[None], points)[0]
+    assert 0 <= plan.width <= policy.max_width
+    assert plan.seconds["total"] >= plan.seconds["network"] > 0
+    none = VolumePolicy(volume_model, VolumePolicyConfig(threshold=1.0)).plan(
+        [depth], intr, [X_WC])
+    assert not none.found
+
+
+def test_clutter_runs_the_volumetric_policy(volume_model, smoke_model, tmp_path, capsys):
+    from dexgen.meshes.procedural import generate_meshes
+    from gqcnn.cli import main as gqcnn
+
+    need("mujoco", "physics")
+    generate_meshes(tmp_path / "held", 4, seed=77, family="convex")
+    out = tmp_path / "report"
+    assert gqcnn(["clutter", str(smoke_model), "--meshes", str(tmp_path / "held"), "--scene",
+                  "packed", "--objects", "2", "--rounds", "1", "--policies", "random",
+                  "--volume-model", str(volume_model), "--out", str(out)]) == 0
+    assert "volumetric:" in capsys.readouterr().err
+    assert "| volumetric |" in (out / "report.md").read_text()
+    assert gqcnn(["clutter", str(smoke_model), "--meshes", str(tmp_path / "held"),
+                  "--policies", "volumetric", "--rounds", "1"]) == 2
+    assert "--volume-model" in capsys.readouterr().err
