@@ -1,5 +1,6 @@
 """``gqcnn plan MODEL --depth D.npy --intrinsics F [--segmask M.png] [--out PLAN.png]
-[--config POLICY.yaml]``.
+[--config POLICY.yaml]``; with a volumetric model ``gqcnn plan MODEL --depth D.npy
+--intrinsics F --camera-pose X_WC.json``.
 
 Plans a grasp with the CEM policy on a depth image (``.npy``, metres, (H, W) or (H, W, 1), holes
 as 0 or NaN), prints it as JSON on standard output and, with ``--out``, writes a PNG of the depth
@@ -79,6 +80,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                         help="bfloat16 inference (default: as the model was saved)")
     parser.add_argument("--threads", type=int_in(1, 1024), default=None, help="torch threads")
+    parser.add_argument("--camera-pose", metavar="FILE",
+                        help="the camera's pose X_WC in the workspace frame (JSON: a 4 x 4 list, "
+                             "or an object with X_WC such as dexgen snapshot's snapshot.json); "
+                             "a volumetric model needs it")
     parser.add_argument("--any-setup", action="store_true",
                         help="plan on an image that does not fit the model's setup (its "
                              "intrinsics, size or depth range) instead of refusing it")
@@ -158,6 +163,69 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
     if out_path is not None:
         write_png(out_path, draw_plan(depth, result))
     return result
+
+
+def read_camera_pose(path: str | Path) -> np.ndarray:
+    """X_WC (4, 4) from a JSON file: a 4 x 4 list or an object with ``X_WC``; ``ValueError``
+    naming the file otherwise."""
+    import numpy as np
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the camera pose ({exc})") from None
+    X = data.get("X_WC") if isinstance(data, dict) else data
+    try:
+        X = np.asarray(X, dtype=np.float64)
+    except (TypeError, ValueError):
+        X = np.zeros(0)
+    if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not np.allclose(
+            X[:3, :3] @ X[:3, :3].T, np.eye(3), atol=1e-5) or not np.allclose(X[3], [0, 0, 0, 1]):
+        raise ValueError(f"{path}: the camera pose must be a rigid 4 x 4 transform X_WC (a list "
+                         "of 4 rows, or an object with X_WC)")
+    return X
+
+
+def is_volumetric(model_dir: str | Path | None) -> bool:
+    """Whether a model folder holds the volumetric network (its model.json's kind)."""
+    if model_dir is None:
+        return False
+    try:
+        return json.loads((Path(model_dir) / "model.json").read_text()).get(
+            "kind") == "volumetric"
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
+
+
+def plan_volume_files(args: argparse.Namespace) -> dict:
+    """``gqcnn plan`` with a volumetric model: the depth image fused into the model's volume
+    from the camera pose, the policy's plan as a dict (X_WG in the workspace frame)."""
+    from gqcnn.planner import read_depth, read_intrinsics
+    from gqcnn.volume_policy import VolumePolicy
+
+    if args.camera_pose is None:
+        raise ValueError("a volumetric model plans in the workspace's volume: give the "
+                         "camera's pose with --camera-pose FILE")
+    for flag in ("segmask", "config", "num_seeds", "iters", "clearance", "bf16", "out"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag.replace('_', '-')} is the CEM policy's; a volumetric "
+                             "model does not take it")
+    intrinsics = read_intrinsics(args.intrinsics, str(args.intrinsics))
+    depth = read_depth(args.depth, str(args.depth))
+    if depth.shape[:2] != (intrinsics.height, intrinsics.width):
+        raise ValueError(f"{args.depth}: a {depth.shape[1]} x {depth.shape[0]} image, the "
+                         f"intrinsics are {intrinsics.width} x {intrinsics.height}")
+    policy = VolumePolicy(args.model)
+    plan = policy.plan([depth[..., 0] if depth.ndim == 3 else depth], intrinsics,
+                       [read_camera_pose(args.camera_pose)])
+    out = {"found": plan.found, "q": plan.q, "width": plan.width, "maxima": plan.maxima,
+           "seconds": plan.seconds}
+    if plan.found:
+        out |= {"X_WG": plan.X_WG.tolist(), "voxel": list(plan.voxel)}
+    else:
+        out["message"] = "no grasp found: no local maximum of the quality above the " \
+            f"threshold ({policy.cfg.threshold}) with the gripper clear"
+    return out
 
 
 def depth_files(spec: str) -> list[Path] | None:
@@ -240,6 +308,13 @@ def run(args: argparse.Namespace) -> int:
         cfg = policy_config(args)
         if (args.model is None) == (args.server is None):
             raise ValueError("give a model directory or --server URL (one of them)")
+        if is_volumetric(args.model):
+            result = plan_volume_files(args)
+            sys.stdout.write(json.dumps(result) + "\n")
+            return 0 if result["found"] else 1
+        if args.camera_pose is not None:
+            raise ValueError("--camera-pose is for a volumetric model; the GQ-CNN plans in "
+                             "the image")
         if args.server:
             from gqcnn.client import plan_on_server
 

@@ -225,3 +225,36 @@ def test_clutter_runs_the_volumetric_policy(volume_model, smoke_model, tmp_path,
     assert gqcnn(["clutter", str(smoke_model), "--meshes", str(tmp_path / "held"),
                   "--policies", "volumetric", "--rounds", "1"]) == 2
     assert "--volume-model" in capsys.readouterr().err
+
+
+def test_plan_with_a_volumetric_model(volume_model, volume_dataset, tmp_path, capsys):
+    """`gqcnn plan` on a heap snapshot with a volumetric model: the camera pose from the
+    snapshot's record, a JSON plan (a grasp in the workspace, or why none), the time spent;
+    without the pose, or with a CEM flag, a clear error."""
+    import json
+
+    from dexgen.cli.main import main as dexgen
+    from gqcnn.cli import main as gqcnn
+
+    manifest = json.loads((volume_dataset / "manifest.json").read_text())
+    snap = tmp_path / "snap"
+    assert dexgen(["snapshot", manifest["meshes_dir"], "--scene", "packed", "--objects", "3",
+                   "--out", str(snap)]) == 0
+    base = ["plan", str(volume_model), "--depth", str(snap / "depth.npy"), "--intrinsics",
+            str(snap / "camera.intr")]
+    capsys.readouterr()
+    code = gqcnn([*base, "--camera-pose", str(snap / "snapshot.json")])
+    plan = json.loads(capsys.readouterr().out)
+    assert code == (0 if plan["found"] else 1)
+    assert plan["seconds"]["total"] > 0
+    if plan["found"]:
+        assert np.all(np.abs(np.asarray(plan["X_WG"])[:2, 3]) <= 0.15)
+    else:
+        assert "no grasp found" in plan["message"]
+    assert gqcnn(base) == 2
+    assert "--camera-pose" in capsys.readouterr().err
+    assert gqcnn([*base, "--camera-pose", str(snap / "snapshot.json"), "--iters", "2"]) == 2
+    bad = tmp_path / "pose.json"
+    bad.write_text("[[1, 0], [0, 1]]")
+    assert gqcnn([*base, "--camera-pose", str(bad)]) == 2
+    assert "rigid 4 x 4" in capsys.readouterr().err
