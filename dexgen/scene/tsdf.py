@@ -17,13 +17,14 @@ and this is the few vectorised lines it would replace.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
 
 from dexgen.common.config import POSITIVE, Range
-from dexgen.common.transforms import invert, transform_points
+from dexgen.common.transforms import invert
 from dexgen.hardware.camera import Intrinsics
 
 
@@ -61,6 +62,13 @@ def voxel_centres(cfg: TSDFConfig, origin_W: np.ndarray | None = None) -> np.nda
     return np.stack([i, j, k], axis=-1) + o
 
 
+@functools.lru_cache(maxsize=8)
+def _centres(cfg: TSDFConfig, origin_W: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+    """The voxel centres' world x, y, z, each (R^3,) float64 in (i, j, k) order (cached)."""
+    c = voxel_centres(cfg, np.array(origin_W)).reshape(-1, 3)
+    return tuple(np.ascontiguousarray(c[:, a]) for a in range(3))
+
+
 @dataclass
 class TSDFVolume:
     """A fused volume: ``tsdf`` (R, R, R) float32 in [-1, 1] (signed distance / truncation,
@@ -82,19 +90,23 @@ class TSDFVolume:
     def integrate(self, depth: np.ndarray, intrinsics: Intrinsics, X_WC: np.ndarray) -> None:
         """Fuse one depth image (H, W) metres (0 or NaN: no reading) seen from camera pose
         X_WC (4, 4) with ``intrinsics``."""
-        d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+        d = np.asarray(depth, dtype=np.float32)
         if d.ndim == 3 and d.shape[2] == 1:
             d = d[..., 0]
         if d.shape != (intrinsics.height, intrinsics.width):
             raise ValueError(f"depth image is {d.shape}, the intrinsics say "
                              f"{(intrinsics.height, intrinsics.width)}")
-        p_C = transform_points(invert(np.asarray(X_WC, dtype=np.float64)),
-                               voxel_centres(self.cfg, self.origin_W).reshape(-1, 3))
-        z = p_C[:, 2]
+        d = np.where(np.isfinite(d) & (d > 0), d, 0.0)
+        # camera-frame voxel centres, one coordinate at a time (a (n, 3) @ (3, 3) product goes
+        # through BLAS threads, many times slower on a busy CPU)
+        X_CW = invert(np.asarray(X_WC, dtype=np.float64))
+        c = _centres(self.cfg, tuple(self.origin_W))
+        x, y, z = (X_CW[r, 0] * c[0] + X_CW[r, 1] * c[1] + X_CW[r, 2] * c[2] + X_CW[r, 3]
+                   for r in range(3))
         front = z > 1e-6
         zs = np.where(front, z, 1.0)
-        u = np.rint(intrinsics.fx * p_C[:, 0] / zs + intrinsics.cx).astype(np.int64)
-        v = np.rint(intrinsics.fy * p_C[:, 1] / zs + intrinsics.cy).astype(np.int64)
+        u = np.rint(intrinsics.fx * x / zs + intrinsics.cx).astype(np.int64)
+        v = np.rint(intrinsics.fy * y / zs + intrinsics.cy).astype(np.int64)
         inside = front & (u >= 0) & (u < intrinsics.width) & (v >= 0) & (v < intrinsics.height)
         read = np.zeros(len(z))
         read[inside] = d[v[inside], u[inside]]
