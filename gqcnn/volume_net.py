@@ -6,10 +6,10 @@ Input (B, 2, R, R, R): the TSDF (signed distance / truncation in [-1, 1], 0 wher
 the seen mask (1 where some view reached the voxel). Encoder: three strided convolutions (5, 3,
 3; 16, 32, 64 channels) to R / 8; decoder: three 3x3x3 convolutions, the first two followed by
 a 2x nearest upsampling, the last by a 2x trilinear one back to R; heads: one pointwise
-convolution for the quality (a logit), the quaternion (normalised) and the width (the opening
-over the gripper's, in [0, 1] as trained). R must be a multiple of 8 (40: VGN's). Against VGN's
-5x5x5 heads at full resolution this costs a tenth of the arithmetic on a CPU (the heads there
-are the largest layers); the trilinear step keeps the output smooth at the voxel.
+convolution for the quality (a logit), the quaternion (normalised where read) and the width
+(the opening over the gripper's, in [0, 1] as trained). R must be a multiple of 8 (40: VGN's).
+Against VGN's 5x5x5 heads at full resolution this costs a tenth of the arithmetic on a CPU (the
+heads there are the largest layers); the trilinear step keeps the output smooth at the voxel.
 
 Loss at the voxels of labelled grasps (:func:`volume_loss`): binary cross-entropy on the
 quality, and for the grasps that held the orientation error 1 - |<q, q_hat>| (the smaller over
@@ -44,7 +44,8 @@ def _conv(cin: int, cout: int, k: int, stride: int = 1) -> nn.Conv3d:
 
 class VolumeGraspNet(nn.Module):
     """The network: ``forward(x (B, 2, R, R, R)) -> (quality logits (B, R, R, R), quaternions
-    (B, 4, R, R, R) unit, widths (B, R, R, R))``."""
+    (B, 4, R, R, R), widths (B, R, R, R))``; the quaternions are normalised where they are read
+    (:func:`at_voxels`), not over the whole grid."""
 
     def __init__(self, channels: tuple[int, int, int] = (16, 32, 64)) -> None:
         super().__init__()
@@ -66,7 +67,7 @@ class VolumeGraspNet(nn.Module):
             x = F.interpolate(F.relu(conv(x)), scale_factor=2,
                               mode="trilinear" if n == last else "nearest")
         h = self.heads(x)
-        return h[:, 0], F.normalize(h[:, 1:5], dim=1), h[:, 5]
+        return h[:, 0], h[:, 1:5], h[:, 5]
 
 
 def network_input(tsdf: torch.Tensor) -> torch.Tensor:
@@ -79,10 +80,10 @@ def network_input(tsdf: torch.Tensor) -> torch.Tensor:
 def at_voxels(out: tuple[torch.Tensor, torch.Tensor, torch.Tensor], scene: torch.Tensor,
               ijk: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The predictions at grasp voxels: ``scene`` (n,) the batch index of each grasp's volume,
-    ``ijk`` (n, 3) its voxel; (logits (n,), quaternions (n, 4), widths (n,))."""
+    ``ijk`` (n, 3) its voxel; (logits (n,), unit quaternions (n, 4), widths (n,))."""
     q, r, w = out
     i, j, k = ijk.unbind(-1)
-    return q[scene, i, j, k], r[scene, :, i, j, k], w[scene, i, j, k]
+    return q[scene, i, j, k], F.normalize(r[scene, :, i, j, k], dim=-1), w[scene, i, j, k]
 
 
 def volume_loss(logit: torch.Tensor, quat: torch.Tensor, width: torch.Tensor,

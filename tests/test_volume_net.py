@@ -72,21 +72,22 @@ def test_fusing_stored_views_is_the_seen_mean():
 
 
 def test_the_network_and_its_loss():
-    """Outputs at every voxel, unit quaternions; the loss is the BCE alone for a failed grasp,
-    the same for a held grasp's orientation and its half-turn about the approach, and grows
-    with the orientation and width errors."""
+    """Outputs at every voxel, unit quaternions where read; the loss is the BCE alone for a
+    failed grasp, the same for a held grasp's orientation and its half-turn about the approach,
+    and grows with the orientation and width errors."""
     torch.manual_seed(0)
     net = VolumeGraspNet().eval()
     x = network_input(torch.from_numpy(np.where(
         np.random.default_rng(0).random((2, 16, 16, 16)) < 0.1, np.nan, 0.5).astype(np.float32)))
     q, r, w = net(x)
     assert q.shape == (2, 16, 16, 16) and r.shape == (2, 4, 16, 16, 16) and w.shape == q.shape
-    assert torch.allclose(r.norm(dim=1), torch.ones(1), atol=1e-5)
     with pytest.raises(ValueError, match="multiple of 8"):
         net(torch.zeros(1, 2, 12, 12, 12))
     logit, quat, width = at_voxels((q, r, w), torch.tensor([0, 1]),
                                    torch.tensor([[1, 2, 3], [4, 5, 6]]))
     assert torch.equal(logit, q[[0, 1], [1, 4], [2, 5], [3, 6]])
+    assert torch.allclose(quat.norm(dim=1), torch.ones(1), atol=1e-5)
+    assert torch.allclose(quat[1], r[1, :, 4, 5, 6] / r[1, :, 4, 5, 6].norm())
     target = torch.nn.functional.normalize(torch.tensor([[0.3, 0.5, -0.2, 0.7]] * 2), dim=1)
     turned = quaternion_multiply(target, torch.tensor(HALF_TURN_Z).expand_as(target))
     z = torch.zeros(2)
