@@ -36,7 +36,7 @@ from dexgen.grasps.labels import LabelConfig
 from dexgen.physics.heap import HeapSimulation, HeapTrialScene, heap_body
 from dexgen.physics.model import PhysicsConfig
 from dexgen.scene.heap import in_workspace
-from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES
+from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES, rates
 
 #: Steps of the GQ-CNN kept for the report's gallery (from the first rounds).
 GALLERY_STEPS = 12
@@ -175,17 +175,6 @@ def clutter_round(meshes: list, X_WO: np.ndarray, render: Callable, policy: Poli
         X_WO = X_WO[inside]
     result.ended = "cleared"
     return result
-
-
-def rates(rounds: list[RoundResult]) -> dict:
-    """GSR (successes / attempts) and DR (removed / placed), pooled over ``rounds``."""
-    attempts = sum(r.attempts for r in rounds)
-    successes = sum(r.successes for r in rounds)
-    placed = sum(r.placed for r in rounds)
-    return {"rounds": len(rounds), "attempts": attempts, "successes": successes,
-            "placed": placed, "lost": sum(r.lost for r in rounds),
-            "gsr": successes / attempts if attempts else float("nan"),
-            "dr": successes / placed if placed else float("nan")}
 
 
 class ClutterBench:

@@ -18,6 +18,18 @@ HEIGHTS = 0.12
 ENDED = {"cleared": "clear", "no grasp": "none"}
 
 
+def rates(rounds: list) -> dict:
+    """GSR (successes / attempts) and DR (removed / placed), pooled over ``rounds``
+    (:class:`gqcnn.clutter.RoundResult`)."""
+    attempts = sum(r.attempts for r in rounds)
+    successes = sum(r.successes for r in rounds)
+    placed = sum(r.placed for r in rounds)
+    return {"rounds": len(rounds), "attempts": attempts, "successes": successes,
+            "placed": placed, "lost": sum(r.lost for r in rounds),
+            "gsr": successes / attempts if attempts else float("nan"),
+            "dr": successes / placed if placed else float("nan")}
+
+
 def with_intervals(report: dict) -> dict:
     """The report with ``gsr_ci95`` and ``dr_ci95`` (95 % Wilson) on every policy."""
     from dexgen.common.stats import wilson_interval

@@ -378,23 +378,6 @@ def test_plan_on_a_heap_snapshot_lands_on_an_object(convex_meshes, trained_model
     mask = cv2.imread(str(snap / "mask.png"), cv2.IMREAD_UNCHANGED)
     assert set(np.unique(instances)) == set(range(len(record["objects"]) + 1))
     assert np.array_equal(mask > 0, instances > 0)
-    # the image fused into the workspace's volume: the seen object surface at its zero crossing
-    from dexgen.common.transforms import transform_points
-    from dexgen.hardware.camera import Intrinsics
-    from dexgen.scene.tsdf import TSDFVolume
-
-    tsdf, weight = np.load(snap / "tsdf.npy")
-    assert tsdf.shape == (40, 40, 40) and (snap / "tsdf.png").stat().st_size > 1000
-    depth = np.load(snap / "depth.npy")
-    seen = (instances > 0) & (depth > 0)
-    p_C = Intrinsics(**record["intrinsics"]).deproject(depth)[seen]
-    vol = TSDFVolume.empty()
-    ijk = vol.voxel_of(transform_points(np.asarray(record["X_WC"]), p_C))
-    ijk = ijk[np.all((ijk >= 0) & (ijk < 40), axis=1)]
-    assert len(ijk) > 100
-    at, w = tsdf[ijk[:, 0], ijk[:, 1], ijk[:, 2]], weight[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
-    assert np.mean(w > 0) > 0.9  # the rest read the sensor's holes
-    assert np.mean(np.abs(at[w > 0]) < 0.5) > 0.9
     capsys.readouterr()
     assert gqcnn(["plan", str(trained_model), "--depth", str(snap / "depth.npy"),
                   "--intrinsics", str(snap / "camera.intr"), "--segmask", str(snap / "mask.png"),

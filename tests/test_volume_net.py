@@ -229,8 +229,9 @@ def test_clutter_runs_the_volumetric_policy(volume_model, smoke_model, tmp_path,
 
 
 def test_plan_with_a_volumetric_model(volume_model, volume_dataset, tmp_path, capsys):
-    """`gqcnn plan` on a heap snapshot with a volumetric model: the camera pose from the
-    snapshot's record, a JSON plan (a grasp in the workspace, or why none), the time spent;
+    """`dexgen snapshot --scene` fuses its image into the workspace's volume (the seen object
+    surface at the zero crossing); `gqcnn plan` on it with a volumetric model: the camera pose
+    from the snapshot's record, a JSON plan (a grasp in the workspace, or why none), the time spent;
     without the pose, or with a CEM flag, a clear error."""
     import json
 
@@ -241,6 +242,27 @@ def test_plan_with_a_volumetric_model(volume_model, volume_dataset, tmp_path, ca
     snap = tmp_path / "snap"
     assert dexgen(["snapshot", manifest["meshes_dir"], "--scene", "packed", "--objects", "3",
                    "--out", str(snap)]) == 0
+    # the snapshot's image fused into the workspace's volume: the seen object surface at its
+    # zero crossing
+    import cv2
+
+    from dexgen.common.transforms import transform_points
+    from dexgen.hardware.camera import Intrinsics
+    from dexgen.scene.tsdf import TSDFVolume
+
+    record = json.loads((snap / "snapshot.json").read_text())
+    instances = cv2.imread(str(snap / "instances.png"), cv2.IMREAD_UNCHANGED)
+    tsdf, weight = np.load(snap / "tsdf.npy")
+    assert tsdf.shape == (40, 40, 40) and (snap / "tsdf.png").stat().st_size > 1000
+    depth = np.load(snap / "depth.npy")
+    seen = (instances > 0) & (depth > 0)
+    p_C = Intrinsics(**record["intrinsics"]).deproject(depth)[seen]
+    ijk = TSDFVolume.empty().voxel_of(transform_points(np.asarray(record["X_WC"]), p_C))
+    ijk = ijk[np.all((ijk >= 0) & (ijk < 40), axis=1)]
+    assert len(ijk) > 100
+    at, w = tsdf[ijk[:, 0], ijk[:, 1], ijk[:, 2]], weight[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+    assert np.mean(w > 0) > 0.9  # the rest read the sensor's holes
+    assert np.mean(np.abs(at[w > 0]) < 0.5) > 0.9
     base = ["plan", str(volume_model), "--depth", str(snap / "depth.npy"), "--intrinsics",
             str(snap / "camera.intr")]
     capsys.readouterr()
