@@ -2,12 +2,15 @@
 quality, orientation and width at every voxel, and the best grasp among the local maxima of the
 quality that the opened gripper reaches clear in the volume.
 
-Voxels that may hold a grasp centre: above the table, not seen far in front of the surface
-(a centre lies in or near an object), and within ``reach`` of the surface band (the seen voxels
-within half the truncation of it). The quality is smoothed (a Gaussian of ``smooth_voxels``),
-its local maxima over a ``nms_voxels`` cube above ``threshold`` are ranked, and the first whose
-gripper (:func:`dexgen.grasps.volume_sampling.clear_in_volume`) is clear is the plan: the voxel's
-centre, the predicted orientation and width.
+Voxels that may hold a grasp centre, as the training grasps' centres lie (below a surface point
+along the approach): above the table's layer, not seen in front of the surface, and within
+``reach`` of the surface band (the seen voxels within half the truncation of it). The quality
+is smoothed (a Gaussian of ``smooth_voxels``), its local maxima over a ``nms_voxels`` cube above
+``threshold`` are ranked, at most ``max_tests`` of them, and each is tried at its voxel's centre
+and moved back along its approach in half-voxel steps up to ``backoff`` (the training grasps
+were drawn no deeper than their gripper stays clear); the best that is clear
+(:func:`dexgen.grasps.volume_sampling.clear_in_volume`) at its least back-off is the plan, with
+the predicted orientation and width.
 """
 
 from __future__ import annotations
@@ -35,7 +38,9 @@ class VolumePolicyConfig:
     #: A grasp centre lies at most this far from the seen surface (m).
     reach: Annotated[float, NON_NEGATIVE] = 0.045
     #: Local maxima tested for clearance, best first.
-    max_tests: Annotated[int, Range(ge=1, le=100_000)] = 32
+    max_tests: Annotated[int, Range(ge=1, le=100_000)] = 64
+    #: How far a maximum may move back along its approach to clear the gripper (m).
+    backoff: Annotated[float, NON_NEGATIVE] = 0.03
 
 
 @dataclass
@@ -62,15 +67,15 @@ def quaternion_matrix(q: np.ndarray) -> np.ndarray:
 
 def candidate_voxels(vol: TSDFVolume, reach: float) -> np.ndarray:
     """(R, R, R) bool — the voxels that may hold a grasp centre: above the floor's layer, not
-    seen more than half the truncation in front of the surface, within ``reach`` of the seen
-    surface band."""
+    seen in front of the surface (behind it, or unseen), within ``reach`` of the seen surface
+    band."""
     from scipy import ndimage
 
     band = (vol.weight > 0) & (np.abs(vol.tsdf) < 0.5)
     if not band.any():
         return np.zeros_like(band)
     dist = ndimage.distance_transform_edt(~band) * vol.cfg.voxel
-    ok = (dist <= reach) & ~((vol.weight > 0) & (vol.tsdf >= 0.5))
+    ok = (dist <= reach) & ~((vol.weight > 0) & (vol.tsdf > 0))
     ok[:, :, 0] = False
     return ok
 
@@ -91,9 +96,10 @@ class VolumePolicy:
         self.gripper = gripper or GripperConfig(max_width=self.max_width)
         from dexgen.grasps.volume_sampling import VolumeSamplerConfig, gripper_points
 
-        # the sampler's clearance test, as the training grasps passed it
+        # the sampler's clearance test, as the training grasps passed it (a voxel apart: the
+        # occupancy is the voxel's anyway)
         self._points = gripper_points(self.gripper, VolumeSamplerConfig().sweep,
-                                      self.tsdf_cfg.voxel / 2)
+                                      self.tsdf_cfg.voxel)
 
     def fuse(self, depths: list[np.ndarray], intrinsics: Intrinsics,
              X_WCs: list[np.ndarray]) -> TSDFVolume:
@@ -136,13 +142,20 @@ class VolumePolicy:
             X = np.tile(np.eye(4), (len(idx), 1, 1))
             for n, (i, j, k) in enumerate(idx):
                 X[n, :3, :3] = quaternion_matrix(quat[:, i, j, k])
-            X[:, :3, 3] = vol.origin_W + (idx + 0.5) * vol.cfg.voxel
-            clear = clear_in_volume(vol, free_space(vol), X, self._points)
-            hit = np.flatnonzero(clear)
-            if len(hit):
+            centre = vol.origin_W + (idx + 0.5) * vol.cfg.voxel
+            free = free_space(vol)
+            backs = np.arange(0.0, cfg.backoff + 1e-9, vol.cfg.voxel / 2)
+            clear = np.zeros((len(backs), len(idx)), dtype=bool)
+            for b, back in enumerate(backs):
+                X[:, :3, 3] = centre - back * X[:, :3, 2]
+                clear[b] = clear_in_volume(vol, free, X, self._points)
+            hit = np.flatnonzero(clear.any(axis=0))
+            if len(hit):  # the best maximum that clears, at its least back-off
                 n = int(hit[0])
+                b = int(np.argmax(clear[:, n]))
+                X[n, :3, 3] = centre[n] - backs[b] * X[n, :3, 2]
                 i, j, k = (int(v) for v in idx[n])
-                plan = VolumePlan(True, X[n], float(q[i, j, k]),
+                plan = VolumePlan(True, X[n].copy(), float(q[i, j, k]),
                                   float(np.clip(width[i, j, k], 0, 1) * self.max_width),
                                   (i, j, k), maxima=len(idx))
         t3 = time.perf_counter()
