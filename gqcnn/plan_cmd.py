@@ -165,13 +165,15 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
     return result
 
 
-def read_camera_pose(path: str | Path) -> np.ndarray:
-    """X_WC (4, 4) from a JSON file: a 4 x 4 list or an object with ``X_WC``; ``ValueError``
-    naming the file otherwise."""
+def read_camera_pose(path: str | Path | bytes, name: str = "camera_pose") -> np.ndarray:
+    """X_WC (4, 4) from a JSON file (or its bytes, errors naming ``name``): a 4 x 4 list or an
+    object with ``X_WC``; ``ValueError`` naming the file otherwise."""
     import numpy as np
 
+    text = path if isinstance(path, bytes) else None
+    path = name if text is not None else path
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(text if text is not None else Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: cannot read the camera pose ({exc})") from None
     X = data.get("X_WC") if isinstance(data, dict) else data
@@ -218,10 +220,10 @@ def plan_volume_files(args: argparse.Namespace) -> dict:
     policy = VolumePolicy(args.model)
     plan = policy.plan([depth[..., 0] if depth.ndim == 3 else depth], intrinsics,
                        [read_camera_pose(args.camera_pose)])
-    out = {"found": plan.found, "q": plan.q, "width": plan.width, "maxima": plan.maxima,
-           "seconds": plan.seconds}
+    out = {"found": plan.found, "maxima": plan.maxima, "seconds": plan.seconds}
     if plan.found:
-        out |= {"X_WG": plan.X_WG.tolist(), "voxel": list(plan.voxel)}
+        out |= {"q": plan.q, "width": plan.width, "X_WG": plan.X_WG.tolist(),
+                "voxel": list(plan.voxel)}
     else:
         out["message"] = "no grasp found: no local maximum of the quality above the " \
             f"threshold ({policy.cfg.threshold}) with the gripper clear"

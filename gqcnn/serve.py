@@ -135,6 +135,72 @@ class Service:
         return out
 
 
+class VolumeService(Service):
+    """A volumetric model's server state: plans fuse the image into the model's workspace
+    volume from the request's ``camera_pose`` (:class:`gqcnn.volume_policy.VolumePolicy`)."""
+
+    def __init__(self, model_dir: str | Path, queue_size: int = 8, concurrency: int = 1
+                 ) -> None:
+        from gqcnn.volume_policy import VolumePolicy
+
+        self.model_dir = Path(model_dir)
+        self.policy = VolumePolicy(model_dir)
+        self.queue_size = queue_size
+        self.ready = threading.Event()
+        self._lock = threading.Lock()
+        self._admitted = 0
+        self._slots = threading.Semaphore(concurrency)
+        self.failed: str | None = None
+
+    def warm_up(self) -> None:
+        """One plan of a synthetic table image seen from straight above."""
+        from dexgen.common.transforms import make_pose
+        from dexgen.hardware.camera import Intrinsics
+
+        try:
+            intr = Intrinsics()
+            self.policy.plan([np.full((intr.height, intr.width), 0.65, np.float32)], intr,
+                             [make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.65])])
+        except Exception as exc:  # noqa: BLE001 - reported by /health
+            log.exception("gqcnn serve: the warm-up failed")
+            self.failed = f"{type(exc).__name__}: {exc}"
+            return
+        self.ready.set()
+        log.info("gqcnn serve: %s warmed up", self.model_dir)
+
+    def plan(self, depth: bytes, intrinsics: bytes, segmask: bytes | None, seed: int,
+             names: Names, camera_pose: bytes | None = None) -> dict:
+        from gqcnn.plan_cmd import read_camera_pose
+
+        if camera_pose is None:
+            raise InputError("camera_pose", "a volumetric model plans in the workspace's "
+                             "volume: send camera_pose (a JSON 4 x 4 X_WC)")
+        if segmask is not None:
+            raise InputError("segmask", "a volumetric model takes no segmask")
+        d = read_depth(depth, names.depth)
+        intr = read_intrinsics(intrinsics, names.intrinsics)
+        try:
+            X_WC = read_camera_pose(camera_pose)
+        except ValueError as exc:
+            raise InputError("camera_pose", str(exc)) from None
+        if d.shape[:2] != (intr.height, intr.width):
+            raise InputError("depth", f"{names.depth}: a {d.shape[1]} x {d.shape[0]} image, "
+                             f"the intrinsics are {intr.width} x {intr.height}")
+        with self._slots:
+            plan = self.policy.plan([d[..., 0] if d.ndim == 3 else d], intr, [X_WC])
+        out = {"found": plan.found, "maxima": plan.maxima, "seconds": plan.seconds}
+        if plan.found:
+            out |= {"q": plan.q, "width": plan.width, "X_WG": plan.X_WG.tolist(),
+                    "voxel": list(plan.voxel)}
+        return out
+
+    def description(self) -> dict:
+        meta = json.loads((self.model_dir / "model.json").read_text())
+        return {"model": str(self.model_dir), "kind": meta.get("kind"),
+                "dataset": meta.get("dataset"), "epochs_done": meta.get("epochs_done"),
+                "metrics": meta.get("validation")}
+
+
 def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
                warm_up: bool = True, policy=DEFAULT_POLICY, any_setup: bool = False):
     """The FastAPI app serving ``model_dir`` (see the module docstring); ``warm_up=False``
@@ -147,7 +213,10 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
     if queue_size > MAX_QUEUE:
         raise ValueError(f"queue_size must be <= {MAX_QUEUE} (the server's worker threads), "
                          f"got {queue_size}")
-    service = Service(model_dir, queue_size, concurrency, policy, any_setup)
+    from gqcnn.plan_cmd import is_volumetric
+
+    service = (VolumeService(model_dir, queue_size, concurrency) if is_volumetric(model_dir)
+               else Service(model_dir, queue_size, concurrency, policy, any_setup))
     app = fastapi.FastAPI(title="gqcnn grasp policy", version="1",
                           description="Plans parallel-jaw grasps on depth images with a GQ-CNN.")
     app.state.service = service
@@ -178,7 +247,9 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
              depth: Annotated[UploadFile, File(description="depth image, .npy, metres")],
              intrinsics: Annotated[UploadFile, File(description="our JSON or a gqcnn .intr")],
              segmask: Annotated[UploadFile | None, File(description="object mask, PNG")] = None,
-             seed: Annotated[int, Form(ge=0, description="random seed")] = 0):
+             seed: Annotated[int, Form(ge=0, description="random seed")] = 0,
+             camera_pose: Annotated[UploadFile | None, File(
+                 description="X_WC, a JSON 4 x 4 (volumetric models)")] = None):
         if not service.ready.is_set():
             return JSONResponse(status_code=503, content={"detail": "warming up"})
         if not service.admit():
@@ -188,8 +259,15 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
             names = Names(f"depth ({depth.filename})", f"intrinsics ({intrinsics.filename})",
                           f"segmask ({segmask.filename})" if segmask else "segmask")
             t0 = time.perf_counter()
+            extra = {}
+            if camera_pose is not None:
+                if not isinstance(service, VolumeService):
+                    raise InputError("camera_pose", "camera_pose is for a volumetric model; "
+                                     "the GQ-CNN plans in the image")
+                extra["camera_pose"] = camera_pose.file.read()
             out = service.plan(depth.file.read(), intrinsics.file.read(),
-                               segmask.file.read() if segmask is not None else None, seed, names)
+                               segmask.file.read() if segmask is not None else None, seed, names,
+                               **extra)
             response.headers["Server-Timing"] = f"plan;dur={1000 * (time.perf_counter() - t0):.1f}"
             return out
         except InputError as exc:

@@ -27,8 +27,15 @@ def run(args: argparse.Namespace) -> int:
         from gqcnn.serve_ray import serve_with_ray
 
         return serve_with_ray(args)
-    try:
-        Planner(args.model)  # the model's files checked here: a clear error, not a worker's
+    try:  # the model's files checked here: a clear error, not a worker's
+        from gqcnn.plan_cmd import is_volumetric
+
+        if is_volumetric(args.model):
+            from gqcnn.volume_train import load_volume_model
+
+            load_volume_model(args.model)
+        else:
+            Planner(args.model)
     except (ValueError, FileNotFoundError) as exc:
         return fail("gqcnn", str(exc))
     if args.workers > 1:

@@ -4,6 +4,8 @@ training run on a small clutter dataset with volumes that resumes to the same we
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -281,3 +283,38 @@ def test_plan_with_a_volumetric_model(volume_model, volume_dataset, tmp_path, ca
     bad.write_text("[[1, 0], [0, 1]]")
     assert gqcnn([*base, "--camera-pose", str(bad)]) == 2
     assert "rigid 4 x 4" in capsys.readouterr().err
+
+
+def test_serve_a_volumetric_model(volume_model, tmp_path):
+    """`gqcnn serve` with a volumetric model: /plan takes the camera pose as a file field and
+    answers the plan the policy gives in process; without it a 422 naming camera_pose."""
+    import httpx
+    from test_serve import Server
+
+    from dexgen.common.transforms import look_at
+    from dexgen.hardware.camera import Intrinsics
+    from gqcnn.serve import create_app
+    from gqcnn.volume_policy import VolumePolicy
+
+    intr = Intrinsics()
+    depth = np.full((intr.height, intr.width), 0.6, np.float32)
+    depth[200:280, 280:360] = 0.55
+    X_WC = look_at(np.array([0.0, 0.0, 0.6]), np.zeros(3))
+    buf = tmp_path / "d.npy"
+    np.save(buf, depth)
+    files = {"depth": buf.read_bytes(), "intrinsics": json.dumps(intr.to_dict()).encode()}
+    s = Server(create_app(volume_model, queue_size=2))
+    try:
+        s.wait_ready()
+        r = httpx.post(s.url + "/plan", files={**files, "camera_pose": json.dumps(
+            X_WC.tolist()).encode()}, timeout=60)
+        assert r.status_code == 200, r.text
+        here = VolumePolicy(volume_model).plan([depth], intr, [X_WC])
+        assert r.json()["found"] == here.found
+        if here.found:
+            assert np.allclose(r.json()["X_WG"], here.X_WG)
+        bad = httpx.post(s.url + "/plan", files=files, timeout=60)
+        assert bad.status_code == 422 and bad.json()["field"] == "camera_pose"
+        assert httpx.get(s.url + "/model").json()["kind"] == "volumetric"
+    finally:
+        s.stop()
