@@ -165,45 +165,11 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
     return result
 
 
-def read_camera_pose(path: str | Path | bytes, name: str = "camera_pose") -> np.ndarray:
-    """X_WC (4, 4) from a JSON file (or its bytes, errors naming ``name``): a 4 x 4 list or an
-    object with ``X_WC``; ``ValueError`` naming the file otherwise."""
-    import numpy as np
-
-    text = path if isinstance(path, bytes) else None
-    path = name if text is not None else path
-    try:
-        data = json.loads(text if text is not None else Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the camera pose ({exc})") from None
-    X = data.get("X_WC") if isinstance(data, dict) else data
-    try:
-        X = np.asarray(X, dtype=np.float64)
-    except (TypeError, ValueError):
-        X = np.zeros(0)
-    if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not np.allclose(
-            X[:3, :3] @ X[:3, :3].T, np.eye(3), atol=1e-5) or not np.allclose(X[3], [0, 0, 0, 1]):
-        raise ValueError(f"{path}: the camera pose must be a rigid 4 x 4 transform X_WC (a list "
-                         "of 4 rows, or an object with X_WC)")
-    return X
-
-
-def is_volumetric(model_dir: str | Path | None) -> bool:
-    """Whether a model folder holds the volumetric network (its model.json's kind)."""
-    if model_dir is None:
-        return False
-    try:
-        return json.loads((Path(model_dir) / "model.json").read_text()).get(
-            "kind") == "volumetric"
-    except (OSError, json.JSONDecodeError, AttributeError):
-        return False
-
-
 def plan_volume_files(args: argparse.Namespace) -> dict:
     """``gqcnn plan`` with a volumetric model: the depth image fused into the model's volume
     from the camera pose, the policy's plan as a dict (X_WG in the workspace frame)."""
     from gqcnn.planner import read_depth, read_intrinsics
-    from gqcnn.volume_policy import VolumePolicy
+    from gqcnn.volume_policy import VolumePolicy, read_camera_pose
 
     if args.camera_pose is None:
         raise ValueError("a volumetric model plans in the workspace's volume: give the "
@@ -310,6 +276,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = policy_config(args)
         if (args.model is None) == (args.server is None):
             raise ValueError("give a model directory or --server URL (one of them)")
+        from gqcnn.volume_policy import is_volumetric
+
         if is_volumetric(args.model):
             result = plan_volume_files(args)
             sys.stdout.write(json.dumps(result) + "\n")

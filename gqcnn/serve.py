@@ -170,7 +170,7 @@ class VolumeService(Service):
 
     def plan(self, depth: bytes, intrinsics: bytes, segmask: bytes | None, seed: int,
              names: Names, camera_pose: bytes | None = None) -> dict:
-        from gqcnn.plan_cmd import read_camera_pose
+        from gqcnn.volume_policy import read_camera_pose
 
         if camera_pose is None:
             raise InputError("camera_pose", "a volumetric model plans in the workspace's "
@@ -213,7 +213,7 @@ def create_app(model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
     if queue_size > MAX_QUEUE:
         raise ValueError(f"queue_size must be <= {MAX_QUEUE} (the server's worker threads), "
                          f"got {queue_size}")
-    from gqcnn.plan_cmd import is_volumetric
+    from gqcnn.volume_policy import is_volumetric
 
     service = (VolumeService(model_dir, queue_size, concurrency) if is_volumetric(model_dir)
                else Service(model_dir, queue_size, concurrency, policy, any_setup))

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
         return serve_with_ray(args)
     try:  # the model's files checked here: a clear error, not a worker's
-        from gqcnn.plan_cmd import is_volumetric
+        from gqcnn.volume_policy import is_volumetric
 
         if is_volumetric(args.model):
             from gqcnn.volume_train import load_volume_model

@@ -15,8 +15,10 @@ the predicted orientation and width.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated
 
 import numpy as np
@@ -55,6 +57,38 @@ class VolumePlan:
     voxel: tuple[int, int, int] | None = None
     seconds: dict = field(default_factory=dict)
     maxima: int = 0
+
+
+def read_camera_pose(path: str | Path | bytes, name: str = "camera_pose") -> np.ndarray:
+    """X_WC (4, 4) from a JSON file (or its bytes, errors naming ``name``): a 4 x 4 list or an
+    object with ``X_WC``; ``ValueError`` naming the file otherwise."""
+    text = path if isinstance(path, bytes) else None
+    path = name if text is not None else path
+    try:
+        data = json.loads(text if text is not None else Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the camera pose ({exc})") from None
+    X = data.get("X_WC") if isinstance(data, dict) else data
+    try:
+        X = np.asarray(X, dtype=np.float64)
+    except (TypeError, ValueError):
+        X = np.zeros(0)
+    if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not np.allclose(
+            X[:3, :3] @ X[:3, :3].T, np.eye(3), atol=1e-5) or not np.allclose(X[3], [0, 0, 0, 1]):
+        raise ValueError(f"{path}: the camera pose must be a rigid 4 x 4 transform X_WC (a list "
+                         "of 4 rows, or an object with X_WC)")
+    return X
+
+
+def is_volumetric(model_dir: str | Path | None) -> bool:
+    """Whether a model folder holds the volumetric network (its model.json's kind)."""
+    if model_dir is None:
+        return False
+    try:
+        return json.loads((Path(model_dir) / "model.json").read_text()).get(
+            "kind") == "volumetric"
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
 
 
 def quaternion_matrix(q: np.ndarray) -> np.ndarray:
