@@ -83,8 +83,12 @@ class Service:
 
     def __init__(self, model_dir: str | Path, queue_size: int = 8, concurrency: int = 1,
                  policy=DEFAULT_POLICY, any_setup: bool = False) -> None:
-        self.model_dir = Path(model_dir)
+        self._start(model_dir, queue_size, concurrency)
         self.planner = Planner(model_dir, policy, any_setup=any_setup)
+
+    def _start(self, model_dir: str | Path, queue_size: int, concurrency: int) -> None:
+        """The readiness and admission state every served model has."""
+        self.model_dir = Path(model_dir)
         self.queue_size = queue_size
         self.ready = threading.Event()
         self._lock = threading.Lock()
@@ -92,11 +96,14 @@ class Service:
         self._slots = threading.Semaphore(concurrency)
         self.failed: str | None = None
 
+    def _warm_plan(self) -> None:
+        depth, intr = warm_up_image(self.planner)
+        self.planner.plan(depth, intr, None, 0)
+
     def warm_up(self) -> None:
         """One plan of a synthetic image; ``failed`` says why when it could not plan."""
         try:
-            depth, intr = warm_up_image(self.planner)
-            self.planner.plan(depth, intr, None, 0)
+            self._warm_plan()
         except Exception as exc:  # noqa: BLE001 - reported by /health
             log.exception("gqcnn serve: the warm-up failed")
             self.failed = f"{type(exc).__name__}: {exc}"
@@ -143,30 +150,17 @@ class VolumeService(Service):
                  ) -> None:
         from gqcnn.volume_policy import VolumePolicy
 
-        self.model_dir = Path(model_dir)
+        self._start(model_dir, queue_size, concurrency)
         self.policy = VolumePolicy(model_dir)
-        self.queue_size = queue_size
-        self.ready = threading.Event()
-        self._lock = threading.Lock()
-        self._admitted = 0
-        self._slots = threading.Semaphore(concurrency)
-        self.failed: str | None = None
 
-    def warm_up(self) -> None:
+    def _warm_plan(self) -> None:
         """One plan of a synthetic table image seen from straight above."""
         from dexgen.common.transforms import make_pose
         from dexgen.hardware.camera import Intrinsics
 
-        try:
-            intr = Intrinsics()
-            self.policy.plan([np.full((intr.height, intr.width), 0.65, np.float32)], intr,
-                             [make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.65])])
-        except Exception as exc:  # noqa: BLE001 - reported by /health
-            log.exception("gqcnn serve: the warm-up failed")
-            self.failed = f"{type(exc).__name__}: {exc}"
-            return
-        self.ready.set()
-        log.info("gqcnn serve: %s warmed up", self.model_dir)
+        intr = Intrinsics()
+        self.policy.plan([np.full((intr.height, intr.width), 0.65, np.float32)], intr,
+                         [make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.65])])
 
     def plan(self, depth: bytes, intrinsics: bytes, segmask: bytes | None, seed: int,
              names: Names, camera_pose: bytes | None = None) -> dict:

@@ -165,7 +165,8 @@ def predict_split(model: GraspQualityModel, ds: ShardDataset, bf16: bool | None 
     return np.concatenate(probs), np.concatenate(labels), np.concatenate(quality)
 
 
-def _save_checkpoint(path: Path, state: dict) -> None:
+def save_checkpoint(path: Path, state: dict) -> None:
+    """``torch.save`` of ``state``, atomically."""
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
 
@@ -291,12 +292,12 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
                "samples_per_s": seen / train_time, "seconds": train_time}
         history.append(row)
         log.info("epoch %d: %s", epoch + 1, row)
-        _write_history(out / "history.csv", history)
+        write_history(out / "history.csv", history)
         current.save(out, {"config": to_dict(cfg), "dataset": str(dataset_dir),
                            "labels": to_dict(labels), "setup": setup,
                            "train_positive_rate": positive,
                            "epochs_done": epoch + 1, "training_meshes": seen_meshes})
-        _save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
+        save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(),
                                      "scheduler": sched.state_dict(), "history": history,
                                      "epoch": epoch + 1, "config": to_dict(cfg),
                                      "normalization": asdict(norm)})
@@ -317,8 +318,10 @@ def _same_config(recorded: dict, cfg: TrainConfig) -> bool:
         return False
 
 
-def _write_history(path: Path, history: list[dict]) -> None:
+def write_history(path: Path, history: list[dict]) -> None:
+    """``history.csv``: one row per epoch, the columns every row has named (atomically)."""
+    keys = list(dict.fromkeys(k for row in history for k in row))
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(history[0]))
+        w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(history)

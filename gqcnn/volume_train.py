@@ -11,7 +11,6 @@ the training meshes), ``config.yaml``, ``history.csv``, ``checkpoint.pt``.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -35,6 +34,7 @@ from dexgen.common.config import (
 from dexgen.common.files import atomic_path, output_dir, sha256_file, write_json
 from dexgen.common.progress import progress_bar
 from dexgen.dataset.shards import dataset_meshes
+from gqcnn.train import save_checkpoint, write_history
 from gqcnn.volume_data import VIEW_CHOICES, SceneGrasps, VolumeDataset
 from gqcnn.volume_net import (
     HALF_TURN_Z,
@@ -200,16 +200,15 @@ def train_volume(cfg: VolumeTrainConfig, dataset_dir: str | Path, model_dir: str
                **{f"val_{k}": v for k, v in val.items()}}
         history.append(row)
         log.info("epoch %d: %s", epoch + 1, row)
-        _write_history(out / "history.csv", history)
+        write_history(out / "history.csv", history)
         save_volume_model(out, net, {
             "config": to_dict(cfg), "dataset": str(dataset_dir),
             "tsdf": to_dict(train_ds.tsdf_cfg), "max_width": train_ds.max_width,
             "setup": train_ds.manifest.get("setup"), "epochs_done": epoch + 1,
             "training_meshes": dataset_meshes(train_ds.manifest),
             "validation": val})
-        with atomic_path(ckpt) as tmp:
-            torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(),
-                        "history": history, "epoch": epoch + 1, "config": to_dict(cfg)}, tmp)
+        save_checkpoint(ckpt, {"model": net.state_dict(), "optimizer": opt.state_dict(),
+                               "history": history, "epoch": epoch + 1, "config": to_dict(cfg)})
         if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
             break
     return history
@@ -233,10 +232,3 @@ def load_volume_model(model_dir: str | Path) -> tuple[VolumeGraspNet, dict]:
     net.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
     return net.eval(), meta
 
-
-def _write_history(path: Path, history: list[dict]) -> None:
-    keys = list(dict.fromkeys(k for row in history for k in row))
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(history)
