@@ -46,14 +46,16 @@ LABELS = ("analytic", "physics")
 @dataclass(frozen=True)
 class Batch:
     """images (B, S, S) float32 metres, depths (B,) float32 metres, labels (B,) int64, the
-    rows' robust epsilon (B,) float32 and, for soft physical labels, targets (B,) float32: the
-    share of each row's MuJoCo executions that held."""
+    rows' robust epsilon (B,) float32, for soft physical labels targets (B,) float32 (the
+    share of each row's MuJoCo executions that held) and, when asked for, the grasps' axis
+    angles in the image (B,) float32 rad."""
 
     images: np.ndarray
     depths: np.ndarray
     labels: np.ndarray
     quality: np.ndarray
     targets: np.ndarray | None = None
+    angles: np.ndarray | None = None
 
 
 def training_subset(manifest: dict, count: int, seed: int, source: str = "dataset") -> np.ndarray:
@@ -79,7 +81,7 @@ class ShardDataset:
                  require_collision_free: bool = True, validation_fraction: float = 0.2,
                  seed: int = 0, max_shards: int = 2, source: int | None = None,
                  train_objects: int | None = None, label: str = "analytic",
-                 soft_physics: bool = False) -> None:
+                 soft_physics: bool = False, angles: bool = False) -> None:
         if split not in ("train", "validation"):
             raise ValueError(f"split must be 'train' or 'validation', got {split!r}")
         if split_kind not in SPLITS:
@@ -95,6 +97,8 @@ class ShardDataset:
                              "on_policy.physics), so it has no physical labels to train on")
         #: Batches carry the share of each row's MuJoCo executions that held as the target.
         self.soft_physics = soft_physics
+        #: Batches carry the grasps' axis angles (a network with angular bins).
+        self.angles = angles
         if soft_physics and not (self.physical and PHYSICS_FRACTION in self.manifest.get(
                 "fields", {})):
             raise ValueError(f"{self.dir}: soft physical labels need label 'physics' and the "
@@ -143,11 +147,14 @@ class ShardDataset:
             cf = f["collision_free"][()][rows] > 0
             held = f[PHYSICS_LABEL][()][rows] == 1 if self.physical else None
             frac = f[PHYSICS_FRACTION][()][rows] if self.soft_physics else None
+            angle = f["hand_poses"][()][rows, HAND_POSE["angle"]] if self.angles else None
         label = (held if held is not None
                  else is_positive(q, cf if self.require_cf else None, self.threshold))
         out = {"images": im, "depths": z, "labels": label.astype(np.int64), "quality": q}
         if frac is not None:
             out["targets"] = frac.astype(np.float32)
+        if angle is not None:
+            out["angles"] = angle.astype(np.float32)
         return out
 
     def label_balance(self) -> float:
@@ -253,7 +260,9 @@ class AugmentConfig:
 
 
 def augment(batch: Batch, rng: np.random.Generator, cfg: AugmentConfig) -> Batch:
-    """Augmented copy of a batch (images (B, S, S), depths (B,))."""
+    """Augmented copy of a batch (images (B, S, S), depths (B,)); a flip of a crop with its
+    angle (a crop not turned to the grasp axis) negates the angle, which is its axis's angle
+    in the flipped crop (a half turn keeps it)."""
     if not cfg.enabled:
         return batch
     im = batch.images.astype(np.float32, copy=True)
@@ -273,4 +282,8 @@ def augment(batch: Batch, rng: np.random.Generator, cfg: AugmentConfig) -> Batch
         im[flip_lr] = im[flip_lr, :, ::-1]
         flip_ud = rng.uniform(size=n) < 0.5
         im[flip_ud] = im[flip_ud, ::-1, :]
+        if batch.angles is not None:
+            angles = np.where(flip_lr ^ flip_ud, -batch.angles, batch.angles)
+            return dataclasses.replace(batch, images=im, depths=z,
+                                       angles=angles.astype(np.float32))
     return dataclasses.replace(batch, images=im, depths=z)

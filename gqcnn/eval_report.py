@@ -18,10 +18,13 @@ import numpy as np
 from gqcnn.ranking import ranking_markdown, wilson_interval
 
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
+#: Policies in a report only when run: the dense policy (an angular model, ``dense_model``).
+EXTRA_POLICIES = ("dense",)
 #: With a physical ground truth: a success when any executed first-round candidate holds.
 PHYSICAL_ORACLE = "physical_oracle"
 #: The report's names: ``oracle`` is the analytic one (the best candidate by the analytic truth).
-NAMES = {"gqcnn": "gqcnn (CEM)", "logistic": "logistic", "random": "random",
+NAMES = {"gqcnn": "gqcnn (CEM)", "dense": "dense (FC-GQ-CNN)", "logistic": "logistic",
+         "random": "random",
          "oracle": "analytic oracle", PHYSICAL_ORACLE: "physical oracle"}
 
 
@@ -130,7 +133,8 @@ def summarize(trials: list[dict], cfg, threshold: float, robust_samples: int = 0
     n = len(trials)
     fit = [t for t in trials if t.get("graspable", True)]
     physical = any("physics_success" in t["gqcnn"] for t in trials)
-    names = POLICIES + ((PHYSICAL_ORACLE,) if any(PHYSICAL_ORACLE in t for t in trials) else ())
+    names = POLICIES + tuple(p for p in EXTRA_POLICIES if trials and p in trials[0]) + (
+        (PHYSICAL_ORACLE,) if any(PHYSICAL_ORACLE in t for t in trials) else ())
     policies = {}
     for name in names:
         succ = [bool(t[name].get("success")) for t in trials]

@@ -7,7 +7,9 @@ with every policy on that same image:
 * ``gqcnn`` — the CEM policy (:mod:`gqcnn.policy`) with the trained GQ-CNN;
 * ``random`` — a uniformly random antipodal candidate of the image sampler;
 * ``logistic`` — the candidate with the best logistic-regression baseline score;
-* ``oracle`` — the analytic oracle: the candidate with the best analytic ground truth.
+* ``oracle`` — the analytic oracle: the candidate with the best analytic ground truth;
+* ``dense`` (with ``dense_model``, an angular GQ-CNN) — the dense policy
+  (:mod:`gqcnn.dense_policy`): every grid cell, angle and depth of the image scored at once.
 
 The physical ruler (``ground_truth`` "physics" or "both", extra [physics]): every policy's grasp
 is executed in MuJoCo (:mod:`dexgen.physics.trials`: settle, approach, close, lift, shake;
@@ -31,105 +33,34 @@ import dataclasses
 import functools
 import logging
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
 
-from dexgen.common.config import NON_NEGATIVE, Range
 from dexgen.common.files import output_dir, write_json, write_text
 from dexgen.common.progress import progress_bar
 from dexgen.common.transforms import invert
 from dexgen.common.workers import process_pool
 from dexgen.grasps.antipodal import Grasps, sample_antipodal
-from dexgen.grasps.labels import LabelConfig, grasp_outcomes, graspable, with_robust_samples
+from dexgen.grasps.labels import grasp_outcomes, graspable, with_robust_samples
 from dexgen.grasps.objects import ObjectCache
 from dexgen.grasps.project import grasp_crops
-from dexgen.hardware.camera import Intrinsics
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.resample import resample_to_focal
 from dexgen.image_sampler.sampling import sample_antipodal_filled
 from dexgen.meshes.intake import read_manifest as read_meshes
-from dexgen.physics.trials import PhysicsConfig
-from dexgen.scene.noise import ImageNoiseConfig
-from dexgen.scene.state import StateConfig, sample_state
+from dexgen.scene.state import sample_state
 from gqcnn.baseline import LogisticBaseline
 from gqcnn.cpu import tune_cpu
-from gqcnn.eval_report import POLICIES, markdown, save_plots, summarize
+from gqcnn.eval_config import EvalConfig
+from gqcnn.eval_report import EXTRA_POLICIES, POLICIES, markdown, save_plots, summarize
 from gqcnn.held_out import check_held_out, model_labels, with_setup
 from gqcnn.model import GraspQualityModel
-from gqcnn.policy import CEMPolicy, PolicyConfig
+from gqcnn.policy import CEMPolicy
 from gqcnn.ranking import ranking_metrics
 
 log = logging.getLogger(__name__)
-GROUND_TRUTHS = ("analytic", "physics", "both")
 REFERENCE_STREAM = 7  # the mesh grasps of the graspable reference
-#: First-round candidates executed per trial under a physical ground truth unless the config
-#: says otherwise (``make evaluate``'s count; see EvalConfig.physics_candidates).
-PHYSICS_CANDIDATES = 8
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """An evaluation run."""
-
-    trials: Annotated[int, Range(ge=1, le=1_000_000)] = 100
-    seed: Annotated[int, NON_NEGATIVE] = 0
-    #: The planning images' noise: kind "sensor" (the structured-light camera of
-    #: :mod:`dexgen.scene.sensor`: what one real depth image suffers), "none", or "dexnet"
-    #: (Dex-Net's training augmentation, whose whole-image depth scale of +/- 3 % leaves no
-    #: successful candidate in about half of the trials).
-    noise: ImageNoiseConfig = field(default_factory=ImageNoiseConfig)
-    state: StateConfig = field(default_factory=StateConfig)
-    #: The ground truth; None takes the label config of the model's training dataset.
-    labels: LabelConfig | None = None
-    #: Robust-epsilon samples of the ground truth; 0: the labels' own (25, as the dataset's).
-    #: The ground truth is a Monte Carlo estimate too: with 25 samples a redrawn label differs
-    #: on ~9 % of the candidates (``python -m studies.label_noise``), which caps what any
-    #: policy's ranking can measure; 100 halves that at ~4x the ground truth's robust cost.
-    robust_samples: Annotated[int, Range(ge=0, le=10_000)] = 0
-    #: The policy; its image sampler's gripper is always the ground truth's.
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    #: "analytic" (the label rule), or "physics" / "both" (the same runs): every policy's grasp
-    #: and up to ``physics_candidates`` first-round candidates are also executed in MuJoCo
-    #: (:mod:`dexgen.physics.trials`, extra [physics]); the report opens with what holds there,
-    #: beside the physical oracle, and gives the analytic outcome beside it.
-    ground_truth: str = "analytic"
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    #: With a physical ground truth: execute up to this many of each trial's first-round
-    #: candidates (a seeded random subset) in MuJoCo, rank them against what holds
-    #: (``report["ranking_physics"]``: the GQ-CNN, the logistic baseline and the analytic ground
-    #: truth itself as scores; images whose pose does not stand are left out) and judge the
-    #: physical oracle by them. None: ``PHYSICS_CANDIDATES`` with a physical ground truth, else 0;
-    #: 0: only the policies' grasps are executed (no physical oracle, no ranking).
-    physics_candidates: Annotated[int | None, Range(ge=0, le=100_000)] = None
-    #: The setup (a shipped name or a file, :mod:`dexgen.dataset.setups`) whose camera takes the
-    #: trial images and whose gripper the ground truth and the sampler use; None: the model's own.
-    #: Its values replace the state's camera, the sensor constants and the labels' gripper.
-    setup: str | None = None
-    #: The camera that takes the trial images instead of the state's (same poses, other
-    #: intrinsics); each image is resampled to the state camera's focal lengths before any
-    #: policy plans on it, as ``gqcnn plan`` resamples another camera's image
-    #: (:mod:`dexgen.image_sampler.resample`). None: the state's camera.
-    camera: Intrinsics | None = None
-
-    def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise ValueError(f"trials must be >= 1, got {self.trials}")
-        if self.physics_candidates and self.ground_truth == "analytic":
-            raise ValueError("physics_candidates needs ground_truth physics or both")
-        if self.ground_truth not in GROUND_TRUTHS:
-            raise ValueError(f"ground_truth must be one of {GROUND_TRUTHS}, got "
-                             f"{self.ground_truth!r}")
-
-    @property
-    def executed_candidates(self) -> int:
-        """The first-round candidates per trial executed in MuJoCo (``physics_candidates``
-        resolved)."""
-        if self.ground_truth == "analytic":
-            return 0
-        return PHYSICS_CANDIDATES if self.physics_candidates is None else self.physics_candidates
 
 
 class TrialBench:
@@ -146,6 +77,13 @@ class TrialBench:
             cfg.policy.sampler, gripper=labels.gripper))
         self.policy = CEMPolicy(GraspQualityModel.load(model_dir), self.policy_cfg)
         self.policy_cfg = self.policy.cfg  # the model's crops
+        self.dense = None
+        if cfg.dense_model is not None:
+            from gqcnn.dense import AngularModel
+            from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
+
+            self.dense = DensePolicy(AngularModel.load(cfg.dense_model),
+                                     DensePolicyConfig(sampler=self.policy_cfg.sampler))
         self.objects = ObjectCache(meshes_dir, self.entries)
         self.physical = cfg.ground_truth != "analytic"
         if self.physical:
@@ -169,9 +107,10 @@ class TrialBench:
         return sample_antipodal(obj.mesh, rng, self.labels.gripper.max_width,
                                 self.labels.antipodal, obj.caster)
 
-    def execute(self, state, row: dict, plan, X_C: np.ndarray | None, truth,
+    def execute(self, state, row: dict, plans: dict, X_C: np.ndarray | None, truth,
                 seed: np.random.SeedSequence) -> tuple[np.ndarray, np.ndarray | None]:
-        """The trial in MuJoCo: every policy's grasp (``row[name]["physics"]``), up to
+        """The trial in MuJoCo: every policy's grasp (``row[name]["physics"]``; ``plans`` the
+        planners' own, by name), up to
         ``executed_candidates`` of the first round's candidates X_C (n, 4, 4) (a random subset
         from ``seed``) and ``row["physical_oracle"]``: a success when any executed first-round
         candidate holds (the subset and the picks of the other policies), its pick the held one
@@ -184,15 +123,15 @@ class TrialBench:
         def execute(X_CG: np.ndarray):
             return scene.trial(state.X_WO, X_OW @ state.X_WC @ X_CG, state.mu)
 
-        for name in POLICIES:
+        for name in POLICIES + tuple(p for p in EXTRA_POLICIES if p in row):
             e = row[name]
             if not e["found"]:
                 e["physics_success"] = False
                 continue
-            k = e.get("index")  # gqcnn's plan is no first-round candidate
+            k = e.get("index")  # a planner's plan is no first-round candidate
             if k is not None and k not in done:
                 done[k] = execute(X_C[k])
-            res = execute(plan.X_CG) if k is None else done[k]
+            res = execute(plans[name].X_CG) if k is None else done[k]
             e["physics"], e["physics_success"] = res.to_json(), res.strict
         if not K:
             return np.zeros(0, int), None
@@ -239,6 +178,14 @@ class TrialBench:
         plan = policy.plan_filled(filled, intr, r_plan, m, observed=d > 0)
         row["gqcnn"] = {"found": plan.found, "seconds": time.perf_counter() - t0,
                         "q": plan.q if plan.found else None}
+        plans = {"gqcnn": plan}
+        if self.dense is not None:
+            t0 = time.perf_counter()
+            plans["dense"] = self.dense.plan_filled(filled, intr, None, m)
+            row["dense"] = {"found": plans["dense"].found,
+                            "seconds": t_fill + time.perf_counter() - t0,
+                            "q": plans["dense"].q if plans["dense"].found else None,
+                            "grasps_scored": plans["dense"].num_evaluations}
         t0 = time.perf_counter()
         cands = sample_antipodal_filled(filled, intr, r_cand, m, policy_cfg.sampler,
                                         policy_cfg.projection, observed=d > 0)
@@ -277,16 +224,18 @@ class TrialBench:
         else:
             for name in ("logistic", "random", "oracle"):
                 row[name] = {"found": False, "seconds": t_cand, "success": False}
-        if plan.found:
-            g = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ plan.X_CG[None],
-                               r_gt, labels)
-            row["gqcnn"].update(robust_epsilon=float(g.robust_epsilon[0]),
-                                collision_free=bool(g.collision_free[0]),
-                                success=bool(g.success[0]))
-        else:
-            row["gqcnn"].update(success=False, reason=plan.reason)
+        for name, p in plans.items():
+            if p.found:
+                g = grasp_outcomes(obj, state.X_WO, state.mu, state.X_WC[None] @ p.X_CG[None],
+                                   r_gt if name == "gqcnn" else np.random.default_rng(
+                                       [cfg.seed, t, 1]), labels)
+                row[name].update(robust_epsilon=float(g.robust_epsilon[0]),
+                                 collision_free=bool(g.collision_free[0]),
+                                 success=bool(g.success[0]))
+            else:
+                row[name].update(success=False, reason=p.reason)
         if self.physical:
-            sub, held = self.execute(state, row, plan, X_C, truth, ss.spawn(1)[0])
+            sub, held = self.execute(state, row, plans, X_C, truth, ss.spawn(1)[0])
             if cfg.executed_candidates and n:  # None: left out of the ranking
                 ranked.update(dict.fromkeys(PHYSICS_RANKED) if held is None else {
                     "physics_success": held, "physics_gqcnn": ranked["gqcnn"][sub],

@@ -19,7 +19,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                                        ("ground_truth", args.ground_truth),
                                        ("robust_samples", args.robust_samples),
                                        ("physics_candidates", args.physics_candidates),
-                                       ("setup", args.setup)) if v is not None}
+                                       ("setup", args.setup),
+                                       ("dense_model", args.dense_model)) if v is not None}
         if args.noise is not None:
             overrides["noise"] = {"kind": args.noise}
         if args.camera is not None:
@@ -98,6 +99,9 @@ def register(sub) -> None:
     e.add_argument("--camera", default=None, metavar="INTRINSICS",
                    help="take the trial images with these intrinsics (our JSON or a .intr), "
                         "resampled to the model camera's focal lengths before planning")
+    e.add_argument("--dense-model", default=None, metavar="DIR",
+                   help="an angular GQ-CNN (gqcnn train configs/train_angular.yaml): adds the "
+                        "dense policy beside the CEM on the same images")
     e.add_argument("--workers", type=WORKERS, default=1,
                    help="trial processes (the same report whatever their number; default 1)")
     e.add_argument("--out", default="data/evaluations/default")

@@ -128,6 +128,28 @@ def draw_plan(depth: np.ndarray, result: PlanResult) -> np.ndarray:
     return img
 
 
+def plan_picture(planner, depth: np.ndarray, intrinsics, mask, result: PlanResult
+                 ) -> np.ndarray:
+    """The picture of a plan (:func:`draw_plan`); with the dense policy, beside it the dense
+    map's best score of each cell over the image (:func:`gqcnn.dense_policy.dense_picture`)."""
+    from gqcnn.dense_policy import DensePolicy
+
+    img = draw_plan(depth, result)
+    if not isinstance(planner.policy, DensePolicy):
+        return img
+    import numpy as np
+
+    from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+    from gqcnn.dense_policy import dense_picture, foreground
+
+    d, m = check_depth_image(depth, intrinsics, mask)
+    filled = inpaint_depth(d, planner.cfg.sampler.inpaint_scale)
+    m = foreground(filled, intrinsics) if m is None else m
+    dm = planner.policy.score_map(filled, m)
+    fits = planner.policy.fitting(dm, filled, intrinsics, m) if dm.grasps else None
+    return np.concatenate([img, dense_picture(filled, dm, result, fits)], axis=1)
+
+
 def write_png(path: str | Path, image: np.ndarray) -> None:
     import cv2
 
@@ -161,7 +183,7 @@ def plan_files(model_dir: str | Path, depth_path: str | Path, intrinsics_path: s
                           Names(str(depth_path), str(intrinsics_path), str(mask_path)))
     log.info("planned in %.3f s", time.perf_counter() - t0)
     if out_path is not None:
-        write_png(out_path, draw_plan(depth, result))
+        write_png(out_path, plan_picture(planner, depth, intrinsics, mask, result))
     return result
 
 
@@ -230,7 +252,8 @@ def plan_batch(args: argparse.Namespace, cfg: PolicyConfig, files: list[Path]) -
                                   Names(str(f), args.intrinsics, str(mask_path)))
             line.update(result.to_dict())
             if out is not None:
-                write_png(out / f"{f.stem}.png", draw_plan(depth, result))
+                write_png(out / f"{f.stem}.png",
+                          plan_picture(planner, depth, intrinsics, mask, result))
         except ValueError as exc:
             bad += 1
             line["error"] = str(exc)

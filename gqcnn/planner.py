@@ -101,8 +101,11 @@ class Planner:
                  opening: float | None = None) -> None:
         """``opening`` (m) changes only the opening of the gripper (the setup's, or the
         config's when it names its own)."""
+        from gqcnn.dense import AngularModel, is_angular
+
         self.model_dir = Path(model_dir)
-        self.model = GraspQualityModel.load(model_dir)
+        dense = is_angular(model_dir)
+        self.model = (AngularModel if dense else GraspQualityModel).load(model_dir)
         self.setup = model_setup(model_dir)
         if self.setup is not None:
             own_gripper = cfg.sampler.gripper != DEFAULT_POLICY.sampler.gripper
@@ -110,8 +113,14 @@ class Planner:
         if opening is not None:
             cfg = with_overrides(cfg, {"sampler": {"gripper": {"max_width": opening}}})
         self.any_setup = any_setup
-        self.policy = CEMPolicy(self.model, cfg, bf16=bf16)
-        self.cfg = self.policy.cfg  # the model's crops
+        if dense:  # an angular GQ-CNN: the dense policy with the same image sampler checks
+            from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
+
+            self.policy = DensePolicy(self.model, DensePolicyConfig(sampler=cfg.sampler))
+            self.cfg = cfg
+        else:
+            self.policy = CEMPolicy(self.model, cfg, bf16=bf16)
+            self.cfg = self.policy.cfg  # the model's crops
 
     def check(self, depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None,
               names: Names = Names()) -> None:

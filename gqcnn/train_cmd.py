@@ -42,12 +42,33 @@ def _train_volume(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_angular(args: argparse.Namespace) -> int:
+    from dexgen.common.config import ConfigError, load_config
+    from gqcnn.dense_train import AngularTrainConfig, train_angular
+
+    try:
+        if args.init_from is not None:
+            raise ValueError("--init-from fine-tunes a GQ-CNN; an angular run starts afresh")
+        cfg = load_config(AngularTrainConfig, args.config)
+        history = train_angular(cfg, args.dataset, args.out, resume=args.resume)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    last = history[-1] if history else {}
+    sys.stderr.write(f"{args.out}: {len(history)} epochs of the angular GQ-CNN, validation "
+                     f"AUC {last.get('val_auc', float('nan')):.3f}, accuracy "
+                     f"{last.get('val_accuracy', float('nan')):.3f}\n")
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from dexgen.common.config import ConfigError, load_config, with_overrides
     from gqcnn.train import TrainConfig, train
 
-    if _config_kind(args.config) == "volumetric":
+    kind = _config_kind(args.config)
+    if kind == "volumetric":
         return _train_volume(args)
+    if kind == "angular":
+        return _train_angular(args)
     try:
         cfg = load_config(TrainConfig, args.config)
         if args.init_from is not None:

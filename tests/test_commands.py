@@ -241,4 +241,4 @@ def test_recrop_cuts_the_crops_again(smoke_dataset, tmp_path, capsys):
     assert verify_dataset(out) == [] and m["datapoints"] == read_dataset(data)["datapoints"]
     assert m["fields"]["depth_ims_tf_table"]["shape"] == [16, 16, 1]
     assert dexgen(["recrop", str(data), str(tmp_path / "x")]) == 2
-    assert "give --crop-size and/or --out-size" in capsys.readouterr().err
+    assert "give --crop-size, --out-size and/or --no-rotate" in capsys.readouterr().err

@@ -109,3 +109,27 @@ def test_a_dataset_another_version_made_is_refused(source, tmp_path):
                           lambda c: c["projection"].update(crop_window=0.12))
     with pytest.raises(ValueError, match="crops are metric"):
         recrop_dataset(metric, tmp_path / "m", crop_size=64)
+
+
+def test_unturned_crops_are_the_turned_ones_before_the_turn(source):
+    """``rotate=False`` cuts the crops as the image lies: turned by the row's axis angle about
+    their centre, they show what the stored (turned) crops show, within their inner disc."""
+    import cv2
+
+    m = recrop_dataset(source / "data", source / "flat", rotate=False)
+    assert m["config"]["projection"]["rotate"] is False and verify_dataset(source / "flat") == []
+    a, b = _rows(source / "data"), _rows(source / "flat")
+    S = a["depth_ims_tf_table"].shape[1]
+    yy, xx = np.mgrid[0:S, 0:S] - (S - 1) / 2
+    disc = np.hypot(xx, yy) < S / 4
+    diffs, same = [], []
+    for k in range(0, len(a["hand_poses"]), 7):
+        angle = float(a["hand_poses"][k, 3])
+        M = cv2.getRotationMatrix2D(((S - 1) / 2, (S - 1) / 2), np.degrees(angle), 1.0)
+        turned = cv2.warpAffine(b["depth_ims_tf_table"][k, :, :, 0], M, (S, S),
+                                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        stored = a["depth_ims_tf_table"][k, :, :, 0]
+        diffs.append(np.median(np.abs(turned - stored)[disc]))
+        same.append(np.median(np.abs(b["depth_ims_tf_table"][k, :, :, 0] - stored)[disc]))
+    assert np.median(diffs) < 1e-3
+    assert np.median(same) > 3 * np.median(diffs)  # not turned: unlike the stored crops

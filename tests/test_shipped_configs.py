@@ -18,7 +18,8 @@ from gqcnn.train import TrainConfig
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 #: file (relative to configs/) -> kind: "dataset" (`dexgen generate`), "train" (`gqcnn train`),
-#: "volume_train" (`gqcnn train` of the volumetric network), "scene" (`dexgen show-state`) or
+#: "volume_train" (`gqcnn train` of the volumetric network), "angular_train" (`gqcnn train` of
+#: the angular GQ-CNN), "scene" (`dexgen show-state`) or
 #: "setup" (`--setup`).
 KINDS = {
     "default.yaml": "dataset",
@@ -29,6 +30,7 @@ KINDS = {
     "clutter_physics.yaml": "dataset",
     "finetune_clutter_physics.yaml": "train",
     "volume_train.yaml": "volume_train",
+    "train_angular.yaml": "angular_train",
     "train.yaml": "train",
     "finetune.yaml": "train",
     "finetune_physics.yaml": "train",
@@ -95,6 +97,10 @@ def test_shipped_config_loads(name):
         from gqcnn.volume_train import VolumeTrainConfig
 
         assert load_config(VolumeTrainConfig, path).kind == "volumetric"
+    elif kind == "angular_train":
+        from gqcnn.dense_train import AngularTrainConfig
+
+        assert load_config(AngularTrainConfig, path).kind == "angular"
     elif kind == "scene":
         load_config(SceneConfig, path)
     else:

@@ -27,11 +27,11 @@ def _recrop(args: argparse.Namespace) -> int:
     from dexgen.dataset.recrop import recrop_dataset
     from dexgen.dataset.shards import ShardError
 
-    if args.crop_size is None and args.out_size is None:
-        return fail("dexgen", "recrop: give --crop-size and/or --out-size")
+    if args.crop_size is None and args.out_size is None and not args.no_rotate:
+        return fail("dexgen", "recrop: give --crop-size, --out-size and/or --no-rotate")
     try:
         recrop_dataset(args.src, args.out, args.crop_size, args.out_size, args.meshes,
-                       args.workers)
+                       args.workers, rotate=False if args.no_rotate else None)
     except (ShardError, FileNotFoundError, ValueError) as exc:
         return fail("dexgen", str(exc))
     return 0
@@ -54,6 +54,10 @@ def register(sub) -> None:
                          "for metric crops, whose crop_window sets it)")
     rc.add_argument("--out-size", type=int_in(2, 1024), default=None,
                     help="the crop's side in the dataset, the network's input (Dex-Net: 32)")
+    rc.add_argument("--no-rotate", action="store_true",
+                    help="cut the crops as the image lies, not turned to the grasp axis (the "
+                         "training data of a GQ-CNN with angular bins, gqcnn train "
+                         "configs/train_angular.yaml)")
     rc.add_argument("--meshes", default=None, help="the objects' mesh folder (default: the "
                                                    "source's meshes_dir)")
     rc.add_argument("--workers", type=WORKERS, default=1)

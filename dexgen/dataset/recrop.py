@@ -162,9 +162,10 @@ def _jobs(src: Path, manifest: dict, cfg, projection: ProjectionConfig, mesh_dir
 
 def recrop_dataset(src_dir: str | Path, out_dir: str | Path, crop_size: int | None = None,
                    out_size: int | None = None, meshes_dir: str | Path | None = None,
-                   workers: int = 1) -> dict:
+                   workers: int = 1, rotate: bool | None = None) -> dict:
     """Write ``src_dir``'s dataset into the new folder ``out_dir`` with its crops cut again
-    (``crop_size`` image px resized to ``out_size``; None keeps the source's), reading the
+    (``crop_size`` image px resized to ``out_size``, turned to the grasp axis as ``rotate``
+    says; None keeps the source's), reading the
     objects from ``meshes_dir`` (default: the source's); returns the new manifest."""
     from dexgen.dataset.unit import dataset_config
 
@@ -194,7 +195,8 @@ def recrop_dataset(src_dir: str | Path, out_dir: str | Path, crop_size: int | No
                     "those near the border repeat the edge pixels", crop_size, old.crop_size)
     projection = dataclasses.replace(
         old, crop_size=old.crop_size if crop_size is None else crop_size,
-        out_size=old.out_size if out_size is None else out_size)
+        out_size=old.out_size if out_size is None else out_size,
+        rotate=old.rotate if rotate is None else rotate)
     mesh_dir = str(meshes_dir or manifest["meshes_dir"])
     jobs = _jobs(src, manifest, cfg, projection, mesh_dir)
     out = output_dir(out, "dataset folder")
@@ -232,7 +234,7 @@ def recrop_dataset(src_dir: str | Path, out_dir: str | Path, crop_size: int | No
            "meshes_dir": mesh_dir, "views_sha256": sha256_file(out / VIEWS),
            "recropped_from": {"dir": str(src), "projection": dataclasses.asdict(old)}}
     write_manifest(out, new)
-    log.info("%s: %d rows cut again at %d px -> %d px (the source's %d -> %d)", out,
-             manifest["datapoints"], projection.crop_size, projection.out_size, old.crop_size,
-             old.out_size)
+    log.info("%s: %d rows cut again at %d px -> %d px%s (the source's %d -> %d)", out,
+             manifest["datapoints"], projection.crop_size, projection.out_size,
+             "" if projection.rotate else ", not turned", old.crop_size, old.out_size)
     return new

@@ -39,6 +39,9 @@ class ProjectionConfig:
     #: Metric crops: the window (m) the crop covers at the grasp's depth; None: ``crop_size``
     #: pixels whatever the depth (Dex-Net 2.0). Set by a setup (:mod:`dexgen.dataset.setups`).
     crop_window: Annotated[float | None, Range(gt=0.0, le=10.0)] = None
+    #: Crops turned so the grasp axis is horizontal (Dex-Net 2.0); False: cut as the image lies,
+    #: the axis left to the network (a GQ-CNN with angular bins, :mod:`gqcnn.dense`).
+    rotate: bool = True
 
     def crop_px(self, fx: float | None, depth: np.ndarray) -> np.ndarray:
         """The side (n,) in image pixels of the crops of grasps at ``depth`` (n,) metres."""
@@ -117,8 +120,9 @@ def crop_transform(row: float, col: float, angle: float, crop_size: int,
 
 def grasp_crops(depth: np.ndarray, grasps: ImageGrasps, cfg: ProjectionConfig,
                 fx: float | None = None) -> np.ndarray:
-    """Grasp-aligned crops (n, out, out, 1) float32 of a depth image (H, W); ``fx`` (px) is
-    needed for metric crops (``cfg.crop_window``).
+    """Grasp-aligned crops (n, out, out, 1) float32 of a depth image (H, W) (turned to the
+    grasp axis unless ``cfg.rotate`` is False); ``fx`` (px) is needed for metric crops
+    (``cfg.crop_window``).
 
     Each crop is cut at full resolution (``crop_size``, bilinear) and then area-resized to
     ``out_size``, so the downsampling averages rather than aliases.
@@ -128,7 +132,7 @@ def grasp_crops(depth: np.ndarray, grasps: ImageGrasps, cfg: ProjectionConfig,
     img = np.asarray(depth, dtype=np.float32)
     side = cfg.crop_px(fx, grasps.depth)
     for k in range(n):
-        M = crop_transform(grasps.row[k], grasps.col[k], grasps.angle[k],
+        M = crop_transform(grasps.row[k], grasps.col[k], grasps.angle[k] if cfg.rotate else 0.0,
                            cfg.crop_size if cfg.crop_window is None else side[k], cfg.crop_size)
         big = cv2.warpAffine(img, M, (cfg.crop_size, cfg.crop_size), flags=cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_REPLICATE)

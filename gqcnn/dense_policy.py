@@ -1,0 +1,251 @@
+"""The dense policy: the angular GQ-CNN's fully convolutional form (:mod:`gqcnn.dense`) scores
+every cell of a grid over the image, every angle bin and every depth bin in one pass, and the
+best grasp that the image sampler's own checks accept is the plan.
+
+The image (inpainted) is cut to the segmask's bounding box and the crops' reach around it
+(without a mask, the pixels standing in front of the table's fitted plane are the mask,
+:func:`foreground`) and area-resized to the network's scale, as the training crops were; a
+cell's grasp is centred where its crop's centre lies (the grid steps ``stride * scale`` image
+pixels), at the middle angle of its bin, at one of ``depth_bins`` depths from the mask's nearest
+point to the image's farthest (Dex-Net 4.0's bins). Only cells centred on the mask, at the depth
+bins the image sampler's depth range holds at their centre, are candidates; they are taken best
+first, in batches of ``check_batch``, and each is kept where the image sampler's checks accept
+it at the bin's depth itself (the jaws clear of the depth image, the centre inside the border
+margin, the opening wide enough: :func:`gqcnn.policy.candidates_from_features`); the first that
+passes is the plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated
+
+import cv2
+import numpy as np
+
+from dexgen.common.config import AT_LEAST_ONE, Range
+from dexgen.grasps.project import ProjectionConfig, grasp_crops, wrap_axis_angle
+from dexgen.hardware.camera import Intrinsics
+from dexgen.image_sampler.candidates import grasp_pose
+from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
+from dexgen.image_sampler.sampling import SamplerConfig
+from gqcnn.dense import AngularModel, bin_angles
+from gqcnn.policy import PlanResult, _not_found, candidates_from_features
+
+
+@dataclass(frozen=True)
+class DensePolicyConfig:
+    """The dense policy (Dex-Net 4.0: 16 angle bins, 16 depth bins)."""
+
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    depth_bins: Annotated[int, Range(ge=1, le=256)] = 16
+    #: Grasps checked a batch, best first, until one passes.
+    check_batch: Annotated[int, AT_LEAST_ONE] = 256
+    #: At most this many grasps checked in all.
+    max_checks: Annotated[int, AT_LEAST_ONE] = 4096
+
+
+@dataclass
+class DenseMap:
+    """The scores of one image: q (D, A, U, V) P(success), depths (D,) m, angles (A,) rad, and
+    the image pixel (row0, col0) of cell (0, 0)'s centre, cells ``step`` px apart."""
+
+    q: np.ndarray
+    depths: np.ndarray
+    angles: np.ndarray
+    row0: float
+    col0: float
+    step: float
+
+    @property
+    def grasps(self) -> int:
+        return int(self.q.size)
+
+    def centres(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image (row, col) of cells (u, v)."""
+        return self.row0 + self.step * np.asarray(u), self.col0 + self.step * np.asarray(v)
+
+
+def _region(shape: tuple[int, int], mask: np.ndarray | None, crop: int,
+            align: int) -> tuple[int, int, int, int]:
+    """(r0, r1, c0, c1) — the image rows/columns the crops of the mask's centres reach (the
+    whole image without a mask), r0 and c0 multiples of ``align``."""
+    H, W = shape
+    if mask is None:
+        return 0, H, 0, W
+    rows, cols = np.nonzero(mask)
+    half = crop // 2 + align
+    r0 = max(int(rows.min()) - half, 0) // align * align
+    c0 = max(int(cols.min()) - half, 0) // align * align
+    return r0, min(int(rows.max()) + half + 1, H), c0, min(int(cols.max()) + half + 1, W)
+
+
+class DensePolicy:
+    """``plan(depth, intrinsics, rng, mask) -> PlanResult`` with an :class:`AngularModel`."""
+
+    def __init__(self, model: AngularModel, cfg: DensePolicyConfig = DensePolicyConfig()) -> None:
+        scale = model.crop_size / model.net.im_size
+        if abs(scale - round(scale)) > 1e-9 or round(scale) < 1:
+            raise ValueError(f"the dense policy needs crops that shrink by a whole factor, got "
+                             f"{model.crop_size} px -> {model.net.im_size} px")
+        self.model, self.cfg, self.scale = model, cfg, int(round(scale))
+        self.projection = ProjectionConfig(crop_size=model.crop_size,
+                                           out_size=model.net.im_size, rotate=False)
+
+    def score_map(self, filled: np.ndarray, mask: np.ndarray | None = None) -> DenseMap:
+        """The dense map of a filled image (H, W) metres (and optional mask (H, W) bool)."""
+        s, crop = self.scale, self.model.crop_size
+        r0, r1, c0, c1 = _region(filled.shape, mask, crop, s)
+        h, w = (r1 - r0) // s, (c1 - c0) // s
+        S = self.model.net.im_size
+        if h < S or w < S:
+            return DenseMap(np.zeros((0, 0, 0, 0), np.float32), np.zeros(0), np.zeros(0), 0, 0, 1)
+        window = filled[r0:r0 + h * s, c0:c0 + w * s]
+        small = cv2.resize(window, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else window
+        near = float(filled[mask].min() if mask is not None else filled.min())
+        depths = np.linspace(near, float(filled.max()), self.cfg.depth_bins)
+        q = self.model.dense(small, depths.astype(np.float32))
+        half = (crop - 1) / 2.0
+        return DenseMap(q, depths, bin_angles(self.model.net.bins), r0 + half, c0 + half,
+                        float(self.model.net.stride * s))
+
+    def fitting(self, dm: DenseMap, filled: np.ndarray, intrinsics: Intrinsics,
+                mask: np.ndarray) -> np.ndarray:
+        """(D, U, V) bool — the cells whose centre is on the mask (H, W) bool, at the depth
+        bins the sampler's range holds there (from the centre's surface depth plus the
+        shallowest offset to plus ``max_depth_offset``)."""
+        cfg = self.cfg.sampler
+        U, V = dm.q.shape[2:]
+        row, col = dm.centres(np.arange(U), np.arange(V))
+        r = np.clip(np.round(row).astype(int), 0, filled.shape[0] - 1)
+        c = np.clip(np.round(col).astype(int), 0, filled.shape[1] - 1)
+        d_c = filled[r[:, None], c[None, :]]  # (U, V)
+        on = mask[r[:, None], c]
+        z = dm.depths[:, None, None]
+        return (z >= d_c + min(cfg.min_depth_floor, cfg.min_depth_offset)) & (
+            z <= d_c + cfg.max_depth_offset) & on
+
+    def plan(self, depth: np.ndarray, intrinsics: Intrinsics,
+             rng: np.random.Generator | int | None = 0,
+             mask: np.ndarray | None = None) -> PlanResult:
+        """Plan on a depth image (H, W) metres, holes 0 or NaN; ``rng`` is unused (the plan is
+        a function of the image)."""
+        d, m = check_depth_image(depth, intrinsics, mask)
+        filled = inpaint_depth(d, self.cfg.sampler.inpaint_scale)
+        return self.plan_filled(filled, intrinsics, rng, m)
+
+    def plan_filled(self, filled: np.ndarray, intrinsics: Intrinsics,
+                    rng: np.random.Generator | int | None = 0, mask: np.ndarray | None = None,
+                    observed: np.ndarray | None = None) -> PlanResult:
+        """Plan on a checked, inpainted image (as :meth:`gqcnn.policy.CEMPolicy.plan_filled`)."""
+        return self.plan_map(filled, intrinsics, mask)[0]
+
+    def plan_map(self, filled: np.ndarray, intrinsics: Intrinsics,
+                 mask: np.ndarray | None = None) -> tuple[PlanResult, DenseMap | None]:
+        """The plan on a checked, inpainted image and the dense map it was chosen from; without
+        a mask, the pixels in front of the table (:func:`foreground`) are the mask."""
+        if mask is not None and not mask.any():
+            return _not_found("the segmentation mask is empty"), None
+        if mask is None:
+            mask = foreground(filled, intrinsics)
+            if not mask.any():
+                return _not_found("nothing stands in front of the table"), None
+        dm = self.score_map(filled, mask)
+        if not dm.grasps:
+            return _not_found("the image (or the mask's surroundings) is smaller than a "
+                              "crop"), dm
+        cfg = self.cfg.sampler
+        fits = self.fitting(dm, filled, intrinsics, mask)
+        score = np.where(fits[:, None], dm.q, -1.0)
+        order = np.argsort(-score, axis=None, kind="stable")[:self.cfg.max_checks]
+        order = order[score.reshape(-1)[order] >= 0]
+        for start in range(0, len(order), self.cfg.check_batch):
+            k, a, u, v = np.unravel_index(order[start:start + self.cfg.check_batch], dm.q.shape)
+            row, col = dm.centres(u, v)
+            angle, z = dm.angles[a], dm.depths[k]
+            # the jaws' endpoints at the opening's edge at that depth
+            half_px = 0.5 * 0.98 * cfg.gripper.max_width * intrinsics.fx / z
+            dr, dc = half_px * np.sin(angle), half_px * np.cos(angle)
+            feats = np.column_stack([row - dr, col - dc, row + dr, col + dc, z])
+            c = candidates_from_features(feats, filled, intrinsics, mask, cfg, self.projection)
+            if not len(c):
+                continue
+            # the checks keep the batch's order: match each kept grasp to its cell, and keep it
+            # only where the bin's depth itself is allowed (its clipped depth unchanged)
+            wrapped = wrap_axis_angle(angle)
+            j = -1
+            for i in range(len(c)):
+                j += 1
+                while not (abs(row[j] - c.row[i]) < 1e-6 and abs(col[j] - c.col[i]) < 1e-6
+                           and abs(wrapped[j] - c.angle[i]) < 1e-6):
+                    j += 1
+                if abs(z[j] - c.depth[i]) > 1e-9:
+                    continue
+                q = float(dm.q[k[j], a[j], u[j], v[j]])
+                one = c.take([i])
+                crop = grasp_crops(filled, one.image_grasps(intrinsics, cfg.gripper.max_width),
+                                   self.projection, intrinsics.fx)[0]
+                r, cl, ang, dep = (float(one.row[0]), float(one.col[0]), float(one.angle[0]),
+                                   float(one.depth[0]))
+                return PlanResult(True, "ok", r, cl, ang, dep, float(one.width[0]),
+                                  cfg.gripper.max_width * intrinsics.fx / dep, q,
+                                  one.p1[0].copy(), one.p2[0].copy(),
+                                  grasp_pose(r, cl, ang, dep, intrinsics), crop,
+                                  dm.grasps, dm.grasps, 0), dm
+        return _not_found("no grasp of the dense map passes the image sampler's checks"), dm
+
+
+def foreground(filled: np.ndarray, intrinsics: Intrinsics, height: float = 0.005,
+               rounds: int = 3) -> np.ndarray:
+    """(H, W) bool — the pixels at least ``height`` (m) in front of the table: the plane fitted
+    by least squares to the image's points in the camera frame, refitted ``rounds`` times to
+    those within ``height`` of it (the table fills most of a grasping image)."""
+    H, W = filled.shape
+    v, u = np.mgrid[0:H:4, 0:W:4]
+    z = filled[v, u].astype(np.float64).ravel()
+    x = (u.ravel() - intrinsics.cx) / intrinsics.fx * z
+    y = (v.ravel() - intrinsics.cy) / intrinsics.fy * z
+    A = np.column_stack([x, y, np.ones_like(x)])
+    keep = np.ones(len(z), dtype=bool)
+    for _ in range(rounds):  # z = a x + b y + c over the table's points
+        coef = np.linalg.lstsq(A[keep], z[keep], rcond=None)[0]
+        keep = np.abs(A @ coef - z) < height
+    vv, uu = np.mgrid[0:H, 0:W]
+    zz = filled.astype(np.float64)
+    xx = (uu - intrinsics.cx) / intrinsics.fx * zz
+    yy = (vv - intrinsics.cy) / intrinsics.fy * zz
+    return coef[0] * xx + coef[1] * yy + coef[2] - zz > height
+
+
+def dense_picture(filled: np.ndarray, dm: DenseMap, plan: PlanResult | None = None,
+                  fits: np.ndarray | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 BGR — the image in grey (near bright) with each cell's best score over
+    angles and the depth bins that ``fits`` (D, U, V) allows (all without it) as a colour
+    overlay (red high; cells with none left clear), and the plan's jaws drawn."""
+    H, W = filled.shape
+    lo, hi = np.percentile(filled, [1, 99])
+    grey = (np.clip((hi - filled) / max(hi - lo, 1e-6), 0, 1) * 215 + 40).astype(np.uint8)
+    out = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    if dm.grasps:
+        q = dm.q if fits is None else np.where(fits[:, None], dm.q, -1.0)
+        best = q.max(axis=(0, 1))
+        heat = np.zeros((H, W), np.float32)
+        alpha = np.zeros((H, W), np.float32)
+        U, V = best.shape
+        for u in range(U):
+            r = int(round(dm.row0 + dm.step * u - dm.step / 2))
+            for v in range(V):
+                c = int(round(dm.col0 + dm.step * v - dm.step / 2))
+                if best[u, v] < 0:
+                    continue
+                heat[max(r, 0):r + int(dm.step), max(c, 0):c + int(dm.step)] = best[u, v]
+                alpha[max(r, 0):r + int(dm.step), max(c, 0):c + int(dm.step)] = 0.55
+        colour = cv2.applyColorMap((heat * 255).astype(np.uint8), cv2.COLORMAP_JET)
+        out = (out * (1 - alpha[..., None]) + colour * alpha[..., None]).astype(np.uint8)
+    if plan is not None and plan.found:
+        p1 = (int(round(plan.p1[1])), int(round(plan.p1[0])))
+        p2 = (int(round(plan.p2[1])), int(round(plan.p2[0])))
+        cv2.line(out, p1, p2, (255, 255, 255), 2)
+        for p in (p1, p2):
+            cv2.circle(out, p, 4, (255, 255, 255), -1)
+    return out
