@@ -18,7 +18,9 @@ baseline score), ``random`` (a random candidate) and ``oracle``, the physical or
 candidates of the image sampler tried in random order in a copy of the simulation (the heap as
 it is) until one holds, at most ``oracle_tries``; none holding is no grasp. With a volumetric
 model, ``volumetric``: the step's image fused into the workspace's TSDF and the volumetric
-network's best clear grasp (:class:`gqcnn.volume_policy.VolumePolicy`).
+network's best clear grasp (:class:`gqcnn.volume_policy.VolumePolicy`). With an angular GQ-CNN,
+``dense``: the dense policy on the step's image with the heap's mask
+(:class:`gqcnn.dense_policy.DensePolicy`).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from dexgen.grasps.labels import LabelConfig
 from dexgen.physics.heap import HeapSimulation, HeapTrialScene, heap_body
 from dexgen.physics.model import PhysicsConfig
 from dexgen.scene.heap import in_workspace
-from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES, rates
+from gqcnn.clutter_report import EXTRA_POLICIES, ORACLE_TRIES, POLICIES
 
 #: Steps of the GQ-CNN kept for the report's gallery (from the first rounds).
 GALLERY_STEPS = 12
@@ -186,7 +188,7 @@ class ClutterBench:
 
     def __init__(self, model_dir, mesh_dir, scene, names=POLICIES,
                  oracle_tries: int = ORACLE_TRIES, max_failures: int = 2,
-                 volume_model=None) -> None:
+                 models: dict | None = None) -> None:
         from dexgen.common.transforms import make_pose
         from dexgen.meshes.intake import read_manifest
         from dexgen.physics.trials import require_physics
@@ -200,8 +202,10 @@ class ClutterBench:
         if unknown:
             raise ValueError(f"unknown clutter policies {unknown}; expected some of "
                              f"{list(POLICIES + EXTRA_POLICIES)}")
-        if ("volumetric" in names) != (volume_model is not None):
-            raise ValueError("the volumetric policy and a volumetric model go together")
+        models = models or {}
+        if {n for n in names if n in EXTRA_POLICIES} != set(models):
+            raise ValueError(f"the policies {list(EXTRA_POLICIES)} and their model folders go "
+                             f"together (policies {list(names)}, models for {list(models)})")
         require_physics()
         self.mesh_dir, self.scene, self.names = Path(mesh_dir), scene, tuple(names)
         self.entries = read_manifest(mesh_dir)
@@ -215,11 +219,16 @@ class ClutterBench:
             cfg.policy.sampler, gripper=self.labels.gripper))
         self.cem = CEMPolicy(GraspQualityModel.load(model_dir), policy_cfg)
         self.baseline = LogisticBaseline.load(model_dir) if "logistic" in names else None
-        self.volume = None
-        if volume_model is not None:
+        if "volumetric" in models:
             from gqcnn.volume_policy import VolumePolicy
 
-            self.volume = VolumePolicy(volume_model, gripper=self.labels.gripper)
+            self.volume = VolumePolicy(models["volumetric"], gripper=self.labels.gripper)
+        if "dense" in models:
+            from gqcnn.dense import AngularModel
+            from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
+
+            self.dense = DensePolicy(AngularModel.load(models["dense"]),
+                                     DensePolicyConfig(sampler=self.cem.cfg.sampler))
         self.policies: dict[str, Policy] = {n: getattr(self, f"_{n}") for n in names}
 
     # -- the policies --
@@ -244,6 +253,11 @@ class ClutterBench:
         filled, m, observed = self._prepared(view)
         plan = self.cem.plan_filled(filled, self.intr, np.random.default_rng([view.seed, 2]),
                                     m, observed)
+        return self.X_WC @ plan.X_CG if plan.found else None
+
+    def _dense(self, view: StepView):
+        filled, m, _ = self._prepared(view)
+        plan = self.dense.plan_filled(filled, self.intr, None, m)
         return self.X_WC @ plan.X_CG if plan.found else None
 
     def _random(self, view: StepView):
@@ -304,91 +318,3 @@ class ClutterBench:
             scene.settle_time, scene.physics, seed=r, bodies=bodies, workspace=scene.workspace,
             labels=self.labels, record=name == "gqcnn" and r < GALLERY_ROUNDS)
             for name, policy in self.policies.items()}
-
-
-_BENCH: tuple[ClutterBench, int] | None = None
-
-
-def _start_worker(args: tuple, seed: int) -> None:
-    """Pool initializer: one torch thread and this process's own bench."""
-    import torch
-
-    from gqcnn.cpu import tune_cpu
-
-    global _BENCH
-    torch.set_num_threads(1)
-    tune_cpu()
-    _BENCH = (ClutterBench(*args), seed)
-
-
-def _worker_round(r: int) -> dict[str, RoundResult]:
-    bench, seed = _BENCH
-    return bench.round(r, seed)
-
-
-def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=POLICIES,
-                max_failures: int = 2, workers: int = 1, oracle_tries: int = ORACLE_TRIES,
-                volume_model=None) -> tuple[dict, list]:
-    """``rounds`` rounds of clutter removal per policy on heaps of ``mesh_dir`` drawn by
-    ``scene`` (:class:`dexgen.scene.heap.HeapConfig`), in ``workers`` processes (the same
-    report whatever their number); every policy clears the same heaps. Returns the report
-    ({"policies": {name: rates + "rounds_table"}, ...}) and the gallery's steps (the GQ-CNN's
-    first steps: dicts with depth, X_WG, object, held)."""
-    import torch
-
-    from dexgen.common.progress import progress_bar
-    from dexgen.common.workers import process_pool
-    from gqcnn.cpu import tune_cpu
-
-    t_start = time.perf_counter()
-    tune_cpu()
-    from dexgen.meshes.intake import read_manifest
-    from gqcnn.held_out import HeldOutError, check_held_out
-
-    try:
-        near = check_held_out(model_dir, read_manifest(mesh_dir), mesh_dir)
-        if volume_model is not None:
-            near += check_held_out(volume_model, read_manifest(mesh_dir), mesh_dir)
-    except HeldOutError as exc:
-        raise ValueError(f"refusing to clear heaps of {mesh_dir}: {exc}") from None
-    args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures,
-            None if volume_model is None else str(volume_model))
-    bench = ClutterBench(*args)  # loads and checks everything up front
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
-    results: dict[str, list[RoundResult]] = {n: [] for n in bench.policies}
-    pool = process_pool(workers, _start_worker, (args, seed)) if workers > 1 else None
-    rounds_iter = pool.map(_worker_round, range(rounds)) if pool else (
-        bench.round(r, seed) for r in range(rounds))
-    gallery: list[dict] = []
-    try:
-        with progress_bar(rounds, "clutter", "round") as bar:
-            for by_policy in rounds_iter:
-                for name, res in by_policy.items():
-                    results[name].append(res)
-                    if name == "gqcnn":
-                        gallery += [s | {"round": len(results[name]) - 1, "step": i}
-                                    for i, s in enumerate(res.steps) if "depth" in s]
-                bar.update(1)
-                bar.set_postfix(**{n: f"{rates(v)['gsr']:.0%}" for n, v in results.items()})
-    finally:
-        torch.set_num_threads(threads)
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    out = {}
-    for name, rs in results.items():
-        seconds = [s["seconds"] for r in rs for s in r.steps]
-        hows = [s["outcome"] for r in rs for s in r.steps]
-        out[name] = rates(rs) | {
-            "plan_seconds_median": float(np.median(seconds)) if seconds else None,
-            "outcomes": {o: hows.count(o) for o in OUTCOMES},
-            "rounds_table": [r.row() for r in rs]}
-    report = {"scene": dataclasses.asdict(scene), "rounds": rounds, "seed": seed,
-              "model": str(model_dir), "meshes": str(mesh_dir), "workers": workers,
-              "volume_model": None if volume_model is None else str(volume_model),
-              "max_failures": max_failures, "oracle_tries": oracle_tries,
-              "camera": bench.intr.to_dict(), "X_WC": bench.X_WC.tolist(),
-              "opening": bench.labels.gripper.max_width,
-              "near_duplicates": near, "seconds": time.perf_counter() - t_start,
-              "policies": out}
-    return report, gallery[:GALLERY_STEPS]

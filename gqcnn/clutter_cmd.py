@@ -22,8 +22,8 @@ def _policies(text: str) -> tuple[str, ...]:
 def _clutter(args: argparse.Namespace) -> int:
     from dexgen.common.files import output_dir, write_json, write_text
     from dexgen.scene.heap import HeapConfig
-    from gqcnn.clutter import run_clutter
     from gqcnn.clutter_report import markdown, save_plots, with_intervals
+    from gqcnn.clutter_run import run_clutter
 
     try:
         out = output_dir(args.out, "clutter report folder") if args.out else None
@@ -34,9 +34,16 @@ def _clutter(args: argparse.Namespace) -> int:
         if "volumetric" in names and args.volume_model is None:
             raise ValueError("the volumetric policy needs --volume-model DIR (gqcnn train "
                              "with a kind: volumetric config)")
+        if args.dense_model is not None and "dense" not in names:
+            names = (*names, "dense")
+        if "dense" in names and args.dense_model is None:
+            raise ValueError("the dense policy needs --dense-model DIR (gqcnn train "
+                             "configs/train_angular.yaml)")
         report, gallery = run_clutter(args.model, args.meshes, scene, args.rounds, args.seed,
                                       names, args.max_failures, args.workers,
-                                      args.oracle_tries, args.volume_model)
+                                      args.oracle_tries, {k: v for k, v in (
+                                          ("volumetric", args.volume_model),
+                                          ("dense", args.dense_model)) if v is not None})
     except (ValueError, FileNotFoundError, ImportError) as exc:
         return fail("gqcnn", str(exc))
     with_intervals(report)
@@ -65,11 +72,15 @@ def register(sub) -> None:
     c.add_argument("--objects", type=int_in(1, 25), default=5)
     c.add_argument("--seed", type=SEED, default=0)
     c.add_argument("--policies", type=_policies, default=POLICIES,
-                   help="comma list of gqcnn, logistic, random, oracle, volumetric (default "
-                        "the first four; volumetric with --volume-model)")
+                   help="comma list of gqcnn, logistic, random, oracle, volumetric, dense "
+                        "(default the first four; volumetric with --volume-model, dense with "
+                        "--dense-model)")
     c.add_argument("--volume-model", default=None, metavar="DIR",
                    help="a volumetric model folder: adds the volumetric policy (the image "
                         "fused into the workspace's TSDF, the network's best clear grasp)")
+    c.add_argument("--dense-model", default=None, metavar="DIR",
+                   help="an angular GQ-CNN (gqcnn train configs/train_angular.yaml): adds the "
+                        "dense policy (every cell, angle and depth of the image scored at once)")
     c.add_argument("--max-failures", type=int_in(1, 100), default=2,
                    help="failures in a row that end a round")
     c.add_argument("--oracle-tries", type=int_in(1, 10_000), default=ORACLE_TRIES,

@@ -7,12 +7,14 @@ import math
 from pathlib import Path
 
 POLICIES = ("gqcnn", "logistic", "random", "oracle")
-#: Policies run only when asked for: the volumetric network (a volumetric model folder).
-EXTRA_POLICIES = ("volumetric",)
+#: Policies run only when asked for: the volumetric network (a volumetric model folder) and
+#: the dense policy (an angular GQ-CNN).
+EXTRA_POLICIES = ("volumetric", "dense")
 #: Candidates the physical oracle tries per step at most.
 ORACLE_TRIES = 64
 NAMES = {"gqcnn": "gqcnn (CEM)", "logistic": "logistic", "random": "random",
-         "oracle": "physical oracle", "volumetric": "volumetric"}
+         "oracle": "physical oracle", "volumetric": "volumetric",
+         "dense": "dense (FC-GQ-CNN)"}
 #: The heights above the table the gallery's grey scale spans (m).
 HEIGHTS = 0.12
 ENDED = {"cleared": "clear", "no grasp": "none"}
@@ -45,7 +47,7 @@ def _pct(v: float) -> str:
 
 
 def markdown(report: dict) -> str:
-    """report.md of a :func:`gqcnn.clutter.run_clutter` report (with intervals)."""
+    """report.md of a :func:`gqcnn.clutter_run.run_clutter` report (with intervals)."""
     scene, pol = report["scene"], report["policies"]
     lines = [f"# Clutter removal: {report['rounds']} rounds of {scene['kind']} heaps of "
              f"{scene['objects']} objects\n\n",
@@ -66,11 +68,10 @@ def markdown(report: dict) -> str:
                      f"{_pct(p['dr'])} ({d[0]:.1%}–{d[1]:.1%}) | {p['attempts']} | "
                      f"{p['placed']} | {p['lost']} | {'–' if t is None else f'{t:.2f}'} |\n")
     oracle = pol.get("oracle")
-    for name in ("gqcnn", "volumetric"):
+    for name, label in (("gqcnn", "GQ-CNN"), ("dense", "Dense"), ("volumetric", "Volumetric")):
         if oracle and name in pol and oracle["successes"]:
             gq = pol[name]
-            lines.append(f"\n{'GQ-CNN' if name == 'gqcnn' else 'Volumetric'} / physical "
-                         f"oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
+            lines.append(f"\n{label} / physical oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
                          f"{gq['dr'] / oracle['dr']:.2f}.\n")
     kinds = list(next(iter(pol.values()))["outcomes"]) if pol else []
     lines += ["\nHow the attempts ended:\n\n| policy | " + " | ".join(kinds) + " |\n",

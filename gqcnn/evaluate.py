@@ -284,6 +284,8 @@ def evaluate(model_dir: str | Path, meshes_dir: str | Path, out_dir: str | Path,
     tune_cpu()
     entries = read_meshes(meshes_dir)
     near_duplicates = check_held_out(model_dir, entries, meshes_dir)
+    if cfg.dense_model is not None:  # held out from the dense policy's network too
+        near_duplicates += check_held_out(cfg.dense_model, entries, meshes_dir)
     cfg, setup = with_setup(cfg, model_dir)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count

@@ -43,3 +43,17 @@ def trained_model(smoke_dataset, tmp_path_factory):
     train(TrainConfig(variant="small", epochs=6, batch_size=32, max_train_samples_per_epoch=3000,
                       precision="fp32", threads=1), smoke_dataset[0], out)
     return out
+
+
+@pytest.fixture(scope="session")
+def angular_model(smoke_dataset, tmp_path_factory):
+    """An angular GQ-CNN trained for an epoch on the smoke dataset's rows, their crops cut
+    again as the image lies."""
+    from dexgen.dataset.recrop import recrop_dataset
+    from gqcnn.dense_train import AngularTrainConfig, train_angular
+
+    root = tmp_path_factory.mktemp("angular")
+    recrop_dataset(smoke_dataset[0], root / "data", rotate=False)
+    cfg = AngularTrainConfig(bins=8, epochs=2, batch_size=32, threads=1)
+    history = train_angular(cfg, root / "data", root / "model")
+    return root, cfg, history

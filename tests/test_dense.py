@@ -98,3 +98,75 @@ def test_saved_model_reads_back_and_a_bad_one_is_refused(tmp_path):
     (tmp_path / "m" / "model.pt").write_bytes(b"broken")
     with pytest.raises(ValueError, match="model.pt: checksum mismatch"):
         AngularModel.load(tmp_path / "m")
+
+
+def test_angular_training_resumes_to_the_same_weights(angular_model):
+    from gqcnn.dense_train import train_angular
+
+    root, cfg, history = angular_model
+    assert [h["epoch"] for h in history] == [1, 2] and 0 <= history[-1]["val_auc"] <= 1
+    train_angular(cfg, root / "data", root / "cut", stop_after_epoch=1)
+    train_angular(cfg, root / "data", root / "cut", resume=True)
+    a, b = AngularModel.load(root / "model"), AngularModel.load(root / "cut")
+    for (k, x), (_, y) in zip(a.net.state_dict().items(), b.net.state_dict().items()):
+        assert torch.equal(x, y), k
+
+
+def test_turned_crops_are_refused_for_the_angular_network(smoke_dataset, tmp_path):
+    from gqcnn.dense_train import AngularTrainConfig, train_angular
+
+    with pytest.raises(ValueError, match="--no-rotate"):
+        train_angular(AngularTrainConfig(epochs=1), smoke_dataset[0], tmp_path / "m")
+
+
+def test_dense_plan_from_the_command_line_and_the_server(angular_model, tmp_path, capsys):
+    """``gqcnn plan`` with an angular model plans with the dense policy (its picture shows the
+    map beside the plan), and ``gqcnn serve`` answers the same plan."""
+    import json
+
+    import cv2
+    from test_serve import Server
+
+    from gqcnn.cli import main as gqcnn
+    from gqcnn.client import PlanClient
+    from gqcnn.planner import Planner
+    from gqcnn.serve import create_app, warm_up_image
+
+    model = angular_model[0] / "model"
+    planner = Planner(model)
+    depth, intr = warm_up_image(planner)
+    local = planner.plan(depth, intr)
+    assert local.found and local.num_evaluations >= 1000
+    np.save(tmp_path / "d.npy", depth)
+    (tmp_path / "i.json").write_text(json.dumps(intr.to_dict()))
+    rc = gqcnn(["plan", str(model), "--depth", str(tmp_path / "d.npy"), "--intrinsics",
+                str(tmp_path / "i.json"), "--out", str(tmp_path / "p.png")])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["q"] == pytest.approx(local.q)
+    picture = cv2.imread(str(tmp_path / "p.png"))
+    assert picture.shape == (depth.shape[0], 2 * depth.shape[1], 3)
+    s = Server(create_app(model, queue_size=2))
+    try:
+        s.wait_ready()
+        with PlanClient(s.url) as client:
+            assert client.plan(depth, intr).to_dict() == local.to_dict()
+    finally:
+        s.stop()
+
+
+def test_the_evaluation_runs_the_dense_policy_beside_the_cem(angular_model, smoke_model,
+                                                             smoke_dataset, tmp_path):
+    from dexgen.meshes.intake import read_manifest
+    from dexgen.meshes.procedural import generate_meshes
+    from gqcnn.evaluate import EvalConfig, evaluate
+    from gqcnn.held_out import HeldOutError, check_held_out
+
+    dense = str(angular_model[0] / "model")
+    generate_meshes(tmp_path / "heldout", 2, seed=9)
+    report = evaluate(smoke_model, tmp_path / "heldout", tmp_path / "e", EvalConfig(
+        trials=3, dense_model=dense))
+    entry = report["policies"]["dense"]
+    assert entry["trials"] == 3 and entry["seconds_median"] > 0
+    assert "dense (FC-GQ-CNN)" in (tmp_path / "e" / "report.md").read_text()
+    # the angular model records its training meshes, so the held-out check sees them
+    with pytest.raises(HeldOutError, match="8 of the 8 meshes"):
+        check_held_out(dense, read_manifest(smoke_dataset[1]), smoke_dataset[1])

@@ -244,7 +244,8 @@ def test_clutter_accounting_with_a_scripted_policy():
     from dexgen.common.transforms import make_pose
     from dexgen.hardware.camera import Intrinsics
     from dexgen.scene.heap import HeapRenderer
-    from gqcnn.clutter import clutter_round, rates
+    from gqcnn.clutter import clutter_round
+    from gqcnn.clutter_report import rates
 
     boxes = [trimesh.creation.box(extents=[0.04, 0.06, 0.08]) for _ in range(2)]
     X_WO = np.array([make_pose(np.eye(3), [-0.03, 0.0, 0.04]),
@@ -278,7 +279,8 @@ def test_an_object_that_falls_out_of_the_workspace_is_lost():
     from dexgen.common.transforms import make_pose
     from dexgen.hardware.camera import Intrinsics
     from dexgen.scene.heap import HeapRenderer
-    from gqcnn.clutter import clutter_round, rates
+    from gqcnn.clutter import clutter_round
+    from gqcnn.clutter_report import rates
 
     box = trimesh.creation.box(extents=[0.04, 0.06, 0.08])
     pole = trimesh.creation.box(extents=[0.02, 0.02, 0.20])
@@ -310,7 +312,8 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
     the pooled rates the rounds' own sums, the oracle never failing, and the same report again
     for the same seed in two worker processes."""
     from dexgen.scene.heap import HeapConfig
-    from gqcnn.clutter import POLICIES, run_clutter
+    from gqcnn.clutter import POLICIES
+    from gqcnn.clutter_run import run_clutter
 
     root, _ = convex_meshes
     scene = HeapConfig(kind="packed", objects=3)
@@ -331,6 +334,25 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
                                    report["policies"]["gqcnn"]["rounds_table"])
     again, _ = run_clutter(trained_model, root, scene, rounds=2, seed=0, workers=2)
     assert _without_times(again) == _without_times(report)
+
+
+def test_the_dense_policy_clears_heaps_beside_the_cem(convex_meshes, trained_model,
+                                                      angular_model):
+    """``models={"dense": DIR}`` adds the dense policy on the same heaps (its rounds placed as
+    the CEM's), and the policy needs its model."""
+    from dexgen.scene.heap import HeapConfig
+    from gqcnn.clutter_run import run_clutter
+
+    root, _ = convex_meshes
+    scene = HeapConfig(kind="packed", objects=3)
+    report, _ = run_clutter(trained_model, root, scene, rounds=1, seed=0,
+                            names=("gqcnn", "dense"),
+                            models={"dense": angular_model[0] / "model"})
+    dense, cem = report["policies"]["dense"], report["policies"]["gqcnn"]
+    assert dense["placed"] == cem["placed"] == 3 and dense["attempts"] >= 1
+    assert report["dense_model"] == str(angular_model[0] / "model")
+    with pytest.raises(ValueError, match="go together"):
+        run_clutter(trained_model, root, scene, rounds=1, names=("gqcnn", "dense"))
 
 
 def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path, capsys):
