@@ -2,7 +2,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: install test test-latest lint bench dataset train evaluate clutter clean
+.PHONY: install test test-latest lint bench dataset train dense evaluate clutter clean
 
 install:
 	$(PYTHON) -m venv $(VENV)
@@ -76,6 +76,14 @@ train:
 	$(BIN)/gqcnn analyze $(MODEL) $(DATASET) > $(MODEL)/analysis_stdout.json
 	python3 -c "import json; s=json.load(open('$(MODEL)/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
+# The dense policy's network: the default dataset's rows with their crops cut again as the image
+# lies, and the GQ-CNN with angular bins trained on them (about 12 min on 2 cores); then
+# `make evaluate DENSE=data/models/angular_$(RUN)` runs the dense policy beside the CEM.
+dense:
+	test -f $(DATASET)/manifest.json || $(MAKE) dataset
+	test -f $(DATASET)_unturned/manifest.json || $(BIN)/dexgen recrop $(DATASET) $(DATASET)_unturned --no-rotate --workers $(WORKERS)
+	$(BIN)/gqcnn train configs/train_angular.yaml --dataset $(DATASET)_unturned --out data/models/angular_$(RUN) --resume
+
 # The policy and its baselines on the built-in held-out procedural objects, with the model's
 # setup (its camera takes the trial images, its gripper is judged). The ruler is MuJoCo: every
 # policy's planned grasp and 8 first-round candidates per trial are executed (extra [physics]);
@@ -83,7 +91,7 @@ train:
 # what holds; the analytic figures (100 robust samples) follow.
 evaluate:
 	test -f $(MODEL)/baseline_logistic.json || $(MAKE) train
-	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --ground-truth physics --physics-candidates 8 --robust-samples 100 --out data/evaluations/$(RUN)
+	$(BIN)/gqcnn evaluate $(MODEL) --meshes data/meshes/heldout --trials 200 --seed 0 --workers $(WORKERS) --ground-truth physics --physics-candidates 8 --robust-samples 100 $(if $(DENSE),--dense-model $(DENSE)) --out data/evaluations/$(RUN)
 	head -19 data/evaluations/$(RUN)/report.md
 
 # Clutter removal on the built-in held-out procedural objects: pile and packed heaps of 5,

@@ -1,4 +1,5 @@
-"""Planning time of the CEM policy per depth image, per GQ-CNN variant, fp32 and bf16, in one run.
+"""Planning time of the CEM policy per depth image, per GQ-CNN variant, fp32 and bf16, and of the
+dense policy beside it, in one run.
 
 Scenes: rendered 640 x 480 Primesense depth images, a camera 0.6 to 0.7 m above the table with a
 small tilt, of boxes (2 to 4 cm by 5 to 10 cm) and procedural objects (in a stable pose), half of
@@ -10,9 +11,12 @@ Configurations, interleaved scene by scene so that load from other processes fal
 each variant ('paper', 'gqcnn', 'small') in fp32 and in bf16 (bf16 weights under CPU autocast;
 AMX where the CPU has it), in fp32 with the score averaged over 4 mirror images of each crop
 (``PolicyConfig.symmetric_views``), and 'paper' in bf16 by autocast alone (the fp32 weights
-cast on every call) for reference. Printed: median, 95th percentile and minimum seconds per
-plan, the network's share of it, network evaluations per plan, grasps found, and the speed-up
-over the reference.
+cast on every call) for reference; the dense policy (:mod:`gqcnn.dense_policy`, the 'small'
+angular GQ-CNN's fully convolutional form, 16 angle and 16 depth bins) on the whole image (its
+table-plane foreground as the mask) and with the object's mask. Printed: median, 95th
+percentile and minimum seconds per plan, the network's share of it, grasps scored per plan
+(network evaluations; the dense map's every cell, angle and depth), grasps found, and the
+speed-up over the reference.
 The networks are untrained (seeded): timing does not depend on the weights. On a machine shared
 with other processes the median and p95 include their load (the load average is printed); the
 minimum is the steadier number. The bf16 configurations run where the CPU runs bf16 natively (AMX
@@ -44,6 +48,8 @@ from dexgen.meshes.procedural import generate_object  # noqa: E402
 from dexgen.scene.noise import apply_depth_noise  # noqa: E402
 from dexgen.scene.render import DepthRenderer  # noqa: E402
 from gqcnn.cpu import tune_cpu  # noqa: E402
+from gqcnn.dense import AngularModel, build_angular  # noqa: E402
+from gqcnn.dense_policy import DensePolicy  # noqa: E402
 from gqcnn.model import GraspQualityModel, Normalization, build_model  # noqa: E402
 from gqcnn.policy import CEMPolicy, PolicyConfig  # noqa: E402
 from gqcnn.train import cpu_has_bf16  # noqa: E402
@@ -51,8 +57,9 @@ from gqcnn.train import cpu_has_bf16  # noqa: E402
 INTR = Intrinsics()
 
 
-def make_scenes(count: int, seed: int = 0) -> list[np.ndarray]:
-    """``count`` depth images (H, W) float32: boxes and procedural objects on the table."""
+def make_scenes(count: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` (depth image (H, W) float32, object mask (H, W) bool): boxes and procedural
+    objects on the table."""
     rng = np.random.default_rng(seed)
     scenes = []
     index = 0
@@ -74,11 +81,11 @@ def make_scenes(count: int, seed: int = 0) -> list[np.ndarray]:
         height, tilt, azimuth = rng.uniform(0.6, 0.7), rng.uniform(0, 0.15), rng.uniform(0, 6.3)
         eye = [height * np.sin(tilt) * np.cos(azimuth), height * np.sin(tilt) * np.sin(azimuth),
                height * np.cos(tilt)]
-        depth, _ = DepthRenderer(mesh).render(X_WO, look_at(eye, [0.0, 0.0, 0.0]), INTR)
+        depth, mask = DepthRenderer(mesh).render(X_WO, look_at(eye, [0.0, 0.0, 0.0]), INTR)
         if k % 4 >= 2:  # a sensor-like image: noise and holes
             depth = apply_depth_noise(depth, rng)
             depth[rng.random(depth.shape) < 0.03] = 0.0
-        scenes.append(depth.astype(np.float32))
+        scenes.append((depth.astype(np.float32), mask.astype(bool)))
     return scenes
 
 
@@ -94,10 +101,20 @@ def cpu_flags() -> str:
 
 
 class TimedModel:
-    """Wraps a GraspQualityModel's ``predict`` to add up its wall time and evaluations."""
+    """Wraps a GraspQualityModel's ``predict`` (or an AngularModel's ``dense``) to add up its
+    wall time and evaluations."""
 
-    def __init__(self, model: GraspQualityModel) -> None:
+    def __init__(self, model) -> None:
         self.model, self.seconds, self.evaluations = model, 0.0, 0
+        self.crop_size, self.net, self.norm = (getattr(model, k, None) for k in (
+            "crop_size", "net", "norm"))
+
+    def dense(self, image, depths):
+        t0 = time.perf_counter()
+        out = self.model.dense(image, depths)
+        self.seconds += time.perf_counter() - t0
+        self.evaluations += out.size
+        return out
 
     def predict(self, crops, depths, batch: int = 512):
         t0 = time.perf_counter()
@@ -124,12 +141,21 @@ def build_policies(variants: list[str], with_bf16: bool = True
             policy = CEMPolicy(model)
             policy.model = model.with_network(bf16=True)
             policies["paper bf16 autocast only"] = policy
+    torch.manual_seed(0)
+    angular = AngularModel(build_angular("small", 16).eval(), "small",
+                           Normalization(0.6, 0.02, 0.6, 0.02), 64)
+    for name in (DENSE_WHOLE, DENSE_MASK):
+        policies[name] = DensePolicy(angular)
     out = {}
     for name, policy in policies.items():
         timed = TimedModel(policy.model)
         policy.model = timed
         out[name] = (policy, timed)
     return out
+
+
+#: The dense policy's two configurations: the whole image, and the object's mask given.
+DENSE_WHOLE, DENSE_MASK = "dense small fp32, whole image", "dense small fp32, object mask"
 
 
 def main() -> None:
@@ -155,16 +181,17 @@ def main() -> None:
               "(--bf16 on times it)")
     policies = build_policies(args.variants, with_bf16)
     for policy, _ in policies.values():  # warm-up (oneDNN primitives, caches)
-        policy.plan(scenes[0], INTR, 0)
+        policy.plan(scenes[0][0], INTR, 0)
     times = {name: [] for name in policies}
     found = dict.fromkeys(policies, 0)
     for _, timed in policies.values():
         timed.seconds, timed.evaluations = 0.0, 0
     for rep in range(args.repeats):
-        for k, depth in enumerate(scenes):
+        for k, (depth, mask) in enumerate(scenes):
             for name, (policy, _) in policies.items():
                 t = time.perf_counter()
-                result = policy.plan(depth, INTR, 1000 * rep + k)
+                result = policy.plan(depth, INTR, 1000 * rep + k,
+                                     mask if name == DENSE_MASK else None)
                 times[name].append(time.perf_counter() - t)
                 found[name] += result.found
 
@@ -173,7 +200,7 @@ def main() -> None:
         load > args.threads + 0.5) else ""
     print(f"load average after: {load:.2f}{busy}")
     print(f"\n{'configuration':<34} {'median s':>9} {'p95 s':>7} {'min s':>7} {'net %':>6} "
-          f"{'evals':>6} {'found':>6} {'speed-up':>9}")
+          f"{'grasps':>8} {'found':>6} {'speed-up':>9}")
     medians = {name: float(np.median(t)) for name, t in times.items()}
     for name, (_, timed) in policies.items():
         t = np.asarray(times[name])
@@ -181,11 +208,21 @@ def main() -> None:
         speedup = f"{ref / medians[name]:8.2f}x" if ref else ""
         if name.endswith(", 4 views"):  # the cost of the mirror images: relative to 1 view
             speedup = f"{medians[name] / medians[name.removesuffix(', 4 views')]:8.2f}/"
+        if name.startswith("dense") and "small fp32" in medians:  # over the CEM's time
+            speedup = f"{medians[name] / medians['small fp32']:8.2f}/"
         print(f"{name:<34} {medians[name]:9.3f} {np.percentile(t, 95):7.3f} {t.min():7.3f} "
-              f"{100 * timed.seconds / t.sum():6.1f} {timed.evaluations / len(t):6.0f} "
+              f"{100 * timed.seconds / t.sum():6.1f} {timed.evaluations / len(t):8.0f} "
               f"{found[name]:>3}/{len(t):<2} {speedup:>9}")
+    if "small fp32" in medians:
+        cem = policies["small fp32"][1].evaluations / len(times["small fp32"])
+        for name in (DENSE_WHOLE, DENSE_MASK):
+            g = policies[name][1].evaluations / len(times[name])
+            print(f"{name}: {g / cem:,.0f}x the grasps the CEM ('small fp32') scores, in "
+                  f"{medians[name] / medians['small fp32']:.2f} of its median time")
     print("\nspeed-up: bf16 weights cast once over bf16 autocast alone (the same arithmetic); "
-          "'4 views' rows: time per plan over the same variant's fp32 with 1 view (x/). "
+          "'4 views' rows: time per plan over the same variant's fp32 with 1 view (x/); dense "
+          "rows: over the CEM's 'small fp32' (x/). Dense targets: >= 1,000x the CEM's grasps "
+          "in at most its time (whole image), <= 0.05 s with an object's mask. "
           "Target: <= 0.5 s per plan; Dex-Net 2.0's CEM policy: 2.5 s per plan on a desktop "
           "with a GPU.")
 

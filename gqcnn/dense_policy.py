@@ -24,12 +24,13 @@ import cv2
 import numpy as np
 
 from dexgen.common.config import AT_LEAST_ONE, Range
-from dexgen.grasps.project import ProjectionConfig, grasp_crops, wrap_axis_angle
+from dexgen.grasps.project import ProjectionConfig, grasp_crops
 from dexgen.hardware.camera import Intrinsics
-from dexgen.image_sampler.candidates import grasp_pose
+from dexgen.image_sampler.candidates import concat_candidates, grasp_pose
+from dexgen.image_sampler.clearance import clearance_surface
 from dexgen.image_sampler.depth_image import check_depth_image, inpaint_depth
 from dexgen.image_sampler.sampling import SamplerConfig
-from gqcnn.dense import AngularModel, bin_angles
+from gqcnn.dense import AngularModel, angle_bins, bin_angles
 from gqcnn.policy import PlanResult, _not_found, candidates_from_features
 
 
@@ -39,10 +40,16 @@ class DensePolicyConfig:
 
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     depth_bins: Annotated[int, Range(ge=1, le=256)] = 16
+    #: Cells per network stride along each axis: 2 halves the grid's step (the network run on
+    #: the image shifted by half a stride too, 4 passes), 1 the network's own stride.
+    grid: Annotated[int, Range(ge=1, le=4)] = 2
     #: Grasps checked a batch, best first, until one passes.
-    check_batch: Annotated[int, AT_LEAST_ONE] = 256
+    check_batch: Annotated[int, AT_LEAST_ONE] = 64
     #: At most this many grasps checked in all.
     max_checks: Annotated[int, AT_LEAST_ONE] = 4096
+    #: The best grasps that pass (each at the depth the checks clip its bin's depth to),
+    #: scored again by the crop-wise network at that depth; the best of them is the plan.
+    rescore: Annotated[int, AT_LEAST_ONE] = 64
 
 
 @dataclass
@@ -85,6 +92,9 @@ class DensePolicy:
 
     def __init__(self, model: AngularModel, cfg: DensePolicyConfig = DensePolicyConfig()) -> None:
         scale = model.crop_size / model.net.im_size
+        if model.net.stride % cfg.grid:
+            raise ValueError(f"grid {cfg.grid} does not divide the network's stride "
+                             f"{model.net.stride}")
         if abs(scale - round(scale)) > 1e-9 or round(scale) < 1:
             raise ValueError(f"the dense policy needs crops that shrink by a whole factor, got "
                              f"{model.crop_size} px -> {model.net.im_size} px")
@@ -104,26 +114,57 @@ class DensePolicy:
         small = cv2.resize(window, (w, h), interpolation=cv2.INTER_AREA) if s > 1 else window
         near = float(filled[mask].min() if mask is not None else filled.min())
         depths = np.linspace(near, float(filled.max()), self.cfg.depth_bins)
-        q = self.model.dense(small, depths.astype(np.float32))
+        g, stride = self.cfg.grid, self.model.net.stride
+        shift = stride // g  # network pixels between interleaved cells
+        parts = {(a, b): self.model.dense(small[a * shift:, b * shift:], depths.astype(
+            np.float32)) for a in range(g) for b in range(g)
+            if small.shape[0] - a * shift >= S and small.shape[1] - b * shift >= S}
+        U = min(p.shape[2] for p in parts.values())
+        V = min(p.shape[3] for p in parts.values())
+        q = np.zeros((len(depths), self.model.net.bins, U * g, V * g), np.float32)
+        for (a, b), part in parts.items():
+            q[:, :, a::g, b::g] = part[:, :, :U, :V]
         half = (crop - 1) / 2.0
         return DenseMap(q, depths, bin_angles(self.model.net.bins), r0 + half, c0 + half,
-                        float(self.model.net.stride * s))
+                        float(shift * s))
 
     def fitting(self, dm: DenseMap, filled: np.ndarray, intrinsics: Intrinsics,
                 mask: np.ndarray) -> np.ndarray:
-        """(D, U, V) bool — the cells whose centre is on the mask (H, W) bool, at the depth
+        """(D, A, U, V) bool — the grasps whose centre is on the mask (H, W) bool, at the depth
         bins the sampler's range holds there (from the centre's surface depth plus the
-        shallowest offset to plus ``max_depth_offset``)."""
+        shallowest offset to plus ``max_depth_offset``), whose jaws' tips clear the image's
+        surface at their middles and ends (a necessary condition of the sampler's clearance
+        test, which the checks then apply in full)."""
         cfg = self.cfg.sampler
         U, V = dm.q.shape[2:]
+        H, W = filled.shape
         row, col = dm.centres(np.arange(U), np.arange(V))
-        r = np.clip(np.round(row).astype(int), 0, filled.shape[0] - 1)
-        c = np.clip(np.round(col).astype(int), 0, filled.shape[1] - 1)
+        r = np.clip(np.round(row).astype(int), 0, H - 1)
+        c = np.clip(np.round(col).astype(int), 0, W - 1)
         d_c = filled[r[:, None], c[None, :]]  # (U, V)
         on = mask[r[:, None], c]
         z = dm.depths[:, None, None]
-        return (z >= d_c + min(cfg.min_depth_floor, cfg.min_depth_offset)) & (
-            z <= d_c + cfg.max_depth_offset) & on
+        fits = (z >= d_c + min(cfg.min_depth_floor, cfg.min_depth_offset)) & (
+            z <= d_c + cfg.max_depth_offset) & on  # (D, U, V)
+        if not cfg.clearance:
+            return np.broadcast_to(fits[:, None], dm.q.shape)
+        g = cfg.gripper
+        surface = clearance_surface(filled)
+        along = g.max_width / 2 + g.jaw_size[0] / 2  # the jaws' middles from the centre (m)
+        across = np.array([-g.jaw_size[1] / 2, 0.0, g.jaw_size[1] / 2])
+        lowest = np.full((len(dm.angles), U, V), np.inf)
+        scale = intrinsics.fx / (d_c + g.tip_depth)  # px a metre at the tips (U, V)
+        for i, t in enumerate(dm.angles):
+            ca, sa = np.cos(t), np.sin(t)
+            for side in (-1.0, 1.0):
+                for w in across:  # (row, col) offsets: along the axis and across it
+                    dr = (side * along * sa + w * ca) * scale
+                    dc = (side * along * ca - w * sa) * scale
+                    rr = np.clip(np.round(row[:, None] + dr).astype(int), 0, H - 1)
+                    cc = np.clip(np.round(col[None, :] + dc).astype(int), 0, W - 1)
+                    lowest[i] = np.minimum(lowest[i], surface[rr, cc])
+        reach = lowest - g.tip_depth - cfg.clearance_margin  # the deepest the tips allow
+        return fits[:, None] & (z[:, None] <= reach[None])
 
     def plan(self, depth: np.ndarray, intrinsics: Intrinsics,
              rng: np.random.Generator | int | None = 0,
@@ -156,9 +197,12 @@ class DensePolicy:
                               "crop"), dm
         cfg = self.cfg.sampler
         fits = self.fitting(dm, filled, intrinsics, mask)
-        score = np.where(fits[:, None], dm.q, -1.0)
+        score = np.where(fits, dm.q, -1.0)
         order = np.argsort(-score, axis=None, kind="stable")[:self.cfg.max_checks]
         order = order[score.reshape(-1)[order] >= 0]
+        surface = clearance_surface(filled) if cfg.clearance and len(order) else None
+        kept: list = []  # (candidates, their angle bins) of the grasps that pass, best first
+        count = 0
         for start in range(0, len(order), self.cfg.check_batch):
             k, a, u, v = np.unravel_index(order[start:start + self.cfg.check_batch], dm.q.shape)
             row, col = dm.centres(u, v)
@@ -167,32 +211,28 @@ class DensePolicy:
             half_px = 0.5 * 0.98 * cfg.gripper.max_width * intrinsics.fx / z
             dr, dc = half_px * np.sin(angle), half_px * np.cos(angle)
             feats = np.column_stack([row - dr, col - dc, row + dr, col + dc, z])
-            c = candidates_from_features(feats, filled, intrinsics, mask, cfg, self.projection)
-            if not len(c):
-                continue
-            # the checks keep the batch's order: match each kept grasp to its cell, and keep it
-            # only where the bin's depth itself is allowed (its clipped depth unchanged)
-            wrapped = wrap_axis_angle(angle)
-            j = -1
-            for i in range(len(c)):
-                j += 1
-                while not (abs(row[j] - c.row[i]) < 1e-6 and abs(col[j] - c.col[i]) < 1e-6
-                           and abs(wrapped[j] - c.angle[i]) < 1e-6):
-                    j += 1
-                if abs(z[j] - c.depth[i]) > 1e-9:
-                    continue
-                q = float(dm.q[k[j], a[j], u[j], v[j]])
-                one = c.take([i])
-                crop = grasp_crops(filled, one.image_grasps(intrinsics, cfg.gripper.max_width),
-                                   self.projection, intrinsics.fx)[0]
-                r, cl, ang, dep = (float(one.row[0]), float(one.col[0]), float(one.angle[0]),
-                                   float(one.depth[0]))
-                return PlanResult(True, "ok", r, cl, ang, dep, float(one.width[0]),
-                                  cfg.gripper.max_width * intrinsics.fx / dep, q,
-                                  one.p1[0].copy(), one.p2[0].copy(),
-                                  grasp_pose(r, cl, ang, dep, intrinsics), crop,
-                                  dm.grasps, dm.grasps, 0), dm
-        return _not_found("no grasp of the dense map passes the image sampler's checks"), dm
+            c = candidates_from_features(feats, filled, intrinsics, mask, cfg, self.projection,
+                                         surface)
+            if len(c):
+                kept.append((c, angle_bins(c.angle, self.model.net.bins)))
+                count += len(c)
+            if count >= self.cfg.rescore:
+                break
+        if not kept:
+            return _not_found("no grasp of the dense map passes the image sampler's checks"), dm
+        c = concat_candidates([p for p, _ in kept]).take(np.arange(min(count, self.cfg.rescore)))
+        bins = np.concatenate([b for _, b in kept])[:len(c)]
+        # each at the depth the checks gave it (a bin's depth clipped into the sampler's
+        # range), scored there by the same network on its crop
+        crops = grasp_crops(filled, c.image_grasps(intrinsics, cfg.gripper.max_width),
+                            self.projection, intrinsics.fx)
+        q_all = self.model.predict(crops, c.depth)[np.arange(len(c)), bins]
+        i = int(np.argmax(q_all))
+        r, cl, ang, dep = float(c.row[i]), float(c.col[i]), float(c.angle[i]), float(c.depth[i])
+        return PlanResult(True, "ok", r, cl, ang, dep, float(c.width[i]),
+                          cfg.gripper.max_width * intrinsics.fx / dep, float(q_all[i]),
+                          c.p1[i].copy(), c.p2[i].copy(), grasp_pose(r, cl, ang, dep, intrinsics),
+                          crops[i].copy(), dm.grasps, dm.grasps + len(c), 0), dm
 
 
 def foreground(filled: np.ndarray, intrinsics: Intrinsics, height: float = 0.005,
@@ -220,14 +260,14 @@ def foreground(filled: np.ndarray, intrinsics: Intrinsics, height: float = 0.005
 def dense_picture(filled: np.ndarray, dm: DenseMap, plan: PlanResult | None = None,
                   fits: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) uint8 BGR — the image in grey (near bright) with each cell's best score over
-    angles and the depth bins that ``fits`` (D, U, V) allows (all without it) as a colour
+    the angles and depth bins that ``fits`` (D, A, U, V) allows (all without it) as a colour
     overlay (red high; cells with none left clear), and the plan's jaws drawn."""
     H, W = filled.shape
     lo, hi = np.percentile(filled, [1, 99])
     grey = (np.clip((hi - filled) / max(hi - lo, 1e-6), 0, 1) * 215 + 40).astype(np.uint8)
     out = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
     if dm.grasps:
-        q = dm.q if fits is None else np.where(fits[:, None], dm.q, -1.0)
+        q = dm.q if fits is None else np.where(fits, dm.q, -1.0)
         best = q.max(axis=(0, 1))
         heat = np.zeros((H, W), np.float32)
         alpha = np.zeros((H, W), np.float32)

@@ -56,6 +56,11 @@ class AngularTrainConfig:
     threads: Annotated[int, Range(ge=0, le=1024)] = 0
     max_shards_in_memory: Annotated[int, AT_LEAST_ONE] = 2
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    #: Only the rows of this grasp source (0 mesh-sampled, 1 the image sampler's); None: all.
+    grasp_source: Annotated[int | None, Range(ge=0, le=1)] = None
+    #: Fine-tuning: start from this angular model's weights and normalisation (same variant
+    #: and bins).
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         if self.kind != KIND:
@@ -64,7 +69,7 @@ class AngularTrainConfig:
 
 def _datasets(cfg: AngularTrainConfig, dataset_dir) -> tuple[ShardDataset, ShardDataset]:
     kw = dict(require_collision_free=cfg.require_collision_free, seed=cfg.seed,
-              max_shards=cfg.max_shards_in_memory, angles=True)
+              max_shards=cfg.max_shards_in_memory, angles=True, source=cfg.grasp_source)
     return (ShardDataset(dataset_dir, "train", **kw),
             ShardDataset(dataset_dir, "validation", **kw))
 
@@ -112,7 +117,19 @@ def train_angular(cfg: AngularTrainConfig, dataset_dir: str | Path, model_dir: s
         raise ValueError(f"{dataset_dir}: the training split is empty")
     torch.manual_seed(cfg.seed)
     net = build_angular(cfg.variant, cfg.bins, crops.out_size)
-    model = AngularModel(net, cfg.variant, normalization(train_ds), crops.crop_size)
+    if cfg.init_from is not None:
+        start = AngularModel.load(cfg.init_from)
+        if (start.variant, start.net.bins, start.crop_size, start.net.im_size) != (
+                cfg.variant, cfg.bins, crops.crop_size, crops.out_size):
+            raise ValueError(f"{cfg.init_from}: a {start.variant!r} network with "
+                             f"{start.net.bins} bins on {start.crop_size} -> "
+                             f"{start.net.im_size} px crops; this run is {cfg.variant!r} with "
+                             f"{cfg.bins} bins on {crops.crop_size} -> {crops.out_size} px")
+        net.load_state_dict(start.net.state_dict())
+        norm = start.norm
+    else:
+        norm = normalization(train_ds)
+    model = AngularModel(net, cfg.variant, norm, crops.crop_size)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "checkpoint.pt"

@@ -43,13 +43,13 @@ def _train_volume(args: argparse.Namespace) -> int:
 
 
 def _train_angular(args: argparse.Namespace) -> int:
-    from dexgen.common.config import ConfigError, load_config
+    from dexgen.common.config import ConfigError, load_config, with_overrides
     from gqcnn.dense_train import AngularTrainConfig, train_angular
 
     try:
-        if args.init_from is not None:
-            raise ValueError("--init-from fine-tunes a GQ-CNN; an angular run starts afresh")
         cfg = load_config(AngularTrainConfig, args.config)
+        if args.init_from is not None:
+            cfg = with_overrides(cfg, {"init_from": args.init_from})
         history = train_angular(cfg, args.dataset, args.out, resume=args.resume)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))

@@ -42,17 +42,19 @@ def test_dense_form_equals_the_crop_wise_network(variant):
         np.testing.assert_allclose(at_cells, crop_wise, atol=2e-6)
 
 
-def test_the_grid_cells_are_the_unturned_crops_of_the_image():
+@pytest.mark.parametrize("grid", [1, 2])
+def test_the_grid_cells_are_the_unturned_crops_of_the_image(grid):
     """A cell's crop is what grasp_crops cuts (not turned) at the centre the policy gives it, so
-    the dense map scores exactly the crops the network was trained on."""
-    from gqcnn.dense_policy import DensePolicy
+    the dense map scores exactly the crops the network was trained on (on a grid of half the
+    network's stride too)."""
+    from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
 
     model = _model()
-    policy = DensePolicy(model)
+    policy = DensePolicy(model, DensePolicyConfig(grid=grid))
     rng = np.random.default_rng(1)
     filled = (0.6 + 0.01 * rng.standard_normal((160, 200))).astype(np.float32)
     dm = policy.score_map(filled)
-    u, v = np.array([0, 4, 9]), np.array([0, 7, 12])
+    u, v = np.array([0, 4, 9]) * grid + grid - 1, np.array([0, 7, 12]) * grid + grid - 1
     row, col = dm.centres(u, v)
     for a in (0, 5):
         ig = ImageGrasps(np.arange(3), row, col, np.full(3, dm.angles[a]), np.full(3, 0.6),
