@@ -77,12 +77,14 @@ train:
 	python3 -c "import json; s=json.load(open('$(MODEL)/analysis.json')); print({k: s[k] for k in ('gqcnn', 'logistic_baseline')})"
 
 # The dense policy's network: the default dataset's rows with their crops cut again as the image
-# lies, and the GQ-CNN with angular bins trained on them (about 12 min on 2 cores); then
+# lies, and the GQ-CNN with angular bins trained on them, then fine-tuned on the planner's
+# candidates (about 15 min on 2 cores); then
 # `make evaluate DENSE=data/models/angular_$(RUN)` runs the dense policy beside the CEM.
 dense:
 	test -f $(DATASET)/manifest.json || $(MAKE) dataset
 	test -f $(DATASET)_unturned/manifest.json || $(BIN)/dexgen recrop $(DATASET) $(DATASET)_unturned --no-rotate --workers $(WORKERS)
-	$(BIN)/gqcnn train configs/train_angular.yaml --dataset $(DATASET)_unturned --out data/models/angular_$(RUN) --resume
+	$(BIN)/gqcnn train configs/train_angular.yaml --dataset $(DATASET)_unturned --out data/models/angular_$(RUN)_pretrained --resume
+	$(BIN)/gqcnn train configs/finetune_angular.yaml --init-from data/models/angular_$(RUN)_pretrained --dataset $(DATASET)_unturned --out data/models/angular_$(RUN) --resume
 
 # The policy and its baselines on the built-in held-out procedural objects, with the model's
 # setup (its camera takes the trial images, its gripper is judged). The ruler is MuJoCo: every

@@ -1,18 +1,22 @@
 """The dense policy: the angular GQ-CNN's fully convolutional form (:mod:`gqcnn.dense`) scores
-every cell of a grid over the image, every angle bin and every depth bin in one pass, and the
-best grasp that the image sampler's own checks accept is the plan.
+every cell of a grid over the image, every angle bin and every depth bin in one pass; the best
+of them that the image sampler's own checks accept are scored again at their own depth, and the
+best is the plan.
 
 The image (inpainted) is cut to the segmask's bounding box and the crops' reach around it
 (without a mask, the pixels standing in front of the table's fitted plane are the mask,
-:func:`foreground`) and area-resized to the network's scale, as the training crops were; a
-cell's grasp is centred where its crop's centre lies (the grid steps ``stride * scale`` image
-pixels), at the middle angle of its bin, at one of ``depth_bins`` depths from the mask's nearest
-point to the image's farthest (Dex-Net 4.0's bins). Only cells centred on the mask, at the depth
-bins the image sampler's depth range holds at their centre, are candidates; they are taken best
-first, in batches of ``check_batch``, and each is kept where the image sampler's checks accept
-it at the bin's depth itself (the jaws clear of the depth image, the centre inside the border
-margin, the opening wide enough: :func:`gqcnn.policy.candidates_from_features`); the first that
-passes is the plan.
+:func:`foreground`) and area-resized to the network's scale, as the training crops were. A
+cell's grasp is centred where its crop's centre lies; the grid steps half the network's stride
+(``grid`` 2: the network also runs on the image shifted by half a stride), at the middle angle
+of its bin, at one of ``depth_bins`` depths from the mask's nearest point to the image's
+farthest (Dex-Net 4.0's bins). Candidates (:meth:`DensePolicy.fitting`): cells centred on the
+mask, at the depth bins the image sampler's depth range holds at their centre, whose jaws' tips
+clear the image at their middles and ends. They are taken best first, in batches of
+``check_batch``, through the image sampler's checks
+(:func:`gqcnn.policy.candidates_from_features`: the opened gripper clear of the depth image, the
+centre inside the border margin, the depth clipped into the range that clears); the first
+``rescore`` that pass are scored by the same network on their crops at the depth the checks
+gave them, and the best of those is the plan.
 """
 
 from __future__ import annotations

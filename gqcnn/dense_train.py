@@ -23,7 +23,6 @@ from dexgen.common.config import (
     POSITIVE,
     Range,
     dump_config,
-    from_dict,
     to_dict,
 )
 from dexgen.common.files import output_dir
@@ -34,7 +33,7 @@ from dexgen.dataset.unit import dataset_config
 from dexgen.grasps.labels import dataset_labels
 from gqcnn.data import AugmentConfig, ShardDataset, augment, normalization
 from gqcnn.dense import KIND, AngularModel, angle_bins, build_angular, normalise
-from gqcnn.train import save_checkpoint, write_history
+from gqcnn.train import resume_checkpoint, save_checkpoint, write_history
 
 log = logging.getLogger(__name__)
 
@@ -136,17 +135,7 @@ def train_angular(cfg: AngularTrainConfig, dataset_dir: str | Path, model_dir: s
     history: list[dict] = []
     start = 0
     if resume and ckpt.exists():
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
-        try:
-            same = to_dict(from_dict(AngularTrainConfig, state["config"])) == to_dict(cfg)
-        except ValueError:
-            same = False
-        if not same:
-            raise ValueError(f"{ckpt}: checkpoint of another config; use a new folder")
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        history, start = state["history"], state["epoch"]
-        log.info("resuming after epoch %d", start)
+        history, start = resume_checkpoint(ckpt, AngularTrainConfig, cfg, net, opt)
     dump_config(cfg, out / "config.yaml")
     for epoch in range(start, cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])

@@ -171,6 +171,24 @@ def save_checkpoint(path: Path, state: dict) -> None:
         torch.save(state, tmp)
 
 
+def resume_checkpoint(path: Path, config_type, cfg, net: torch.nn.Module,
+                      opt: torch.optim.Optimizer) -> tuple[list[dict], int]:
+    """Load a checkpoint written with :func:`save_checkpoint` (``config``, ``model``,
+    ``optimizer``, ``history``, ``epoch``) into ``net`` and ``opt``: (history, epochs done);
+    ValueError when it was written with another config than ``cfg`` (a ``config_type``)."""
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        same = to_dict(from_dict(config_type, state["config"])) == to_dict(cfg)
+    except ValueError:
+        same = False
+    if not same:
+        raise ValueError(f"{path}: checkpoint of another config; use a new folder")
+    net.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    log.info("resuming after epoch %d", state["epoch"])
+    return state["history"], state["epoch"]
+
+
 def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
           resume: bool = False, stop_after_epoch: int | None = None) -> TrainResult:
     """Train (or resume) into ``model_dir``; returns the final metrics. ``stop_after_epoch``

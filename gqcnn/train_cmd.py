@@ -24,39 +24,31 @@ def _config_kind(path: str) -> str | None:
     return data.get("kind") if isinstance(data, dict) else None
 
 
-def _train_volume(args: argparse.Namespace) -> int:
-    from dexgen.common.config import ConfigError, load_config
-    from gqcnn.volume_train import VolumeTrainConfig, train_volume
-
-    try:
-        if args.init_from is not None:
-            raise ValueError("--init-from fine-tunes a GQ-CNN; a volumetric run starts afresh")
-        cfg = load_config(VolumeTrainConfig, args.config)
-        history = train_volume(cfg, args.dataset, args.out, resume=args.resume)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
-    last = history[-1] if history else {}
-    sys.stderr.write(f"{args.out}: {len(history)} epochs of the volumetric network, validation "
-                     f"AUC {last.get('val_auc', float('nan')):.3f}, AP "
-                     f"{last.get('val_ap', float('nan')):.3f}\n")
-    return 0
-
-
-def _train_angular(args: argparse.Namespace) -> int:
+def _train_network(args: argparse.Namespace, kind: str) -> int:
+    """``gqcnn train`` of the volumetric network or the angular GQ-CNN (a config's kind)."""
     from dexgen.common.config import ConfigError, load_config, with_overrides
-    from gqcnn.dense_train import AngularTrainConfig, train_angular
 
+    if kind == "volumetric":
+        from gqcnn.volume_train import VolumeTrainConfig as Config
+        from gqcnn.volume_train import train_volume as run
+        name, second = "the volumetric network", "val_ap"
+    else:
+        from gqcnn.dense_train import AngularTrainConfig as Config
+        from gqcnn.dense_train import train_angular as run
+        name, second = "the angular GQ-CNN", "val_accuracy"
     try:
-        cfg = load_config(AngularTrainConfig, args.config)
+        if args.init_from is not None and kind == "volumetric":
+            raise ValueError("--init-from fine-tunes a GQ-CNN; a volumetric run starts afresh")
+        cfg = load_config(Config, args.config)
         if args.init_from is not None:
             cfg = with_overrides(cfg, {"init_from": args.init_from})
-        history = train_angular(cfg, args.dataset, args.out, resume=args.resume)
+        history = run(cfg, args.dataset, args.out, resume=args.resume)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
     last = history[-1] if history else {}
-    sys.stderr.write(f"{args.out}: {len(history)} epochs of the angular GQ-CNN, validation "
-                     f"AUC {last.get('val_auc', float('nan')):.3f}, accuracy "
-                     f"{last.get('val_accuracy', float('nan')):.3f}\n")
+    sys.stderr.write(f"{args.out}: {len(history)} epochs of {name}, validation AUC "
+                     f"{last.get('val_auc', float('nan')):.3f}, {second.removeprefix('val_')} "
+                     f"{last.get(second, float('nan')):.3f}\n")
     return 0
 
 
@@ -65,10 +57,8 @@ def _train(args: argparse.Namespace) -> int:
     from gqcnn.train import TrainConfig, train
 
     kind = _config_kind(args.config)
-    if kind == "volumetric":
-        return _train_volume(args)
-    if kind == "angular":
-        return _train_angular(args)
+    if kind in ("volumetric", "angular"):
+        return _train_network(args, kind)
     try:
         cfg = load_config(TrainConfig, args.config)
         if args.init_from is not None:

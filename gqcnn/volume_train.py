@@ -34,7 +34,7 @@ from dexgen.common.config import (
 from dexgen.common.files import atomic_path, output_dir, sha256_file, write_json
 from dexgen.common.progress import progress_bar
 from dexgen.dataset.shards import dataset_meshes
-from gqcnn.train import save_checkpoint, write_history
+from gqcnn.train import resume_checkpoint, save_checkpoint, write_history
 from gqcnn.volume_data import VIEW_CHOICES, SceneGrasps, VolumeDataset
 from gqcnn.volume_net import (
     HALF_TURN_Z,
@@ -158,17 +158,7 @@ def train_volume(cfg: VolumeTrainConfig, dataset_dir: str | Path, model_dir: str
     history: list[dict] = []
     start = 0
     if resume and ckpt.exists():
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
-        try:
-            same = to_dict(from_dict(VolumeTrainConfig, state["config"])) == to_dict(cfg)
-        except ValueError:
-            same = False
-        if not same:
-            raise ValueError(f"{ckpt}: checkpoint of another config; use a new folder")
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        history, start = state["history"], state["epoch"]
-        log.info("resuming after epoch %d", start)
+        history, start = resume_checkpoint(ckpt, VolumeTrainConfig, cfg, net, opt)
     dump_config(cfg, out / "config.yaml")
     log.info("train %d samples (%.1f %% of grasps held), validation %d samples", len(train_ds),
              100 * train_ds.positive_rate(), len(val_ds))

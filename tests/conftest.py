@@ -57,3 +57,16 @@ def angular_model(smoke_dataset, tmp_path_factory):
     cfg = AngularTrainConfig(bins=8, epochs=2, batch_size=32, threads=1)
     history = train_angular(cfg, root / "data", root / "model")
     return root, cfg, history
+
+
+@pytest.fixture(scope="session")
+def convex_meshes(tmp_path_factory):
+    """(mesh dir, entries) of 6 convex procedural objects, for heaps."""
+    from extras import need
+
+    from dexgen.meshes.intake import read_manifest
+
+    need("mujoco", "physics")
+    root = tmp_path_factory.mktemp("heap") / "meshes"
+    generate_meshes(root, 6, seed=3, family="convex")
+    return root, read_manifest(root)

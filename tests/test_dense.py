@@ -172,3 +172,22 @@ def test_the_evaluation_runs_the_dense_policy_beside_the_cem(angular_model, smok
     # the angular model records its training meshes, so the held-out check sees them
     with pytest.raises(HeldOutError, match="8 of the 8 meshes"):
         check_held_out(dense, read_manifest(smoke_dataset[1]), smoke_dataset[1])
+
+
+def test_the_dense_policy_clears_heaps_beside_the_cem(convex_meshes, trained_model,
+                                                      angular_model):
+    """``models={"dense": DIR}`` adds the dense policy on the same heaps (its rounds placed as
+    the CEM's), and the policy needs its model."""
+    from dexgen.scene.heap import HeapConfig
+    from gqcnn.clutter_run import run_clutter
+
+    root, _ = convex_meshes
+    scene = HeapConfig(kind="packed", objects=3)
+    report, _ = run_clutter(trained_model, root, scene, rounds=1, seed=0,
+                            names=("gqcnn", "dense"),
+                            models={"dense": angular_model[0] / "model"})
+    dense, cem = report["policies"]["dense"], report["policies"]["gqcnn"]
+    assert dense["placed"] == cem["placed"] == 3 and dense["attempts"] >= 1
+    assert report["dense_model"] == str(angular_model[0] / "model")
+    with pytest.raises(ValueError, match="go together"):
+        run_clutter(trained_model, root, scene, rounds=1, names=("gqcnn", "dense"))

@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 from extras import need
 
+from gqcnn.eval_config import PHYSICS_CANDIDATES
 from gqcnn.eval_report import NAMES, PHYSICAL_ORACLE, POLICIES
-from gqcnn.evaluate import PHYSICS_CANDIDATES, EvalConfig, evaluate
+from gqcnn.evaluate import EvalConfig, evaluate
 from gqcnn.evaluate_cmd import summary_lines
 from gqcnn.policy import PolicyConfig
 

@@ -9,17 +9,8 @@ import trimesh
 from extras import need
 
 from dexgen.common.config import from_dict
-from dexgen.meshes.intake import load_entry_mesh, read_manifest
-from dexgen.meshes.procedural import generate_meshes
+from dexgen.meshes.intake import load_entry_mesh
 from dexgen.physics.model import PhysicsConfig
-
-
-@pytest.fixture(scope="module")
-def convex_meshes(tmp_path_factory):
-    need("mujoco", "physics")
-    root = tmp_path_factory.mktemp("heap") / "meshes"
-    generate_meshes(root, 6, seed=3, family="convex")
-    return root, read_manifest(root)
 
 
 def test_a_box_dropped_on_a_box_rests_on_it():
@@ -334,25 +325,6 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
                                    report["policies"]["gqcnn"]["rounds_table"])
     again, _ = run_clutter(trained_model, root, scene, rounds=2, seed=0, workers=2)
     assert _without_times(again) == _without_times(report)
-
-
-def test_the_dense_policy_clears_heaps_beside_the_cem(convex_meshes, trained_model,
-                                                      angular_model):
-    """``models={"dense": DIR}`` adds the dense policy on the same heaps (its rounds placed as
-    the CEM's), and the policy needs its model."""
-    from dexgen.scene.heap import HeapConfig
-    from gqcnn.clutter_run import run_clutter
-
-    root, _ = convex_meshes
-    scene = HeapConfig(kind="packed", objects=3)
-    report, _ = run_clutter(trained_model, root, scene, rounds=1, seed=0,
-                            names=("gqcnn", "dense"),
-                            models={"dense": angular_model[0] / "model"})
-    dense, cem = report["policies"]["dense"], report["policies"]["gqcnn"]
-    assert dense["placed"] == cem["placed"] == 3 and dense["attempts"] >= 1
-    assert report["dense_model"] == str(angular_model[0] / "model")
-    with pytest.raises(ValueError, match="go together"):
-        run_clutter(trained_model, root, scene, rounds=1, names=("gqcnn", "dense"))
 
 
 def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path, capsys):

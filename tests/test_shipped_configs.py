@@ -31,6 +31,7 @@ KINDS = {
     "finetune_clutter_physics.yaml": "train",
     "volume_train.yaml": "volume_train",
     "train_angular.yaml": "angular_train",
+    "finetune_angular.yaml": "angular_train",
     "train.yaml": "train",
     "finetune.yaml": "train",
     "finetune_physics.yaml": "train",
