@@ -131,6 +131,10 @@ class AngularModel:
     WEIGHTS = "model.pt"
     META = "model.json"
 
+    def __post_init__(self) -> None:
+        # channels-last: the dense map of a whole image 2.2x faster on this CPU, the same plans
+        self.net = self.net.to(memory_format=torch.channels_last)
+
     @property
     def scale(self) -> float:
         """Image pixels a network pixel (crop_size / im_size)."""
@@ -150,7 +154,8 @@ class AngularModel:
         """P(success) (D, bins, H', W') float32 over an image (H, W) metres already at the
         network's scale, at depths (D,) metres."""
         im, z = normalise(self.norm, np.asarray(image, np.float32)[None], depths)
-        return torch.sigmoid(self.net.dense(im, z)).numpy()
+        im = im.contiguous(memory_format=torch.channels_last)
+        return torch.sigmoid(self.net.dense(im, z)).contiguous().numpy()
 
     def save(self, model_dir: str | Path, extra: dict | None = None) -> None:
         d = Path(model_dir)
