@@ -224,11 +224,9 @@ class ClutterBench:
 
             self.volume = VolumePolicy(models["volumetric"], gripper=self.labels.gripper)
         if "dense" in models:
-            from gqcnn.dense import AngularModel
-            from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
+            from gqcnn.dense_policy import DensePolicy
 
-            self.dense = DensePolicy(AngularModel.load(models["dense"]),
-                                     DensePolicyConfig(sampler=self.cem.cfg.sampler))
+            self.dense = DensePolicy.load(models["dense"], self.cem.cfg.sampler)
         self.policies: dict[str, Policy] = {n: getattr(self, f"_{n}") for n in names}
 
     # -- the policies --

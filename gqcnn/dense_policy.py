@@ -106,6 +106,12 @@ class DensePolicy:
         self.projection = ProjectionConfig(crop_size=model.crop_size,
                                            out_size=model.net.im_size, rotate=False)
 
+    @classmethod
+    def load(cls, model_dir, sampler: SamplerConfig) -> DensePolicy:
+        """The policy of a saved angular model, with the image sampler's checks of
+        ``sampler`` (the CEM's beside it: the same gripper, offsets and margins)."""
+        return cls(AngularModel.load(model_dir), DensePolicyConfig(sampler=sampler))
+
     def score_map(self, filled: np.ndarray, mask: np.ndarray | None = None) -> DenseMap:
         """The dense map of a filled image (H, W) metres (and optional mask (H, W) bool)."""
         s, crop = self.scale, self.model.crop_size
@@ -133,11 +139,12 @@ class DensePolicy:
                         float(shift * s))
 
     def fitting(self, dm: DenseMap, filled: np.ndarray, intrinsics: Intrinsics,
-                mask: np.ndarray) -> np.ndarray:
+                mask: np.ndarray, surface: np.ndarray | None = None) -> np.ndarray:
         """(D, A, U, V) bool — the grasps whose centre is on the mask (H, W) bool, at the depth
         bins the sampler's range holds there (from the centre's surface depth plus the
         shallowest offset to plus ``max_depth_offset``), whose jaws' tips clear the image's
-        surface at their middles and ends (a necessary condition of the sampler's clearance
+        surface (``surface``: its :func:`clearance_surface`, made when None) at their middles
+        and ends (a necessary condition of the sampler's clearance
         test, which the checks then apply in full)."""
         cfg = self.cfg.sampler
         U, V = dm.q.shape[2:]
@@ -153,7 +160,7 @@ class DensePolicy:
         if not cfg.clearance:
             return np.broadcast_to(fits[:, None], dm.q.shape)
         g = cfg.gripper
-        surface = clearance_surface(filled)
+        surface = clearance_surface(filled) if surface is None else surface
         along = g.max_width / 2 + g.jaw_size[0] / 2  # the jaws' middles from the centre (m)
         across = np.array([-g.jaw_size[1] / 2, 0.0, g.jaw_size[1] / 2])
         lowest = np.full((len(dm.angles), U, V), np.inf)
@@ -200,11 +207,11 @@ class DensePolicy:
             return _not_found("the image (or the mask's surroundings) is smaller than a "
                               "crop"), dm
         cfg = self.cfg.sampler
-        fits = self.fitting(dm, filled, intrinsics, mask)
+        surface = clearance_surface(filled) if cfg.clearance else None  # once a plan
+        fits = self.fitting(dm, filled, intrinsics, mask, surface)
         score = np.where(fits, dm.q, -1.0)
-        order = np.argsort(-score, axis=None, kind="stable")[:self.cfg.max_checks]
+        order = best_first(score.reshape(-1), self.cfg.max_checks)
         order = order[score.reshape(-1)[order] >= 0]
-        surface = clearance_surface(filled) if cfg.clearance and len(order) else None
         kept: list = []  # (candidates, their angle bins) of the grasps that pass, best first
         count = 0
         for start in range(0, len(order), self.cfg.check_batch):
@@ -237,6 +244,20 @@ class DensePolicy:
                           cfg.gripper.max_width * intrinsics.fx / dep, float(q_all[i]),
                           c.p1[i].copy(), c.p2[i].copy(), grasp_pose(r, cl, ang, dep, intrinsics),
                           crops[i].copy(), dm.grasps, dm.grasps + len(c), 0), dm
+
+
+def best_first(score: np.ndarray, k: int) -> np.ndarray:
+    """(min(k, n),) int64 — the indices of the ``k`` highest of ``score`` (n,), highest first,
+    ties in index order: ``np.argsort(-score, kind="stable")[:k]`` by a partition (a whole
+    image's map holds millions of grasps, of which only the first thousands are checked)."""
+    n = len(score)
+    if k >= n:
+        return np.argsort(-score, kind="stable")
+    kth = np.partition(-score, k - 1)[k - 1]  # the k-th highest, negated
+    above = np.flatnonzero(-score < kth)
+    tied = np.flatnonzero(-score == kth)[:k - len(above)]
+    idx = np.concatenate([above, tied])
+    return idx[np.lexsort((idx, -score[idx]))]
 
 
 def foreground(filled: np.ndarray, intrinsics: Intrinsics, height: float = 0.005,

@@ -79,11 +79,9 @@ class TrialBench:
         self.policy_cfg = self.policy.cfg  # the model's crops
         self.dense = None
         if cfg.dense_model is not None:
-            from gqcnn.dense import AngularModel
-            from gqcnn.dense_policy import DensePolicy, DensePolicyConfig
+            from gqcnn.dense_policy import DensePolicy
 
-            self.dense = DensePolicy(AngularModel.load(cfg.dense_model),
-                                     DensePolicyConfig(sampler=self.policy_cfg.sampler))
+            self.dense = DensePolicy.load(cfg.dense_model, self.policy_cfg.sampler)
         self.objects = ObjectCache(meshes_dir, self.entries)
         self.physical = cfg.ground_truth != "analytic"
         if self.physical:

@@ -191,3 +191,13 @@ def test_the_dense_policy_clears_heaps_beside_the_cem(convex_meshes, trained_mod
     assert report["dense_model"] == str(angular_model[0] / "model")
     with pytest.raises(ValueError, match="go together"):
         run_clutter(trained_model, root, scene, rounds=1, names=("gqcnn", "dense"))
+
+
+def test_best_first_is_the_stable_sort_of_the_highest():
+    from gqcnn.dense_policy import best_first
+
+    rng = np.random.default_rng(4)
+    score = np.round(rng.uniform(-1, 1, 5000), 2)  # many ties
+    for k in (1, 37, 600, 4999, 5000, 9000):
+        np.testing.assert_array_equal(best_first(score, k),
+                                      np.argsort(-score, kind="stable")[:k])
