@@ -10,9 +10,10 @@
    area-resized to 32 x 32), and all the crops of an iteration go through the network in one
    batch, normalised by the model's statistics, with the grasp depth as the pose input.
 4. ``num_iters`` (3) times: keep the top ``elite_frac`` (25 %) of the last batch, fit a Gaussian
-   mixture of ``ceil(gmm_component_frac x elites)`` components (sklearn, full covariances, a
-   seed drawn from the policy's generator) over the standardised features (:func:`cem_features`:
-   jaw endpoints and depth), draw ``num_gmm_samples`` (50) new candidates, drop the invalid ones
+   mixture of ``ceil(gmm_component_frac x elites)`` components (:mod:`gqcnn.gmm`: k-means++
+   seeds, EM with full covariances, every draw from the policy's generator) over the
+   standardised features (:func:`cem_features`: jaw endpoints and depth), draw
+   ``num_gmm_samples`` (50) new candidates, drop the invalid ones
    (:func:`candidates_from_features`: outside the image margin or the mask, wider than the
    gripper's opening, no clear depth; capped redraws) and score them.
 5. Return the best grasp scored in any iteration (gqcnn returns the best of the last batch; the
@@ -26,8 +27,10 @@ The grasp pose: centre ``p_C = depth ((col - cx) / fx, (row - cy) / fy, 1)``, cl
 
 Speed: the network sees one batch per iteration (250, then 50 crops) under
 ``torch.inference_mode``; in bf16 (``bf16=True`` or a model saved so) its weights are cast once
-(:func:`inference_model`), which uses AMX-BF16 where the CPU has it. The GMM runs with BLAS on
-one thread (its matrices are tiny; more threads would only contend with torch's pool).
+(:func:`inference_model`), which uses AMX-BF16 where the CPU has it. The GMM is fitted over all its
+components at once (~4 ms for 60 elites and 25 components against ~22 ms with scikit-learn's
+per-component loops), with BLAS on one thread (its matrices are tiny; more threads would only
+contend with torch's pool).
 """
 
 from __future__ import annotations
@@ -36,14 +39,11 @@ import copy
 import json
 import logging
 import math
-import warnings
 from dataclasses import dataclass, field, replace
 from typing import Annotated
 
 import numpy as np
 import torch
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 
 from dexgen.common.config import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, Range
 from dexgen.grasps.project import ProjectionConfig, grasp_crops, wrap_axis_angle
@@ -62,8 +62,9 @@ from dexgen.image_sampler.sampling import (
     depth_range,
     sample_antipodal_filled,
 )
+from gqcnn.gmm import fit_mixture, sample_mixture
 from gqcnn.model import GraspQualityModel
-from gqcnn.process_state import FIT_LOCK, one_blas_thread
+from gqcnn.process_state import one_blas_thread
 
 log = logging.getLogger(__name__)
 
@@ -290,26 +291,19 @@ class CEMPolicy:
         mean = features.mean(axis=0)
         std = np.maximum(features.std(axis=0), FEATURE_STD_FLOOR)
         x = (features - mean) / std
-        if len(x) == 1:  # sklearn needs two samples: one elite is a Gaussian of reg_covar
+        if len(x) == 1:  # the fit needs two samples: one elite is a Gaussian of reg_covar
             x = np.repeat(x, 2, axis=0)
         k = min(max(math.ceil(cfg.gmm_component_frac * len(x)), 1), len(x))
-        gmm = GaussianMixture(k, covariance_type="full", reg_covar=cfg.gmm_reg_covar,
-                              weights_init=np.full(k, 1.0 / k), init_params="k-means++",
-                              max_iter=100, random_state=int(rng.integers(2**31 - 1)))
-        # Tiny problems: BLAS threads would only contend with torch's (spinning) OpenMP pool.
-        with FIT_LOCK, warnings.catch_warnings(), one_blas_thread():
-            warnings.simplefilter("ignore", ConvergenceWarning)
+        with one_blas_thread():  # tiny matrices: BLAS threads would contend with torch's pool
             try:
-                gmm.fit(x)
-            except ValueError as exc:  # a degenerate fit (sklearn's message): stop refining
+                gmm = fit_mixture(x, k, rng, reg_covar=cfg.gmm_reg_covar)
+            except ValueError as exc:  # a collapsed component: stop refining
                 log.info("GMM fit failed (%s): no resampling", exc)
                 return empty_candidates()
         parts: list[ImageCandidates] = []
         count = 0
         for _ in range(cfg.max_resample_rounds):
-            gmm.random_state = int(rng.integers(2**31 - 1))
-            with one_blas_thread():
-                samples, _ = gmm.sample(cfg.num_gmm_samples - count)
+            samples = sample_mixture(gmm, cfg.num_gmm_samples - count, rng)
             c = candidates_from_features(samples * std + mean, filled, intrinsics, mask,
                                          cfg.sampler, cfg.projection)
             if len(c):

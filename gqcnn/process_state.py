@@ -1,6 +1,6 @@
 """Process-wide state that planning threads share (``gqcnn serve --concurrency N`` plans on
-several threads of one process): BLAS thread limits and warning filters belong to the process,
-not to a thread, so changes to them are counted or serialised here."""
+several threads of one process): BLAS thread limits belong to the process, not to a thread, so
+changes to them are counted here."""
 
 from __future__ import annotations
 
@@ -10,13 +10,11 @@ import threading
 from threadpoolctl import ThreadpoolController
 
 _THREADPOOLS: ThreadpoolController | None = None
-# BLAS limits and warning filters are process-wide: plans on several threads (``gqcnn serve
-# --concurrency N``) share one limit, set by the first to enter and restored by the last to
-# leave, and one fit's warning filter at a time.
+# BLAS limits are process-wide: plans on several threads (``gqcnn serve --concurrency N``)
+# share one limit, set by the first to enter and restored by the last to leave.
 _BLAS_LOCK = threading.Lock()
 _BLAS_USERS = 0
 _BLAS_LIMITER = None
-FIT_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
