@@ -20,7 +20,9 @@ it is) until one holds, at most ``oracle_tries``; none holding is no grasp. With
 model, ``volumetric``: the step's image fused into the workspace's TSDF and the volumetric
 network's best clear grasp (:class:`gqcnn.volume_policy.VolumePolicy`). With an angular GQ-CNN,
 ``dense``: the dense policy on the step's image with the heap's mask
-(:class:`gqcnn.dense_policy.DensePolicy`).
+(:class:`gqcnn.dense_policy.DensePolicy`). The policies that score their grasp (``gqcnn``,
+``dense``, ``volumetric``) return it with its q, recorded per step; with ``min_q`` a grasp
+scored below it is no grasp (the round ends), as VGN's quality threshold.
 """
 
 from __future__ import annotations
@@ -57,14 +59,16 @@ class StepView:
     trial: Callable[[np.ndarray], bool]
 
 
-#: A policy: the step's view -> a grasp X_WG (4, 4) or None.
-Policy = Callable[[StepView], "np.ndarray | None"]
+#: A policy: the step's view -> a grasp X_WG (4, 4), or (X_WG, q) with the policy's score of it,
+#: or None.
+Policy = Callable[[StepView], "np.ndarray | tuple[np.ndarray, float] | None"]
 
 
 @dataclass
 class RoundResult:
     """One round: objects placed, attempts, successes, objects lost (left the workspace), how
-    it ended, and per step the object judged, whether it held and the planning seconds."""
+    it ended, and per step the object judged, whether it held, its outcome, the planning
+    seconds and the policy's q (None for a policy without a score)."""
 
     placed: int
     attempts: int = 0
@@ -147,16 +151,18 @@ def clutter_round(meshes: list, X_WO: np.ndarray, render: Callable, policy: Poli
         depth, instance = render(meshes, X_WO)
         heap = HeapStep(meshes, bodies, X_WO, labels, physics, friction)
         t0 = time.perf_counter()
-        X_WG = policy(StepView(depth, instance, seed * 1000 + step, heap.held))
+        pick = policy(StepView(depth, instance, seed * 1000 + step, heap.held))
         seconds = time.perf_counter() - t0
         step += 1
-        if X_WG is None:
+        if pick is None:
             result.ended = "no grasp"
             return result
+        X_WG, q = pick if isinstance(pick, tuple) else (pick, None)
         result.attempts += 1
         k, how, after = heap.execute(X_WG)
         held = how == HELD
-        row = {"object": k, "held": held, "outcome": how, "seconds": seconds}
+        row = {"object": k, "held": held, "outcome": how, "seconds": seconds,
+               "q": None if q is None else float(q)}
         if record:
             row.update(depth=depth, X_WG=np.asarray(X_WG, dtype=np.float64))
         result.steps.append(row)
@@ -184,11 +190,11 @@ class ClutterBench:
     setup's camera looking straight down from the middle of its distance range (``X_WC``,
     ``intr``), the model's gripper, the mesh folder and the heap settings. Each policy puts the
     setup's image noise on the clean depth (seeded per step) and fills it as the evaluation
-    does."""
+    does; the scoring policies give no grasp below ``min_q``."""
 
     def __init__(self, model_dir, mesh_dir, scene, names=POLICIES,
                  oracle_tries: int = ORACLE_TRIES, max_failures: int = 2,
-                 models: dict | None = None) -> None:
+                 models: dict | None = None, min_q: float = 0.0) -> None:
         from dexgen.common.transforms import make_pose
         from dexgen.meshes.intake import read_manifest
         from dexgen.physics.trials import require_physics
@@ -210,6 +216,9 @@ class ClutterBench:
         self.mesh_dir, self.scene, self.names = Path(mesh_dir), scene, tuple(names)
         self.entries = read_manifest(mesh_dir)
         self.oracle_tries, self.max_failures = oracle_tries, max_failures
+        if not 0.0 <= min_q <= 1.0:
+            raise ValueError(f"min_q must lie in [0, 1], got {min_q}")
+        self.min_q = float(min_q)
         cfg, _ = with_setup(EvalConfig(), model_dir)
         self.noise, self.labels = cfg.noise, cfg.labels or model_labels(model_dir)
         self.intr = cfg.state.intrinsics
@@ -247,16 +256,20 @@ class ClutterBench:
                                         self.cem.cfg.projection, observed=observed)
         return filled, cands, rng
 
+    def _scored(self, plan, X_WG):
+        """(X_WG, q) of a found plan scored at least ``min_q``, else None."""
+        return (X_WG, float(plan.q)) if plan.found and plan.q >= self.min_q else None
+
     def _gqcnn(self, view: StepView):
         filled, m, observed = self._prepared(view)
         plan = self.cem.plan_filled(filled, self.intr, np.random.default_rng([view.seed, 2]),
                                     m, observed)
-        return self.X_WC @ plan.X_CG if plan.found else None
+        return self._scored(plan, self.X_WC @ plan.X_CG if plan.found else None)
 
     def _dense(self, view: StepView):
         filled, m, _ = self._prepared(view)
         plan = self.dense.plan_filled(filled, self.intr, None, m)
-        return self.X_WC @ plan.X_CG if plan.found else None
+        return self._scored(plan, self.X_WC @ plan.X_CG if plan.found else None)
 
     def _random(self, view: StepView):
         _, cands, rng = self._candidates(view, 3)
@@ -281,7 +294,7 @@ class ClutterBench:
         rng = np.random.default_rng([view.seed, 1])  # the same noisy image as the others'
         d, _ = check_depth_image(self.noise.apply(view.depth, self.intr, rng), self.intr, None)
         plan = self.volume.plan([d], self.intr, [self.X_WC])
-        return plan.X_WG if plan.found else None
+        return self._scored(plan, plan.X_WG)
 
     def _oracle(self, view: StepView):
         _, cands, rng = self._candidates(view, 5)

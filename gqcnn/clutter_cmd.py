@@ -43,7 +43,8 @@ def _clutter(args: argparse.Namespace) -> int:
                                       names, args.max_failures, args.workers,
                                       args.oracle_tries, {k: v for k, v in (
                                           ("volumetric", args.volume_model),
-                                          ("dense", args.dense_model)) if v is not None})
+                                          ("dense", args.dense_model)) if v is not None},
+                                      args.min_q)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         return fail("gqcnn", str(exc))
     with_intervals(report)
@@ -85,6 +86,10 @@ def register(sub) -> None:
                    help="failures in a row that end a round")
     c.add_argument("--oracle-tries", type=int_in(1, 10_000), default=ORACLE_TRIES,
                    help="candidates the physical oracle tries per step")
+    c.add_argument("--min-q", type=float, default=0.0, metavar="Q",
+                   help="the scoring policies (gqcnn, dense, volumetric) give no grasp, ending "
+                        "the round, when their best grasp's q is below Q (default 0: always "
+                        "try); the report shows what each higher threshold would give")
     c.add_argument("--workers", type=WORKERS, default=1)
     c.add_argument("--out", default=None,
                    help="folder for report.md, report.json, rates.png and gallery.png")

@@ -1,5 +1,7 @@
-"""The clutter-removal report: GSR and DR per policy with Wilson intervals, the rounds one by
-one, a bar chart (``rates.png``) and a gallery of the GQ-CNN's first steps (``gallery.png``)."""
+"""The clutter-removal report: GSR and DR per policy with Wilson intervals, what a quality
+threshold would give the scoring policies, the rounds one by one, a bar chart (``rates.png``),
+the threshold curve (``thresholds.png``) and a gallery of the GQ-CNN's first steps
+(``gallery.png``)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ NAMES = {"gqcnn": "gqcnn (CEM)", "logistic": "logistic", "random": "random",
 #: The heights above the table the gallery's grey scale spans (m).
 HEIGHTS = 0.12
 ENDED = {"cleared": "clear", "no grasp": "none"}
+#: The quality thresholds of the report's threshold table.
+THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 
 
 def rates(rounds: list) -> dict:
@@ -30,6 +34,31 @@ def rates(rounds: list) -> dict:
             "placed": placed, "lost": sum(r.lost for r in rounds),
             "gsr": successes / attempts if attempts else float("nan"),
             "dr": successes / placed if placed else float("nan")}
+
+
+def threshold_rates(rounds_table: list[dict], min_q: float) -> dict:
+    """GSR and DR of the same rounds had the policy refused grasps scored below ``min_q``: each
+    round stops at its first attempt with ``q < min_q`` (everything before it is what happened;
+    valid for thresholds at or above the run's own). Rows of ``rounds_table`` as
+    :meth:`gqcnn.clutter.RoundResult.row`, every step with its q."""
+    attempts = successes = placed = 0
+    for row in rounds_table:
+        placed += row["placed"]
+        for step in row["steps"]:
+            if step["q"] < min_q:
+                break
+            attempts += 1
+            successes += int(step["held"])
+    return {"min_q": min_q, "attempts": attempts, "successes": successes, "placed": placed,
+            "gsr": successes / attempts if attempts else float("nan"),
+            "dr": successes / placed if placed else float("nan")}
+
+
+def scored_policies(report: dict) -> list[str]:
+    """The report's policies whose every step carries a q (the scoring ones)."""
+    return [n for n, p in report["policies"].items()
+            if all(s.get("q") is not None for r in p["rounds_table"] for s in r["steps"])
+            and any(r["steps"] for r in p["rounds_table"])]
 
 
 def with_intervals(report: dict) -> dict:
@@ -73,13 +102,27 @@ def markdown(report: dict) -> str:
             gq = pol[name]
             lines.append(f"\n{label} / physical oracle: GSR {gq['gsr'] / oracle['gsr']:.2f}, DR "
                          f"{gq['dr'] / oracle['dr']:.2f}.\n")
+    scored = scored_policies(report)
+    taus = [t for t in THRESHOLDS if t >= report.get("min_q", 0.0)]
+    if scored and taus:
+        lines += [f"\nHad the scoring policies refused grasps with q below a threshold (each "
+                  f"round stopped at its first such attempt; run at min_q "
+                  f"{report.get('min_q', 0.0):g}):\n\n| policy | " + " | ".join(
+                      f"q ≥ {t:g}: GSR / DR" for t in taus) + " |\n",
+                  "|---|" + "---|" * len(taus) + "\n"]
+        for name in scored:
+            cells = [threshold_rates(pol[name]["rounds_table"], t) for t in taus]
+            lines.append(f"| {NAMES.get(name, name)} | " + " | ".join(
+                f"{_pct(c['gsr'])} / {_pct(c['dr'])}" for c in cells) + " |\n")
     kinds = list(next(iter(pol.values()))["outcomes"]) if pol else []
     lines += ["\nHow the attempts ended:\n\n| policy | " + " | ".join(kinds) + " |\n",
               "|---|" + "---|" * len(kinds) + "\n"]
     for name, p in pol.items():
         lines.append(f"| {NAMES.get(name, name)} | " + " | ".join(
             str(p["outcomes"][k]) for k in kinds) + " |\n")
-    lines += ["\n![GSR and DR](rates.png)\n\n![The GQ-CNN's first steps](gallery.png)\n\n",
+    lines += ["\n![GSR and DR](rates.png)\n\n"
+              + ("![GSR and DR by threshold](thresholds.png)\n\n" if scored else "")
+              + "![The GQ-CNN's first steps](gallery.png)\n\n",
               "## Rounds\n\nPer policy: successes / attempts, how the round ended (clear, none "
               "= no grasp found, 2 fail = failures in a row), objects lost.\n\n",
               "| round | placed | " + " | ".join(NAMES.get(n, n) for n in pol) + " |\n",
@@ -95,8 +138,42 @@ def markdown(report: dict) -> str:
     return "".join(lines)
 
 
+def _threshold_plot(out: Path, report: dict, plt) -> None:
+    """``thresholds.png``: DR against GSR of each scoring policy as its threshold rises from the
+    run's own, the physical oracle's point beside (when run)."""
+    import numpy as np
+
+    scored = scored_policies(report)
+    if not scored:
+        return
+    pol = report["policies"]
+    taus = np.linspace(report.get("min_q", 0.0), 1.0, 41)
+    fig, ax = plt.subplots(figsize=(5.5, 4.5), constrained_layout=True)
+    for name in scored:
+        pts = [threshold_rates(pol[name]["rounds_table"], float(t)) for t in taus]
+        ax.plot([p["gsr"] for p in pts], [p["dr"] for p in pts], marker=".",
+                label=NAMES.get(name, name))
+        for t in (float(taus[0]), *THRESHOLDS):
+            if t >= taus[0]:
+                p = threshold_rates(pol[name]["rounds_table"], t)
+                ax.annotate(f"{t:g}", (p["gsr"], p["dr"]), fontsize=7)
+    if "oracle" in pol:
+        ax.plot([pol["oracle"]["gsr"]], [pol["oracle"]["dr"]], "k*", ms=10,
+                label=NAMES["oracle"])
+    ax.set_xlabel("GSR")
+    ax.set_ylabel("DR")
+    ax.set_xlim(0, 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("refusing grasps below a q threshold (labels: the threshold)", fontsize=9)
+    fig.savefig(out / "thresholds.png", dpi=100)
+    plt.close(fig)
+
+
 def save_plots(out: Path, report: dict, gallery: list[dict]) -> None:
-    """``rates.png`` (GSR and DR per policy) and ``gallery.png`` (the steps in ``gallery``:
+    """``rates.png`` (GSR and DR per policy), ``thresholds.png`` (:func:`_threshold_plot`) and
+    ``gallery.png`` (the steps in ``gallery``:
     the depth image with the grasp's jaws drawn, green when it held)."""
     import matplotlib
     import numpy as np
@@ -124,6 +201,7 @@ def save_plots(out: Path, report: dict, gallery: list[dict]) -> None:
     ax.set_title(f"{report['rounds']} rounds, {scene['kind']} heaps of {scene['objects']}")
     fig.savefig(out / "rates.png", dpi=100)
     plt.close(fig)
+    _threshold_plot(out, report, plt)
     if not gallery:
         return
     intr = Intrinsics(**report["camera"])

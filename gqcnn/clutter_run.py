@@ -33,11 +33,12 @@ def _worker_round(r: int) -> dict[str, RoundResult]:
 
 def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=POLICIES,
                 max_failures: int = 2, workers: int = 1, oracle_tries: int = ORACLE_TRIES,
-                models: dict | None = None) -> tuple[dict, list]:
+                models: dict | None = None, min_q: float = 0.0) -> tuple[dict, list]:
     """``rounds`` rounds of clutter removal per policy on heaps of ``mesh_dir`` drawn by
     ``scene`` (:class:`dexgen.scene.heap.HeapConfig`), in ``workers`` processes (the same
     report whatever their number); every policy clears the same heaps; ``models``: the
-    model folders of the extra policies run (``{"volumetric": DIR, "dense": DIR}``). Returns
+    model folders of the extra policies run (``{"volumetric": DIR, "dense": DIR}``); ``min_q``
+    the scoring policies' threshold (:class:`gqcnn.clutter.ClutterBench`). Returns
     the report ({"policies": {name: rates + "rounds_table"}, ...}) and the gallery's steps
     (the GQ-CNN's first steps: dicts with depth, X_WG, object, held)."""
     import torch
@@ -59,7 +60,7 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
         raise ValueError(f"refusing to clear heaps of {mesh_dir}: {exc}") from None
     models = {k: str(v) for k, v in (models or {}).items()}
     args = (str(model_dir), str(mesh_dir), scene, tuple(names), oracle_tries, max_failures,
-            models)
+            models, min_q)
     bench = ClutterBench(*args)  # loads and checks everything up front
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in every worker: plans identical whatever the worker count
@@ -93,7 +94,7 @@ def run_clutter(model_dir, mesh_dir, scene, rounds: int, seed: int = 0, names=PO
     report = {"scene": dataclasses.asdict(scene), "rounds": rounds, "seed": seed,
               "model": str(model_dir), "meshes": str(mesh_dir), "workers": workers,
               "volume_model": models.get("volumetric"), "dense_model": models.get("dense"),
-              "max_failures": max_failures, "oracle_tries": oracle_tries,
+              "max_failures": max_failures, "oracle_tries": oracle_tries, "min_q": min_q,
               "camera": bench.intr.to_dict(), "X_WC": bench.X_WC.tolist(),
               "opening": bench.labels.gripper.max_width,
               "near_duplicates": near, "seconds": time.perf_counter() - t_start,

@@ -261,6 +261,27 @@ def test_clutter_accounting_with_a_scripted_policy():
     total = rates([r1, r2, r3])
     assert (total["attempts"], total["successes"], total["placed"]) == (6, 3, 6)
     assert total["gsr"] == pytest.approx(0.5) and total["dr"] == pytest.approx(0.5)
+    # A scoring policy's q is recorded per step (None for a policy without one).
+    r4 = clutter_round(boxes, X_WO, render, _scripted((on_a, 0.75), (on_b, 0.25)))
+    assert [s["q"] for s in r4.steps] == [0.75, 0.25] and r3.steps[0]["q"] is None
+
+
+def test_threshold_rates_counted_by_hand():
+    """Each round stops at its first attempt scored below the threshold."""
+    from gqcnn.clutter_report import threshold_rates
+
+    def step(q, held):
+        return {"q": q, "held": held}
+
+    table = [{"placed": 3, "steps": [step(0.9, True), step(0.6, False), step(0.8, True)]},
+             {"placed": 2, "steps": [step(0.4, False), step(0.95, True)]}]
+    none = threshold_rates(table, 0.0)
+    assert (none["attempts"], none["successes"], none["placed"]) == (5, 3, 5)
+    mid = threshold_rates(table, 0.7)  # round 1 stops before its 0.6; round 2 at once
+    assert (mid["attempts"], mid["successes"]) == (1, 1)
+    assert mid["gsr"] == pytest.approx(1.0) and mid["dr"] == pytest.approx(0.2)
+    top = threshold_rates(table, 0.99)
+    assert top["attempts"] == 0 and top["dr"] == 0.0 and top["gsr"] != top["gsr"]
 
 
 def test_an_object_that_falls_out_of_the_workspace_is_lost():
@@ -325,6 +346,20 @@ def test_clutter_rounds_of_a_trained_model(convex_meshes, trained_model):
                                    report["policies"]["gqcnn"]["rounds_table"])
     again, _ = run_clutter(trained_model, root, scene, rounds=2, seed=0, workers=2)
     assert _without_times(again) == _without_times(report)
+    # A threshold refuses what the report said it would: the rounds run again with min_q at
+    # the median q of the GQ-CNN's attempts give the table's figures for that threshold.
+    from gqcnn.clutter_report import scored_policies, threshold_rates
+
+    assert scored_policies(report) == ["gqcnn"]
+    qs = [s["q"] for t in report["policies"]["gqcnn"]["rounds_table"] for s in t["steps"]]
+    tau = float(np.median(qs))
+    refused, _ = run_clutter(trained_model, root, scene, rounds=2, seed=0, names=("gqcnn",),
+                             min_q=tau)
+    predicted = threshold_rates(report["policies"]["gqcnn"]["rounds_table"], tau)
+    got = refused["policies"]["gqcnn"]
+    assert (got["attempts"], got["successes"]) == (predicted["attempts"],
+                                                   predicted["successes"])
+    assert all(s["q"] >= tau for t in got["rounds_table"] for s in t["steps"])
 
 
 def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path, capsys):
