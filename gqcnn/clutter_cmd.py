@@ -92,5 +92,6 @@ def register(sub) -> None:
                         "try); the report shows what each higher threshold would give")
     c.add_argument("--workers", type=WORKERS, default=1)
     c.add_argument("--out", default=None,
-                   help="folder for report.md, report.json, rates.png and gallery.png")
+                   help="folder for report.md, report.json, rates.png, thresholds.png and "
+                        "gallery.png")
     c.set_defaults(func=_clutter)

@@ -175,11 +175,14 @@ def test_gqcnn_clutter_writes_its_report(convex_meshes, trained_model, tmp_path,
     text = (out / "report.md").read_text()
     assert "| gqcnn (CEM) |" in text and "| 0 | 2 |" in text and "How the attempts ended" in text
     assert (out / "rates.png").stat().st_size and (out / "gallery.png").stat().st_size
+    assert (out / "thresholds.png").stat().st_size and "q ≥ 0.7: GSR / DR" in text
     assert "GSR" in capsys.readouterr().err
     assert gqcnn(["clutter", str(trained_model), "--meshes", str(tmp_path / "none")]) == 2
     assert gqcnn(["clutter", str(trained_model), "--meshes", str(root), "--policies",
                   "best"]) == 2
     assert "--policies" in capsys.readouterr().err
+    assert gqcnn(["clutter", str(trained_model), "--meshes", str(root), "--min-q", "1.5"]) == 2
+    assert "min_q must lie in [0, 1]" in capsys.readouterr().err
 
 
 def test_clutter_refuses_the_models_training_objects(trained_model, smoke_dataset, capsys):

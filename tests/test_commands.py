@@ -50,7 +50,7 @@ COVERED = {
     ("gqcnn", "baseline"): "test_commands_gqcnn.py",
     ("gqcnn", "analyze"): "test_commands_gqcnn.py",
     ("gqcnn", "evaluate"): "test_commands_gqcnn.py",
-    ("gqcnn", "clutter"): "test_heap.py",
+    ("gqcnn", "clutter"): "test_clutter.py",
     ("gqcnn", "serve"): "test_snapshot.py",
 }
 
