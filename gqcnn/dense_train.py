@@ -135,7 +135,7 @@ def train_angular(cfg: AngularTrainConfig, dataset_dir: str | Path, model_dir: s
     history: list[dict] = []
     start = 0
     if resume and ckpt.exists():
-        history, start = resume_checkpoint(ckpt, AngularTrainConfig, cfg, net, opt)
+        history, start, _ = resume_checkpoint(ckpt, AngularTrainConfig, cfg, net, opt)
     dump_config(cfg, out / "config.yaml")
     for epoch in range(start, cfg.epochs):
         rng = np.random.default_rng([cfg.seed, epoch])

@@ -172,21 +172,18 @@ def save_checkpoint(path: Path, state: dict) -> None:
 
 
 def resume_checkpoint(path: Path, config_type, cfg, net: torch.nn.Module,
-                      opt: torch.optim.Optimizer) -> tuple[list[dict], int]:
+                      opt: torch.optim.Optimizer) -> tuple[list[dict], int, dict]:
     """Load a checkpoint written with :func:`save_checkpoint` (``config``, ``model``,
-    ``optimizer``, ``history``, ``epoch``) into ``net`` and ``opt``: (history, epochs done);
-    ValueError when it was written with another config than ``cfg`` (a ``config_type``)."""
+    ``optimizer``, ``history``, ``epoch``, and whatever else its trainer keeps) into ``net`` and
+    ``opt``: (history, epochs done, the whole state); ValueError when it was written with
+    another config than ``cfg`` (a ``config_type``, :func:`_same_config`)."""
     state = torch.load(path, map_location="cpu", weights_only=False)
-    try:
-        same = to_dict(from_dict(config_type, state["config"])) == to_dict(cfg)
-    except ValueError:
-        same = False
-    if not same:
+    if not _same_config(state["config"], cfg, config_type):
         raise ValueError(f"{path}: checkpoint of another config; use a new folder")
     net.load_state_dict(state["model"])
     opt.load_state_dict(state["optimizer"])
     log.info("resuming after epoch %d", state["epoch"])
-    return state["history"], state["epoch"]
+    return state["history"], state["epoch"], state
 
 
 def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
@@ -223,15 +220,9 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     history: list[dict] = []
     start = 0
     if resume and ckpt_path.exists():
-        state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        if not _same_config(state["config"], cfg):
-            raise ValueError(f"{ckpt_path}: checkpoint of another config; use a new folder")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
+        history, start, state = resume_checkpoint(ckpt_path, TrainConfig, cfg, model, opt)
         sched.load_state_dict(state["scheduler"])
-        history, start = state["history"], state["epoch"]
         norm = Normalization(**state["normalization"])
-        log.info("resuming after epoch %d", start)
     elif cfg.init_from:
         start_model = GraspQualityModel.load(cfg.init_from)
         if start_model.variant != cfg.variant:
@@ -327,11 +318,12 @@ def train(cfg: TrainConfig, dataset_dir: str | Path, model_dir: str | Path,
     return TrainResult(history, norm, bf16, positive, len(train_ds), len(val_ds))
 
 
-def _same_config(recorded: dict, cfg: TrainConfig) -> bool:
-    """Whether a checkpoint's recorded config is ``cfg`` once read back as today's (a field
-    added since at its default, a retired one at its old default, change nothing)."""
+def _same_config(recorded: dict, cfg, config_type=TrainConfig) -> bool:
+    """Whether a checkpoint's recorded config is ``cfg`` once read back as today's
+    ``config_type`` (a field added since at its default, a retired one at its old default,
+    change nothing)."""
     try:
-        return to_dict(from_dict(TrainConfig, recorded)) == to_dict(cfg)
+        return to_dict(from_dict(config_type, recorded)) == to_dict(cfg)
     except ConfigError:
         return False
 

@@ -158,7 +158,7 @@ def train_volume(cfg: VolumeTrainConfig, dataset_dir: str | Path, model_dir: str
     history: list[dict] = []
     start = 0
     if resume and ckpt.exists():
-        history, start = resume_checkpoint(ckpt, VolumeTrainConfig, cfg, net, opt)
+        history, start, _ = resume_checkpoint(ckpt, VolumeTrainConfig, cfg, net, opt)
     dump_config(cfg, out / "config.yaml")
     log.info("train %d samples (%.1f %% of grasps held), validation %d samples", len(train_ds),
              100 * train_ds.positive_rate(), len(val_ds))
